@@ -1,0 +1,49 @@
+"""ament_python package definition: `colcon build` and `pip install` both use it."""
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'excavator_payload'
+
+
+def tree(src: str, dst: str) -> list[tuple[str, list[str]]]:
+    """data_files entries that install every file below src under dst, keeping folders."""
+    entries = []
+    for folder, _, files in sorted(os.walk(src)):
+        if files:
+            rel = os.path.relpath(folder, src)
+            target = dst if rel == '.' else os.path.join(dst, rel)
+            entries.append((target, sorted(os.path.join(folder, f) for f in files)))
+    return entries
+
+
+share = os.path.join('share', package_name)
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        (share, ['package.xml']),
+        (os.path.join(share, 'config'), sorted(glob('config/*.yaml'))),
+        (os.path.join(share, 'launch'), sorted(glob('launch/*.launch.py'))),
+        *tree('bags', os.path.join(share, 'bags')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='excavator_payload developers',
+    maintainer_email='dev@example.com',
+    description='Onboard payload weighing for hydraulic excavators (ROS 2 Jazzy).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'excavator-payload = excavator_payload.cli:main',
+            'sensor_ingest = excavator_payload.nodes.sensor_ingest:main',
+            'torque_computation = excavator_payload.nodes.torque_computation:main',
+            'payload_estimator = excavator_payload.nodes.payload_estimator:main',
+            'payload_pipeline = excavator_payload.nodes.pipeline:main',
+        ],
+    },
+)
