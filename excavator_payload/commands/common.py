@@ -1,0 +1,45 @@
+"""What the offline verbs share: loading the machine and model, progress on stderr."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from excavator_payload.errors import UserError
+from excavator_payload.machine import Machine, MachineError, load_machine
+from excavator_payload.model import PayloadModel, load_model
+from excavator_payload.yamlio import ParameterFileError
+
+
+def machine_arg(path: str) -> Machine:
+    try:
+        return load_machine(path)
+    except (MachineError, ParameterFileError) as exc:
+        raise UserError(str(exc)) from None
+
+
+def model_arg(path: str, machine: Machine) -> PayloadModel:
+    try:
+        return load_model(path, machine.name)
+    except ParameterFileError as exc:
+        raise UserError(str(exc)) from None
+
+
+def existing_bag(path: str) -> Path:
+    p = Path(path)
+    if not p.exists():
+        raise UserError(f'{path}: no such bag')
+    return p
+
+
+class Progress:
+    """One line per step on stderr, with the time since start."""
+
+    def __init__(self, quiet: bool = False) -> None:
+        self.quiet = quiet
+        self.t0 = time.perf_counter()
+
+    def __call__(self, message: str) -> None:
+        if not self.quiet:
+            sys.stderr.write(f'[{time.perf_counter() - self.t0:6.1f} s] {message}\n')
+            sys.stderr.flush()

@@ -1,0 +1,132 @@
+"""Rates and accelerations of the link angles, offline and online alike.
+
+The paper (section 5.1) fits smoothing splines to the angles and takes their
+derivatives; it names the acceleration estimate as a main error source. The
+suite's default is a fixed-lag Savitzky–Golay differentiator: a local
+polynomial fit over a window of 2L+1 samples, evaluated at its centre. It is
+an FIR filter, so the very same coefficients run over a whole bag offline and
+sample by sample in a node, where the estimate for sample n is ready at n + L
+(the fixed lag, `lag_s`). Acceleration comes from differentiating the gyro
+rates (their constant bias drops out), rates from differentiating the angles
+(unbiased). `smoothing_spline` keeps the paper's method for comparison
+(Table 4).
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import make_smoothing_spline
+from scipy.signal import savgol_coeffs
+
+GAP_FACTOR = 3.0
+"""A spacing above this many nominal periods splits a stream into segments."""
+
+
+@dataclass(frozen=True)
+class SavitzkyGolay:
+    """Fixed-lag local-polynomial smoother and differentiator.
+
+    window_s: length of the fit window [s]; order: polynomial order;
+    rate_hz: nominal sample rate. Lag = half the window.
+    """
+
+    rate_hz: float = 200.0
+    window_s: float = 0.25
+    order: int = 3
+
+    @property
+    def half(self) -> int:
+        return max(int(round(self.window_s * self.rate_hz / 2.0)), (self.order + 2) // 2)
+
+    @property
+    def length(self) -> int:
+        return 2 * self.half + 1
+
+    @property
+    def lag_s(self) -> float:
+        return self.half / self.rate_hz
+
+    def coefficients(self, deriv: int) -> np.ndarray:
+        """FIR taps (oldest sample first) for the deriv-th derivative at the window centre."""
+        dt = 1.0 / self.rate_hz
+        return savgol_coeffs(self.length, self.order, deriv=deriv, delta=dt, use='dot')
+
+    def apply(self, t: np.ndarray, x: np.ndarray, deriv: int) -> np.ndarray:
+        """The deriv-th derivative of x (N,) or (N,k) at every sample; NaN near edges and gaps."""
+        x = np.asarray(x, dtype=float)
+        squeeze = x.ndim == 1
+        x2 = x[:, None] if squeeze else x
+        out = np.full_like(x2, np.nan)
+        taps = self.coefficients(deriv)
+        for lo, hi in segments(t, self.rate_hz):
+            if hi - lo < self.length:
+                continue
+            seg = x2[lo:hi]
+            for k in range(seg.shape[1]):
+                out[lo + self.half:hi - self.half, k] = np.convolve(seg[:, k], taps[::-1], mode='valid')
+        return out[:, 0] if squeeze else out
+
+
+def segments(t: np.ndarray, rate_hz: float) -> list[tuple[int, int]]:
+    """[lo, hi) index ranges of t without a gap longer than GAP_FACTOR periods."""
+    t = np.asarray(t, dtype=float)
+    if t.size == 0:
+        return []
+    breaks = np.flatnonzero(np.diff(t) > GAP_FACTOR / rate_hz) + 1
+    edges = np.concatenate(([0], breaks, [t.size]))
+    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+@dataclass
+class StreamingSavitzkyGolay:
+    """The same filter sample by sample: `push` returns the estimate for the sample L steps back.
+
+    Gives exactly `SavitzkyGolay.apply` for the same samples; a gap resets it.
+    """
+
+    filt: SavitzkyGolay
+    derivs: tuple[int, ...] = (0, 1)
+    _buf: deque = field(default_factory=deque, init=False, repr=False)
+    _last_t: float | None = field(default=None, init=False, repr=False)
+    _taps: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._taps = np.stack([self.filt.coefficients(d) for d in self.derivs])
+        self._buf = deque(maxlen=self.filt.length)
+
+    def reset(self) -> None:
+        self._buf.clear()
+        self._last_t = None
+
+    def push(self, t: float, x: np.ndarray) -> np.ndarray | None:
+        """Add a sample (k,) taken at t; returns (len(derivs), k) for sample t − lag, or None."""
+        if self._last_t is not None and t - self._last_t > GAP_FACTOR / self.filt.rate_hz:
+            self._buf.clear()
+        self._last_t = t
+        self._buf.append(np.asarray(x, dtype=float))
+        if len(self._buf) < self.filt.length:
+            return None
+        return self._taps @ np.stack(self._buf)
+
+
+def smoothing_spline(t: np.ndarray, x: np.ndarray, lam: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The paper's method (section 5.1): a smoothing spline of x(t) and its first two derivatives.
+
+    lam None picks the smoothing by generalised cross-validation. Each gap-free
+    segment is fitted on its own.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(x, dtype=float)
+    out = [np.full_like(x, np.nan) for _ in range(3)]
+    rate = 1.0 / np.median(np.diff(t)) if t.size > 1 else 1.0
+    for lo, hi in segments(t, rate):
+        if hi - lo < 10:
+            continue
+        tt = t[lo:hi]
+        keep = np.concatenate(([True], np.diff(tt) > 0))
+        spline = make_smoothing_spline(tt[keep], x[lo:hi][keep], lam=lam)
+        for d in range(3):
+            out[d][lo:hi] = spline(tt, nu=d) if d else spline(tt)
+    return out[0], out[1], out[2]

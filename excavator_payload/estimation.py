@@ -1,0 +1,155 @@
+"""Weighing: the load mass from measured and predicted no-load torques.
+
+Paper eq. 20: τ23_L = τ23_NL + M̂·y23, with y23 the torque per kg of a point
+load (dynamics.point_load_regressor; the paper puts it at the empty bucket's
+CoG (r4, α4), eq. 22–23). The paper solves eq. 21 sample by sample and
+averages; here M̂ is the least-squares solution over a set of samples,
+M̂ = Σ y·Δτ / Σ y², which needs no division by a small y. τ23_NL includes the
+identified cylinder friction (friction.py) and, at rest, the friction held
+by the last direction of motion, which the paper's static method (eq. 13)
+leaves in as its main error.
+
+The methods are the paper's scenarios (contract section 6): `static` (rest
+poses, eq. 13, Table 3), `windowed` (5 s moving windows, Table 7), `moving`
+(Table 8) and `all` (Table 9).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from excavator_payload import segmentation
+from excavator_payload.dynamics import ArmGeometry, decouple, point_load_regressor, regressor
+from excavator_payload.friction import friction_regressor
+from excavator_payload.machine import Machine
+from excavator_payload.model import PayloadModel
+from excavator_payload.signals import ArmSignals
+
+TAU23 = 2
+METHODS = ('static', 'windowed', 'moving', 'all')
+
+
+def geometry(machine: Machine) -> ArmGeometry:
+    return ArmGeometry(a2=machine.a2, a3=machine.a3, slew_offset=machine.slew_offset)
+
+
+def motion_directions(ldot: np.ndarray, v_move: float, initial: np.ndarray | None = None) -> np.ndarray:
+    """(N,3) sign of each cylinder's last clear motion (|ℓ̇| > v_move), carried through rests; 0 before any."""
+    ldot = np.nan_to_num(np.asarray(ldot, dtype=float))
+    n = ldot.shape[0]
+    init = np.zeros(3) if initial is None else np.asarray(initial, dtype=float)
+    out = np.empty((n, 3))
+    for k in range(3):
+        moving = np.abs(ldot[:, k]) > v_move
+        idx = np.where(moving, np.arange(n), -1)
+        last = np.maximum.accumulate(idx) if n else idx
+        out[:, k] = np.where(last >= 0, np.sign(ldot[np.maximum(last, 0), k]), init[k])
+    return out
+
+
+def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.ndarray, v_hold: float) -> np.ndarray:
+    """(N,3,3) columns of the friction held at rest, h_j·sign_j·exp(−(ℓ̇/v_hold)²), mapped to the rows."""
+    weight = np.exp(-(np.nan_to_num(ldot) / v_hold) ** 2)
+    joint = jac * directions * weight
+    n = joint.shape[0]
+    out = np.zeros((n, 3, 3))
+    for k in range(3):
+        column = np.zeros((n, 3))
+        column[:, k] = joint[:, k]
+        out[:, :, k] = decouple(column)
+    return out
+
+
+@dataclass(frozen=True)
+class LoadTerms:
+    """Per-sample parts of the load least squares (all rows [τ4, τ34, τ23])."""
+
+    dtau: np.ndarray
+    y: np.ndarray
+    valid: np.ndarray
+
+
+def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
+                    directions: np.ndarray | None = None) -> np.ndarray:
+    """(N,3) predicted empty-bucket decoupled torques: rigid body + friction (+ held friction)."""
+    clean = _finite(sig)
+    tau = regressor(clean.motion, geometry(machine)) @ model.pi
+    tau += friction_regressor(clean.jac, clean.ldot, model.friction_shape) @ model.friction
+    if directions is None:
+        directions = motion_directions(clean.ldot, model.friction_shape.v_stribeck)
+    tau += rest_friction_regressor(clean.jac, clean.ldot, directions, model.friction_shape.v_eps) @ model.rest_friction
+    return tau
+
+
+def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
+               directions: np.ndarray | None = None) -> LoadTerms:
+    """Δτ = τ_L − τ_NL and y (torque per kg at the load point) for every sample (eq. 20)."""
+    clean = _finite(sig)
+    y = point_load_regressor(clean.motion, geometry(machine), model.load_point)
+    dtau = clean.tau_dec - no_load_torques(machine, model, sig, directions)
+    valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
+    return LoadTerms(dtau=dtau, y=y, valid=valid)
+
+
+def _finite(sig: ArmSignals) -> ArmSignals:
+    """Invalid samples replaced by a harmless state, so vectorised formulas never see NaN."""
+    if np.all(sig.valid):
+        return sig
+    m = sig.motion
+    ok = sig.valid[:, None]
+    motion = type(m)(eps=np.where(ok, m.eps, 0.0), deps=np.where(ok, m.deps, 0.0),
+                     ddeps=np.where(ok, m.ddeps, 0.0), phi=np.where(sig.valid, m.phi, 0.0),
+                     g_plane=np.where(sig.valid, m.g_plane, 0.0), omega_s=np.where(sig.valid, m.omega_s, 0.0))
+    return replace(sig, motion=motion, jac=np.where(ok, sig.jac, 0.0), ldot=np.where(ok, sig.ldot, 0.0),
+                   tau_dec=np.where(ok, sig.tau_dec, 0.0))
+
+
+@dataclass(frozen=True)
+class MethodResult:
+    mass_kg: float | None
+    samples: int
+
+    def as_json(self) -> dict:
+        return {'mass_kg': None if self.mass_kg is None else round(float(self.mass_kg), 3), 'samples': self.samples}
+
+
+def lsq_mass(terms: LoadTerms, mask: np.ndarray, row: int = TAU23) -> MethodResult:
+    """M̂ = Σ y·Δτ / Σ y² over the masked valid samples."""
+    m = np.asarray(mask, dtype=bool) & terms.valid
+    den = float(np.sum(terms.y[m, row] ** 2))
+    if not m.any() or den <= 0.0:
+        return MethodResult(None, 0)
+    return MethodResult(float(np.sum(terms.y[m, row] * terms.dtau[m, row]) / den), int(m.sum()))
+
+
+def weigh_methods(sig: ArmSignals, terms: LoadTerms) -> dict[str, MethodResult]:
+    """The paper's four scenarios over one record."""
+    moving = segmentation.moving_mask(sig.motion.deps, terms.valid)
+    poses = segmentation.rest_poses(sig.t, sig.motion.deps, terms.valid)
+    per_pose = [lsq_mass(terms, _interval_mask(len(sig), p)) for p in poses]
+    per_pose = [r.mass_kg for r in per_pose if r.mass_kg is not None]
+    windows = segmentation.moving_windows(sig.t, moving)
+    per_window = [lsq_mass(terms, _interval_mask(len(sig), w)) for w in windows]
+    used = [r for r in per_window if r.mass_kg is not None]
+    return {
+        'static': MethodResult(float(np.mean(per_pose)) if per_pose else None, len(per_pose)),
+        'windowed': MethodResult(float(np.mean([r.mass_kg for r in used])) if used else None,
+                                 int(sum(r.samples for r in used))),
+        'moving': lsq_mass(terms, moving),
+        'all': lsq_mass(terms, np.ones(len(sig), dtype=bool)),
+    }
+
+
+def best_estimate(methods: dict[str, MethodResult]) -> float | None:
+    """The suite's single figure: the windowed estimate, else moving, else static."""
+    for name in ('windowed', 'moving', 'static'):
+        if methods[name].mass_kg is not None:
+            return methods[name].mass_kg
+    return None
+
+
+def _interval_mask(n: int, interval: segmentation.Interval) -> np.ndarray:
+    mask = np.zeros(n, dtype=bool)
+    mask[interval.start:interval.stop] = True
+    return mask

@@ -1,0 +1,52 @@
+"""Cylinder friction as regressor columns, beyond the paper.
+
+The paper neglects friction and names it its main error source (Tables 3, 9).
+Friction acts in the cylinders, so it is modelled there, on the rod speed
+ℓ̇ = (∂ℓ/∂θj)·θ̇j, and mapped to the joint by virtual work, τfj = Ff·∂ℓ/∂θj:
+
+    Ff(ℓ̇) = Fc·s(ℓ̇) + Fv·ℓ̇ + Fs·exp(−(ℓ̇/vs)²)·s(ℓ̇),   s(v) = tanh(v/v_eps)
+
+(Coulomb, viscous, Stribeck excess) — linear in (Fc, Fv, Fs) for fixed
+v_eps and vs. The decoupled rows follow as for any joint torques:
+τ4 ← τf4, τ34 ← τf3 − τf4, τ23 ← τf2 − τf3.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+CYLINDERS = ('boom', 'stick', 'bucket')
+TERMS = ('coulomb', 'viscous', 'stribeck')
+FRICTION_NAMES: tuple[str, ...] = tuple(f'f_{c}_{k}' for c in CYLINDERS for k in TERMS)
+
+
+@dataclass(frozen=True)
+class FrictionShape:
+    """The fixed nonlinear shape of the friction curve [m/s]."""
+
+    v_eps: float = 0.002
+    v_stribeck: float = 0.01
+
+
+def friction_basis(ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:
+    """(N,3,3): per cylinder the Coulomb, viscous and Stribeck basis of its rod speed."""
+    ldot = np.asarray(ldot, dtype=float)
+    s = np.tanh(ldot / shape.v_eps)
+    return np.stack([s, ldot, np.exp(-(ldot / shape.v_stribeck) ** 2) * s], axis=-1)
+
+
+def friction_regressor(jac: np.ndarray, ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:
+    """(N,3,9) columns over FRICTION_NAMES, rows [τ4, τ34, τ23].
+
+    jac: (N,3) ∂ℓ/∂θ of the boom, stick and bucket cylinders; ldot: (N,3) rod speeds.
+    """
+    joint = np.asarray(jac, dtype=float)[:, :, None] * friction_basis(ldot, shape)
+    n = joint.shape[0]
+    out = np.zeros((n, 3, 3, 3))
+    out[:, 0, 2] = joint[:, 2]
+    out[:, 1, 1] = joint[:, 1]
+    out[:, 1, 2] = -joint[:, 2]
+    out[:, 2, 0] = joint[:, 0]
+    out[:, 2, 1] = -joint[:, 1]
+    return out.reshape(n, 3, 9)

@@ -1,0 +1,158 @@
+"""The identified payload model: what `identify` writes and every weigher loads.
+
+A ROS 2 parameter file (`/**: ros__parameters: payload_model: ...`), so a
+node starts with `--params-file MACHINE.yaml --params-file PARAMS.yaml`.
+It holds the decoupled model's π (dynamics.PARAM_NAMES), the cylinder
+friction (friction.FRICTION_NAMES) with their standard errors, the held
+friction at rest, the paper's static fit (Table 1), the bucket CoG polar
+coordinates (eq. 22–23), the derivative filter, fit quality and provenance.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from excavator_payload import __version__
+from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.dynamics import PARAM_NAMES
+from excavator_payload.errors import UserError
+from excavator_payload.friction import FRICTION_NAMES, FrictionShape
+from excavator_payload.yamlio import flatten, load_parameter_file, unflatten, write_parameter_file
+
+ROOT = 'payload_model'
+FORMAT_VERSION = 1
+STATIC_NAMES = ('pi_s1', 'pi_s2', 'pi_s3', 'pi_s4', 'pi_s5', 'pi_s6')
+
+
+class ModelError(UserError, ValueError):
+    """A parameter file that cannot serve as a payload model; one line naming the key."""
+
+
+@dataclass(frozen=True)
+class PayloadModel:
+    """Identified parameters of one machine (SI units)."""
+
+    machine_name: str
+    pi: np.ndarray
+    pi_std: np.ndarray
+    friction: np.ndarray
+    friction_std: np.ndarray
+    rest_friction: np.ndarray
+    static_pi_s: np.ndarray
+    r4: float
+    alpha4: float
+    friction_shape: FrictionShape = FrictionShape()
+    filter: SavitzkyGolay = SavitzkyGolay()
+    quality: Mapping[str, Any] = field(default_factory=dict)
+    provenance: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def load_point(self) -> tuple[float, float]:
+        """The paper's load position: the empty bucket's CoG (r4, α4) in the bucket frame."""
+        return (self.r4 * np.cos(self.alpha4), self.r4 * np.sin(self.alpha4))
+
+    def to_parameters(self) -> dict[str, Any]:
+        """The nested `ros__parameters` content."""
+        return {ROOT: {
+            'format_version': FORMAT_VERSION,
+            'machine_name': self.machine_name,
+            'parameter_names': list(PARAM_NAMES),
+            'parameters': _floats(self.pi),
+            'std_errors': _floats(self.pi_std),
+            'friction_names': list(FRICTION_NAMES),
+            'friction': _floats(self.friction),
+            'friction_std_errors': _floats(self.friction_std),
+            'friction_shape': {'v_eps': float(self.friction_shape.v_eps),
+                               'v_stribeck': float(self.friction_shape.v_stribeck)},
+            'rest_friction': _floats(self.rest_friction),
+            'static_parameters': _floats(self.static_pi_s),
+            'bucket_cog': {'r4': float(self.r4), 'alpha4': float(self.alpha4)},
+            'filter': {'rate_hz': float(self.filter.rate_hz), 'window_s': float(self.filter.window_s),
+                       'order': int(self.filter.order)},
+            'quality': dict(self.quality),
+            'provenance': dict(self.provenance) | {'software_version': __version__},
+        }}
+
+    def save(self, path: str | Path) -> None:
+        write_parameter_file(path, self.to_parameters())
+
+
+def _floats(a: np.ndarray) -> list[float]:
+    return [float(x) for x in np.asarray(a, dtype=float).ravel()]
+
+
+def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters') -> PayloadModel:
+    """Parse the nested or rclpy-flat parameters into a PayloadModel; ModelError names the key."""
+    tree = unflatten(flatten(params)) if any('.' in k for k in params) else params
+    if ROOT not in tree:
+        raise ModelError(f'{source}: {ROOT}: missing (not a parameter file written by identify)')
+    p = tree[ROOT]
+    if not isinstance(p, Mapping):
+        raise ModelError(f'{source}: {ROOT}: must be a mapping')
+
+    def get(key: str, kind: type | tuple[type, ...]) -> Any:
+        node: Any = p
+        for part in key.split('.'):
+            if not isinstance(node, Mapping) or part not in node:
+                raise ModelError(f'{source}: {ROOT}.{key}: missing')
+            node = node[part]
+        if kind is float and isinstance(node, int) and not isinstance(node, bool):
+            node = float(node)
+        if not isinstance(node, kind) or isinstance(node, bool):
+            raise ModelError(f'{source}: {ROOT}.{key}: wrong type {type(node).__name__}')
+        return node
+
+    def vector(key: str, n: int) -> np.ndarray:
+        raw = get(key, (list, tuple))
+        try:
+            arr = np.asarray(raw, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelError(f'{source}: {ROOT}.{key}: must be a list of numbers') from None
+        if arr.shape != (n,):
+            raise ModelError(f'{source}: {ROOT}.{key}: must hold {n} numbers, got {arr.size}')
+        if not np.all(np.isfinite(arr)):
+            raise ModelError(f'{source}: {ROOT}.{key}: must be finite')
+        return arr
+
+    version = get('format_version', int)
+    if version != FORMAT_VERSION:
+        raise ModelError(f'{source}: {ROOT}.format_version: {version} is not supported (expected {FORMAT_VERSION})')
+    names = tuple(get('parameter_names', (list, tuple)))
+    if names != PARAM_NAMES:
+        raise ModelError(f'{source}: {ROOT}.parameter_names: do not match this version ({", ".join(PARAM_NAMES)})')
+    if tuple(get('friction_names', (list, tuple))) != FRICTION_NAMES:
+        raise ModelError(f'{source}: {ROOT}.friction_names: do not match this version')
+    shape = FrictionShape(v_eps=get('friction_shape.v_eps', float), v_stribeck=get('friction_shape.v_stribeck', float))
+    filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float), window_s=get('filter.window_s', float),
+                         order=get('filter.order', int))
+    if not (shape.v_eps > 0 and shape.v_stribeck > 0 and filt.rate_hz > 0 and filt.window_s > 0
+            and 1 <= filt.order <= 5):
+        raise ModelError(f'{source}: {ROOT}.filter/friction_shape: values out of range')
+    return PayloadModel(
+        machine_name=get('machine_name', str),
+        pi=vector('parameters', len(PARAM_NAMES)),
+        pi_std=vector('std_errors', len(PARAM_NAMES)),
+        friction=vector('friction', len(FRICTION_NAMES)),
+        friction_std=vector('friction_std_errors', len(FRICTION_NAMES)),
+        rest_friction=vector('rest_friction', 3),
+        static_pi_s=vector('static_parameters', len(STATIC_NAMES)),
+        r4=get('bucket_cog.r4', float),
+        alpha4=get('bucket_cog.alpha4', float),
+        friction_shape=shape,
+        filter=filt,
+        quality=dict(p.get('quality', {}) or {}),
+        provenance=dict(p.get('provenance', {}) or {}),
+    )
+
+
+def load_model(path: str | Path, machine_name: str | None = None) -> PayloadModel:
+    """Read PARAMS.yaml; with machine_name, refuse a file identified on another machine."""
+    model = model_from_parameters(load_parameter_file(path), source=str(path))
+    if machine_name is not None and model.machine_name != machine_name:
+        raise ModelError(f'{path}: {ROOT}.machine_name: identified on "{model.machine_name}", '
+                         f'not on this machine "{machine_name}"')
+    return model

@@ -1,0 +1,98 @@
+"""From paired sensor samples to the signals the model needs, one path for bags and nodes.
+
+Per sample (no memory): the contract's kinematics give elevations, pitch φ,
+roll ρ, slew rate ω_s and the gyro's in-plane rates; the cylinders give the
+joint torques from the pressures. These raw channels then pass one
+fixed-lag Savitzky–Golay filter (derivatives.py): its value smooths them,
+its derivative gives the rates ε̇ (from the angles, unbiased) and the
+accelerations ε̈ (from the gyro rates, whose bias drops out). Offline the
+filter runs over the whole array; a node runs it sample by sample with the
+same taps, so both get the same numbers, the node `lag_s` later.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from excavator_payload import cylinders, kinematics
+from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.dynamics import Motion, decouple
+from excavator_payload.machine import Machine
+
+EPS = slice(0, 3)
+PHI, G_PLANE, OMEGA_S = 3, 4, 5
+GYRO = slice(6, 9)
+TAU = slice(9, 12)
+N_CHANNELS = 12
+
+
+def raw_channels(machine: Machine, quats: Mapping[str, np.ndarray], gyros: Mapping[str, np.ndarray],
+                 pressures: np.ndarray) -> np.ndarray:
+    """(N, N_CHANNELS) per-sample channels: ε2, ε23, ε234, φ, g·cos ρ, ω_s, gyro ε̇ (3), τ2, τ3, τ4."""
+    state = kinematics.arm_state(machine, quats, gyros)
+    tau = cylinders.joint_torques(machine, state.theta, np.asarray(pressures, dtype=float))
+    n = state.phi.shape[0]
+    out = np.empty((n, N_CHANNELS))
+    out[:, EPS] = state.eps
+    out[:, PHI] = state.phi
+    out[:, G_PLANE] = machine.gravity * np.cos(state.roll)
+    out[:, OMEGA_S] = state.omega_s
+    out[:, GYRO] = state.deps
+    out[:, TAU] = tau
+    return out
+
+
+@dataclass(frozen=True)
+class ArmSignals:
+    """Smoothed signals at the sample times t (arrays of length N)."""
+
+    t: np.ndarray
+    motion: Motion
+    theta: np.ndarray
+    dtheta: np.ndarray
+    jac: np.ndarray
+    ldot: np.ndarray
+    tau: np.ndarray
+    tau_dec: np.ndarray
+    gyro_rates: np.ndarray
+    valid: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def take(self, index: np.ndarray) -> ArmSignals:
+        """The signals at the given indices or mask."""
+        m = self.motion
+        motion = Motion(eps=m.eps[index], deps=m.deps[index], ddeps=m.ddeps[index], phi=m.phi[index],
+                        g_plane=m.g_plane[index], omega_s=m.omega_s[index])
+        return ArmSignals(t=self.t[index], motion=motion, theta=self.theta[index], dtheta=self.dtheta[index],
+                          jac=self.jac[index], ldot=self.ldot[index], tau=self.tau[index],
+                          tau_dec=self.tau_dec[index], gyro_rates=self.gyro_rates[index],
+                          valid=self.valid[index])
+
+
+def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarray) -> ArmSignals:
+    """ArmSignals from the filtered channels (value) and their time derivative (rate), both (N, N_CHANNELS)."""
+    eps = value[:, EPS]
+    phi = value[:, PHI]
+    deps = rate[:, EPS]
+    theta = np.column_stack([eps[:, 0] - phi, eps[:, 1] - eps[:, 0], eps[:, 2] - eps[:, 1]])
+    dtheta = np.column_stack([deps[:, 0], deps[:, 1] - deps[:, 0], deps[:, 2] - deps[:, 1]])
+    valid = np.all(np.isfinite(value), axis=1) & np.all(np.isfinite(rate), axis=1)
+    theta_ok = np.where(valid[:, None], theta, 0.0)
+    jac = cylinders.length_jacobians(machine, theta_ok)
+    valid &= np.all(np.isfinite(jac), axis=1)
+    motion = Motion(eps=eps, deps=deps, ddeps=rate[:, GYRO], phi=phi, g_plane=value[:, G_PLANE],
+                    omega_s=value[:, OMEGA_S])
+    tau = value[:, TAU]
+    return ArmSignals(t=np.asarray(t, dtype=float), motion=motion, theta=theta, dtheta=dtheta, jac=jac,
+                      ldot=jac * dtheta, tau=tau, tau_dec=decouple(tau), gyro_rates=value[:, GYRO], valid=valid)
+
+
+def arm_signals(machine: Machine, t: np.ndarray, raw: np.ndarray, filt: SavitzkyGolay) -> ArmSignals:
+    """Offline: filter the raw channels of a whole record and assemble the signals."""
+    value = filt.apply(t, raw, deriv=0)
+    rate = filt.apply(t, raw, deriv=1)
+    return assemble(machine, t, value, rate)
