@@ -1,0 +1,159 @@
+"""Reading and writing ROS 2 parameter files as ROS reads them.
+
+ROS 2 parses parameter files as YAML 1.2, where `1.0e5` and `1e5` are numbers (a
+YAML 1.1 reader such as PyYAML makes them strings), so this module uses ruamel.yaml
+in its pure safe mode. A file maps node names (`/**` for every node) to
+`ros__parameters` mappings; rclpy hands a node its parameters with dotted names
+(`machine.boom.length`), hence flatten and unflatten.
+"""
+from __future__ import annotations
+
+import array
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+from ruamel.yaml import YAML
+from ruamel.yaml.error import MarkedYAMLError, YAMLError
+
+WILDCARD_NODE = '/**'
+
+
+class ParameterFileError(ValueError):
+    """A parameter file that cannot be read; the message is one line naming the file and the reason."""
+
+
+def _yaml() -> YAML:
+    y = YAML(typ='safe', pure=True)
+    y.default_flow_style = False
+    y.sort_base_mapping_type_on_output = False
+    return y
+
+
+def _one_line(text: str) -> str:
+    return ' '.join(str(text).split())
+
+
+def _yaml_reason(exc: YAMLError) -> str:
+    if isinstance(exc, MarkedYAMLError) and exc.problem:
+        mark = exc.problem_mark
+        where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
+        return _one_line(f'not valid YAML: {exc.problem}{where}')
+    return _one_line(f'not valid YAML: {exc}')
+
+
+def _node_parameters(doc: Any, path: str) -> dict[str, Any]:
+    """The ros__parameters of the `/**` entry, else of the only node entry (descending namespaces)."""
+    if not isinstance(doc, Mapping):
+        kind = 'empty' if doc is None else f'a {type(doc).__name__}, not a mapping of node names'
+        raise ParameterFileError(f'{path}: not a ROS 2 parameter file (the document is {kind})')
+    if WILDCARD_NODE in doc:
+        node, entry = WILDCARD_NODE, doc[WILDCARD_NODE]
+    elif len(doc) == 1:
+        node, entry = next(iter(doc.items()))
+        node = str(node)
+        while isinstance(entry, Mapping) and 'ros__parameters' not in entry and len(entry) == 1:
+            child, inner = next(iter(entry.items()))
+            if not isinstance(inner, Mapping):
+                break
+            node, entry = f'{node}/{child}', inner
+    else:
+        names = ', '.join(repr(str(k)) for k in doc)
+        raise ParameterFileError(f"{path}: no '{WILDCARD_NODE}' entry and several node entries ({names}); cannot choose")
+    if not isinstance(entry, Mapping) or 'ros__parameters' not in entry:
+        raise ParameterFileError(f"{path}: no ros__parameters under '{node}'")
+    params = entry['ros__parameters']
+    if not isinstance(params, Mapping):
+        raise ParameterFileError(f"{path}: ros__parameters under '{node}' is not a mapping")
+    return dict(params)
+
+
+def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The ros__parameters mapping of a ROS 2 parameter file: of its `/**` entry, or of its only node entry."""
+    p = os.fspath(path)
+    try:
+        text = Path(p).read_text(encoding='utf-8')
+    except FileNotFoundError:
+        raise ParameterFileError(f'{p}: no such file') from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterFileError(_one_line(f'{p}: cannot read: {exc}')) from None
+    try:
+        doc = _yaml().load(text)
+    except YAMLError as exc:
+        raise ParameterFileError(f'{p}: {_yaml_reason(exc)}') from None
+    return _node_parameters(doc, p)
+
+
+def _plain(value: Any) -> Any:
+    """Python builtins that YAML writes as ROS reads them: floats stay floats, sequences become lists."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (list, tuple, array.array, np.ndarray)):
+        return [_plain(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
+    raise TypeError(f'cannot write a {type(value).__name__} to a parameter file')
+
+
+def write_parameter_file(path: str | os.PathLike[str], params: Mapping[str, Any], node: str = WILDCARD_NODE) -> None:
+    """Write `params` as the ros__parameters of `node` (atomically: a partial file is never left behind)."""
+    doc = {node: {'ros__parameters': _plain(params)}}
+    target = Path(os.fspath(path))
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{target.name}.', dir=target.parent)
+    try:
+        with os.fdopen(fd, 'w', encoding='utf-8') as out:
+            _yaml().dump(doc, out)
+        os.replace(tmp, target)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def flatten(nested: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    """Dotted names as rclpy delivers them: {'machine': {'boom': {'length': 4.6}}} -> {'machine.boom.length': 4.6}.
+
+    Lists are values, not levels; an empty mapping is kept as a value.
+    """
+    flat: dict[str, Any] = {}
+    for key, value in nested.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping) and value:
+            for sub, leaf in flatten(value, f'{name}.').items():
+                if sub in flat:
+                    raise ValueError(f'parameter {sub!r} is given twice')
+                flat[sub] = leaf
+        else:
+            if name in flat:
+                raise ValueError(f'parameter {name!r} is given twice')
+            flat[name] = value
+    return flat
+
+
+def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """The nested form of dotted names; a name that is both a value and a level is a ValueError."""
+    nested: dict[str, Any] = {}
+    for name, value in flat.items():
+        parts = str(name).split('.')
+        if any(not part for part in parts):
+            raise ValueError(f'parameter name {name!r} has an empty component')
+        node = nested
+        for i, part in enumerate(parts[:-1]):
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ValueError(f"parameter {name!r} conflicts with {'.'.join(parts[:i + 1])!r}, which holds a value")
+            node = child
+        leaf = parts[-1]
+        if leaf in node:
+            raise ValueError(f'parameter {name!r} is given twice or conflicts with a deeper name')
+        node[leaf] = value
+    return nested
+
