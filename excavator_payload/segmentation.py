@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 MOVING_RATE = np.deg2rad(2.0)
-REST_RATE = np.deg2rad(0.3)
+REST_RATE = np.deg2rad(1.0)
 MIN_REST_S = 1.0
 WINDOW_S = 5.0
 
