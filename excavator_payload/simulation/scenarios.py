@@ -1,0 +1,337 @@
+"""Scenario scripts: what the operator does, as smooth joint, slew, load and contact profiles.
+
+- static: rest poses of 2–4 s joined by minimum-jerk moves; base poses spread
+  over the working range (Latin hypercube), each visited twice, once after a
+  pose offset one way and once after one offset the other way, so every
+  joint reaches it from above and from below. No contact, constant load.
+- dynamic: every joint (and the slew) wanders on its own through random
+  targets at 5–30 deg/s peak (slew 10–30 deg/s), passing through via points
+  without stopping or pausing briefly. No contact, constant load.
+- cycles: dig (contact force at the bucket tip, load filling in), lift and
+  swing loaded (slew up to 40 deg/s), dump (load leaves over 1–1.5 s), swing
+  back empty; each bucketful ±25 % around the nominal payload.
+
+Joint angles stay inside `working_range`: the machine's limits less a margin,
+where every cylinder's lever ∂ℓ/∂θ keeps a good fraction of its best value (so
+no trajectory drives a Jacobian through zero) and the four-bar is far from
+its dead points.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from excavator_payload.cylinders import length_jacobians
+from excavator_payload.simulation.trajectories import KnotBuilder, Profile, min_jerk_duration
+
+Array = NDArray[np.float64]
+SCENARIOS = ('static', 'dynamic', 'cycles')
+DEFAULT_DURATION = {'static': 120.0, 'dynamic': 60.0, 'cycles': 110.0}
+DEG = np.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Rest:
+    """A rest pose: from start to end [s], joint angles [rad], approach direction per joint (±1, 0 unknown)."""
+
+    start: float
+    end: float
+    theta: tuple[float, float, float]
+    approach: tuple[int, int, int]
+
+
+@dataclass(frozen=True)
+class Lift:
+    """One bucketful: from the bucket leaving the dig to the start of the dump [s], and its mass [kg]."""
+
+    start: float
+    end: float
+    mass_kg: float
+
+
+@dataclass(frozen=True)
+class Script:
+    """Everything the machine does, as profiles of time relative to the bag start [s]."""
+
+    scenario: str
+    duration: float
+    joints: tuple[Profile, Profile, Profile]
+    slew: Profile
+    payload: Profile
+    dig_force: Profile
+    rests: list[Rest] = field(default_factory=list)
+    lifts: list[Lift] = field(default_factory=list)
+
+    def joint_motion(self, t: Array) -> tuple[Array, Array, Array]:
+        """θ, θ̇, θ̈ (N,3) at times t."""
+        parts = [p(t) for p in self.joints]
+        return tuple(np.stack([p[k] for p in parts], axis=1) for k in range(3))
+
+
+def working_range(machine, margin: float = 4.0 * DEG, lever_fraction: float = 0.2) -> Array:
+    """(3,2) joint ranges [rad] the simulator may use (see module docstring)."""
+    from excavator_payload.kinematics import drocker_dbucket
+
+    limits = np.array([machine.limits.boom, machine.limits.stick, machine.limits.bucket], float)
+    out = np.empty((3, 2))
+    mid = limits.mean(axis=1)
+    for j in range(3):
+        grid = np.linspace(limits[j, 0], limits[j, 1], 721)
+        theta = np.tile(mid, (grid.size, 1))
+        theta[:, j] = grid
+        lever = length_jacobians(machine, theta)[:, j]
+        ok = np.isfinite(lever)
+        best = np.nanmax(np.abs(np.where(ok, lever, np.nan)))
+        sign = np.sign(np.nanmedian(lever))
+        ok &= (np.sign(lever) == sign) & (np.abs(lever) >= lever_fraction * best)
+        if j == 2 and machine.linkage is not None:
+            ratio = np.abs(drocker_dbucket(machine.linkage, machine.a3, grid))
+            ok &= np.isfinite(ratio) & (ratio > 0.45) & (ratio < 4.0)
+        if not ok.any():
+            raise ValueError(f'no usable range for joint {j + 2}: cylinder lever vanishes everywhere')
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], ok.astype(int), [0]))))
+        starts, ends = edges[0::2], edges[1::2] - 1
+        k = int(np.argmax(grid[ends] - grid[starts]))
+        lo, hi = grid[starts[k]] + margin, grid[ends[k]] - margin
+        if hi - lo < 10 * DEG:
+            raise ValueError(f'joint {j + 2}: usable range under 10 deg')
+        out[j] = lo, hi
+    return out
+
+
+def _constant(value: float) -> Profile:
+    return Profile.from_knots([0.0], [value])
+
+
+def _finish(pens: list[KnotBuilder], duration: float) -> None:
+    for pen in pens:
+        pen.hold_until(duration)
+
+
+# --- static -----------------------------------------------------------------------
+
+def _nearest_neighbour_order(points: Array, start: Array) -> Array:
+    """The points in a greedy nearest-neighbour tour from start (short moves between poses)."""
+    left = list(range(len(points)))
+    order = []
+    here = start
+    while left:
+        k = min(left, key=lambda i: float(np.max(np.abs(points[i] - here))))
+        order.append(k)
+        left.remove(k)
+        here = points[k]
+    return points[order]
+
+
+def static_script(machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+    rng_ = working_range(machine)
+    lo, hi = rng_[:, 0], rng_[:, 1]
+    pens = [KnotBuilder(float(m)) for m in rng_.mean(axis=1)]
+    slew = KnotBuilder(0.0)
+    rests: list[Rest] = []
+    first = rng.uniform(2.0, 3.0)
+    for p in pens:
+        p.hold(first)
+    slew.hold(first)
+    rests.append(Rest(0.0, first, tuple(float(p.value) for p in pens), (0, 0, 0)))
+    step_max = 12.0 * DEG
+    n_base = max(1, int(np.ceil((duration - first) / 15.0)))
+    strata = np.stack([rng.permutation(n_base) for _ in range(3)], axis=1)
+    span = hi - lo - 2 * step_max
+    bases = lo + step_max + (strata + rng.uniform(0.1, 0.9, (n_base, 3))) / n_base * span
+    bases = _nearest_neighbour_order(bases, np.array([p.value for p in pens]))
+    done = False
+    for base in bases:
+        sign = rng.choice([-1.0, 1.0], 3)
+        step_a = rng.uniform(5.0, 12.0, 3) * DEG
+        step_b = rng.uniform(5.0, 12.0, 3) * DEG
+        sequence = [base + sign * step_a, base, base - sign * step_b, base]
+        for i, target in enumerate(sequence):
+            current = np.array([p.value for p in pens])
+            peak = rng.uniform(20.0, 28.0) if i == 0 else rng.uniform(12.0, 22.0)
+            move = min_jerk_duration(np.max(np.abs(target - current)), peak * DEG, 1.2)
+            slew_target = rng.uniform(-45.0, 45.0) * DEG if i == 0 else slew.value
+            move = max(move, min_jerk_duration(slew_target - slew.value, 28.0 * DEG, 1.2))
+            rest = rng.uniform(2.0, 3.5)
+            if pens[0].end + move + rest > duration - 0.5:
+                done = True
+                break
+            for p, q in zip(pens, target):
+                p.move(float(q), move)
+            slew.move(slew_target, move)
+            start = pens[0].end
+            for p in pens:
+                p.hold(rest)
+            slew.hold(rest)
+            rests.append(Rest(start, start + rest, tuple(float(q) for q in target),
+                              tuple(int(s) for s in np.sign(target - current))))
+        if done:
+            break
+    _finish(pens + [slew], duration)
+    return Script('static', duration, tuple(p.profile() for p in pens), slew.profile(),
+                  _constant(payload), _constant(0.0), rests, [])
+
+
+# --- dynamic ----------------------------------------------------------------------
+
+def _wander(start: float, t0: float, end: float, lo: float, hi: float, rng: np.random.Generator,
+            peak: tuple[float, float], pause_prob: float, pause: tuple[float, float],
+            min_step: float, max_rate: float) -> Profile:
+    """Random via-point motion of one coordinate between lo and hi from t0 until `end`, then rest.
+
+    A via point keeps the mean of its neighbouring slopes where the motion goes on in
+    the same direction without a pause (0 otherwise); any via point whose segment
+    would leave [lo, hi] or exceed max_rate is made a stop instead.
+    """
+    moves: list[tuple[float, float, float]] = []
+    t, q = t0, start
+    while True:
+        for _ in range(50):
+            target = rng.uniform(lo, hi)
+            if abs(target - q) >= min_step:
+                break
+        seconds = float(np.clip(1.875 * abs(target - q) / rng.uniform(*peak), 0.8, 12.0))
+        hold = rng.uniform(*pause) if rng.uniform() < pause_prob else 0.0
+        if t + seconds > end:
+            break
+        moves.append((seconds, target, hold))
+        t += seconds + hold
+        q = target
+    values = np.array([start] + [m[1] for m in moves])
+    slopes = np.diff(values) / np.array([m[0] for m in moves] or [1.0])[:len(values) - 1]
+    velocity = np.zeros(len(moves))
+    for i in range(len(moves) - 1):
+        if moves[i][2] == 0.0 and np.sign(slopes[i]) == np.sign(slopes[i + 1]):
+            velocity[i] = 0.5 * (slopes[i] + slopes[i + 1])
+    arrivals = t0 + np.cumsum([m[0] + m[2] for m in moves]) - np.array([m[2] for m in moves]) \
+        if moves else np.zeros(0)
+    for _ in range(len(moves) + 2):
+        pen = KnotBuilder(start, t0)
+        for (seconds, target, hold), v in zip(moves, velocity):
+            pen.move(target, seconds, float(v))
+            pen.hold(hold)
+        profile = pen.profile()
+        grid = np.arange(t0, profile.t[-1], 0.005)
+        q_, v_, _ = profile(grid)
+        bad = (q_ < lo - 1e-9) | (q_ > hi + 1e-9) | (np.abs(v_) > max_rate)
+        if not bad.any():
+            return profile
+        i = int(np.searchsorted(arrivals, grid[np.argmax(bad)]))
+        velocity[max(i - 1, 0):i + 1] = 0.0
+    raise RuntimeError('could not build a trajectory inside the joint range')
+
+
+def dynamic_script(machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+    rng_ = working_range(machine)
+    start = rng_.mean(axis=1)
+    t0 = rng.uniform(1.5, 2.5)
+    end = duration - rng.uniform(1.5, 2.5)
+    joints = []
+    for j in range(3):
+        profile = _wander(float(start[j]), t0, end, rng_[j, 0], rng_[j, 1], rng,
+                          (6.0 * DEG, 28.0 * DEG), 0.2, (0.3, 1.0), 15.0 * DEG, 30.0 * DEG)
+        joints.append(profile)
+    slew = _wander(0.0, t0, end, -60.0 * DEG, 60.0 * DEG, rng, (10.0 * DEG, 28.0 * DEG), 0.5, (1.0, 4.0),
+                   20.0 * DEG, 30.0 * DEG)
+    rests = [Rest(0.0, t0, tuple(float(s) for s in start), (0, 0, 0))]
+    return Script('dynamic', duration, tuple(joints), slew, _constant(payload), _constant(0.0), rests, [])
+
+
+# --- cycles -----------------------------------------------------------------------
+
+# Poses as fractions of each joint's working range [boom, stick, bucket].
+_DIG_START = np.array([0.22, 0.78, 0.60])
+_DIG_END = np.array([0.28, 0.30, 0.12])
+_CARRY = np.array([0.80, 0.45, 0.10])
+_DUMP = np.array([0.80, 0.80, 0.65])
+_APPROACH = np.array([0.45, 0.75, 0.65])
+_PEAK_RATE = np.array([30.0, 40.0, 60.0]) * DEG
+
+
+def cycles_script(machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+    rng_ = working_range(machine)
+    lo, span = rng_[:, 0], rng_[:, 1] - rng_[:, 0]
+
+    def pose(fraction: Array) -> Array:
+        return lo + np.clip(fraction + rng.uniform(-0.05, 0.05, 3), 0.0, 1.0) * span
+
+    pens = [KnotBuilder(float(q)) for q in pose(_APPROACH)]
+    slew = KnotBuilder(0.0)
+    mass = KnotBuilder(0.0)
+    force = KnotBuilder(0.0)
+    lead = rng.uniform(1.5, 2.5)
+    for pen in pens + [slew, mass, force]:
+        pen.hold(lead)
+    lifts: list[Lift] = []
+    rests = [Rest(0.0, lead, tuple(float(p.value) for p in pens), (0, 0, 0))]
+
+    def joints_to(target: Array, seconds: float) -> float:
+        """Move all joints together, slower than asked where a joint would pass its peak rate."""
+        current = np.array([pen.value for pen in pens])
+        seconds = max(seconds, float(np.max(1.875 * np.abs(target - current) / _PEAK_RATE)))
+        for pen, q in zip(pens, target):
+            pen.move(float(q), seconds)
+        return seconds
+
+    def hold_all(pens_: list[KnotBuilder], until: float) -> None:
+        for pen in pens_:
+            pen.hold_until(until)
+
+    cycle_length = 19.0
+    while pens[0].end + cycle_length < duration - 1.0:
+        dig_slew = rng.uniform(-10.0, 10.0) * DEG
+        dump_slew = rng.uniform(75.0, 105.0) * DEG
+        bucketful = payload * rng.uniform(0.75, 1.25)
+        # lower into the dig (slew back finishing)
+        lower = rng.uniform(1.5, 2.0)
+        joints_to(pose(_DIG_START), lower)
+        if abs(dig_slew - slew.value) > 1e-9:
+            slew.move(dig_slew, max(lower, min_jerk_duration(dig_slew - slew.value, 20.0 * DEG)))
+        t = max(pens[0].end, slew.end)
+        hold_all(pens + [slew, mass, force], t)
+        # dig: stick in, bucket curls, contact force at the tip, load fills in
+        dig = rng.uniform(3.0, 4.0)
+        peak = rng.uniform(15e3, 35e3)
+        joints_to(pose(_DIG_END), dig)
+        slew.hold(dig)
+        mass.move(bucketful, dig)
+        force.move(peak, 0.25 * dig)
+        force.move(peak, 0.55 * dig)
+        force.move(0.0, 0.20 * dig)
+        t_leave = pens[0].end
+        # lift and swing loaded
+        lift = rng.uniform(2.5, 3.2)
+        joints_to(pose(_CARRY), lift)
+        swing = min_jerk_duration(dump_slew - slew.value, rng.uniform(32.0, 40.0) * DEG, 2.0)
+        slew.hold(0.4)
+        slew.move(dump_slew, swing)
+        t_dump = max(pens[0].end, slew.end) + rng.uniform(0.3, 0.8)
+        hold_all(pens + [slew, mass, force], t_dump)
+        # dump: bucket opens, stick out, the load slides out once the bucket has opened a little
+        opening = joints_to(pose(_DUMP), 2.0)
+        release = rng.uniform(1.0, 1.5)
+        mass.hold(0.3 * opening)
+        mass.move(0.0, release)
+        lifts.append(Lift(t_leave, t_dump, bucketful))
+        hold_all(pens + [slew, mass, force], max(pens[0].end, mass.end) + rng.uniform(0.2, 0.5))
+        # swing back empty, boom down toward the next dig
+        back = rng.uniform(3.0, 4.0)
+        joints_to(pose(_APPROACH), back)
+        slew.move(0.0, max(back, min_jerk_duration(slew.value, rng.uniform(30.0, 38.0) * DEG)))
+        hold_all(pens + [slew, mass, force], max(pens[0].end, slew.end))
+    t_end = pens[0].end
+    _finish(pens + [slew, mass, force], duration)
+    rests.append(Rest(t_end, duration, tuple(float(p.value) for p in pens), (0, 0, 0)))
+    return Script('cycles', duration, tuple(p.profile() for p in pens), slew.profile(),
+                  mass.profile(), force.profile(), rests, lifts)
+
+
+BUILDERS = {'static': static_script, 'dynamic': dynamic_script, 'cycles': cycles_script}
+
+
+def build(scenario: str, machine, payload: float, duration: float | None, rng: np.random.Generator) -> Script:
+    if scenario not in BUILDERS:
+        raise ValueError(f'unknown scenario {scenario!r}; choose one of {", ".join(SCENARIOS)}')
+    return BUILDERS[scenario](machine, payload, DEFAULT_DURATION[scenario] if duration is None else duration, rng)
