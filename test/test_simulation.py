@@ -17,11 +17,12 @@ import numpy as np
 import pytest
 
 from excavator_payload import bags, cli, cylinders, kinematics, samples
-from excavator_payload.dynamics import parameters_from_links, PARAM_NAMES
+from excavator_payload.dynamics import PARAM_NAMES, parameters_from_links
 from excavator_payload.machine import Imu, load_machine
 from excavator_payload.simulation import load_truth, truth_path
 from excavator_payload.simulation.reference import REFERENCE_SET
 from excavator_payload.simulation.scenarios import SCENARIOS, build, working_range
+from excavator_payload.simulation.sensors import cabin_attitude, tilt_rotation
 from excavator_payload.simulation.simulator import T0_NS, Options, simulate, write
 from excavator_payload.simulation.truth import true_friction, true_links
 
@@ -149,7 +150,6 @@ def test_kinematics_recover_true_joint_angles(round_trip):
         i = np.searchsorted(stream.t_log, paired.t[ok] - paired.imu_age[name][ok] - 1e-7)
         t = (bags.s_to_ns(stream.t_stamp[i]) - T0_NS) * 1e-9
         theta, _, _ = result.script.joint_motion(t)
-        from excavator_payload.simulation.sensors import cabin_attitude, tilt_rotation
         phi, _, _ = cabin_attitude(tilt_rotation(result.options.pitch, result.options.roll),
                                    result.script.slew(t)[0])
         q = np.cumsum(theta, axis=1)

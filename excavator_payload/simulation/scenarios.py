@@ -19,12 +19,16 @@ its dead points.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from excavator_payload.cylinders import length_jacobians
 from excavator_payload.simulation.trajectories import KnotBuilder, Profile, min_jerk_duration
+
+if TYPE_CHECKING:
+    from excavator_payload.machine import Machine
 
 Array = NDArray[np.float64]
 SCENARIOS = ('static', 'dynamic', 'cycles')
@@ -70,7 +74,7 @@ class Script:
         return tuple(np.stack([p[k] for p in parts], axis=1) for k in range(3))
 
 
-def working_range(machine, margin: float = 4.0 * DEG, lever_fraction: float = 0.2) -> Array:
+def working_range(machine: Machine, margin: float = 4.0 * DEG, lever_fraction: float = 0.2) -> Array:
     """(3,2) joint ranges [rad] the simulator may use (see module docstring)."""
     from excavator_payload.kinematics import drocker_dbucket
 
@@ -125,10 +129,10 @@ def _nearest_neighbour_order(points: Array, start: Array) -> Array:
     return points[order]
 
 
-def static_script(machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
-    rng_ = working_range(machine)
-    lo, hi = rng_[:, 0], rng_[:, 1]
-    pens = [KnotBuilder(float(m)) for m in rng_.mean(axis=1)]
+def static_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+    work = working_range(machine)
+    lo, hi = work[:, 0], work[:, 1]
+    pens = [KnotBuilder(float(m)) for m in work.mean(axis=1)]
     slew = KnotBuilder(0.0)
     rests: list[Rest] = []
     first = rng.uniform(2.0, 3.0)
@@ -223,14 +227,14 @@ def _wander(start: float, t0: float, end: float, lo: float, hi: float, rng: np.r
     raise RuntimeError('could not build a trajectory inside the joint range')
 
 
-def dynamic_script(machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
-    rng_ = working_range(machine)
-    start = rng_.mean(axis=1)
+def dynamic_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+    work = working_range(machine)
+    start = work.mean(axis=1)
     t0 = rng.uniform(1.5, 2.5)
     end = duration - rng.uniform(1.5, 2.5)
     joints = []
     for j in range(3):
-        profile = _wander(float(start[j]), t0, end, rng_[j, 0], rng_[j, 1], rng,
+        profile = _wander(float(start[j]), t0, end, work[j, 0], work[j, 1], rng,
                           (6.0 * DEG, 28.0 * DEG), 0.2, (0.3, 1.0), 15.0 * DEG, 30.0 * DEG)
         joints.append(profile)
     slew = _wander(0.0, t0, end, -60.0 * DEG, 60.0 * DEG, rng, (10.0 * DEG, 28.0 * DEG), 0.5, (1.0, 4.0),
@@ -250,9 +254,9 @@ _APPROACH = np.array([0.45, 0.75, 0.65])
 _PEAK_RATE = np.array([30.0, 40.0, 60.0]) * DEG
 
 
-def cycles_script(machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
-    rng_ = working_range(machine)
-    lo, span = rng_[:, 0], rng_[:, 1] - rng_[:, 0]
+def cycles_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+    work = working_range(machine)
+    lo, span = work[:, 0], work[:, 1] - work[:, 0]
 
     def pose(fraction: Array) -> Array:
         return lo + np.clip(fraction + rng.uniform(-0.05, 0.05, 3), 0.0, 1.0) * span
@@ -331,7 +335,7 @@ def cycles_script(machine, payload: float, duration: float, rng: np.random.Gener
 BUILDERS = {'static': static_script, 'dynamic': dynamic_script, 'cycles': cycles_script}
 
 
-def build(scenario: str, machine, payload: float, duration: float | None, rng: np.random.Generator) -> Script:
+def build(scenario: str, machine: Machine, payload: float, duration: float | None, rng: np.random.Generator) -> Script:
     if scenario not in BUILDERS:
         raise ValueError(f'unknown scenario {scenario!r}; choose one of {", ".join(SCENARIOS)}')
     return BUILDERS[scenario](machine, payload, DEFAULT_DURATION[scenario] if duration is None else duration, rng)

@@ -19,6 +19,7 @@ import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +32,9 @@ from excavator_payload.kinematics import drocker_dbucket, rocker_angle_from_buck
 from excavator_payload.simulation import scenarios, sensors, truth
 from excavator_payload.simulation.scenarios import Script
 from excavator_payload.simulation.sensors import SensorNoise
+
+if TYPE_CHECKING:
+    from excavator_payload.machine import Machine
 
 Array = NDArray[np.float64]
 T0_NS = 1_700_000_000 * 1_000_000_000
@@ -86,7 +90,7 @@ class Truth:
 
 @dataclass(frozen=True)
 class Result:
-    machine: object
+    machine: Machine
     scenario: str
     payload: float
     seed: int
@@ -116,7 +120,7 @@ def _cumulative(x: Array) -> Array:
     return np.cumsum(x, axis=1)
 
 
-def _tip_force(machine, script: Script, t: Array, q: Array, dq: Array) -> tuple[Array, Array]:
+def _tip_force(machine: Machine, script: Script, t: Array, q: Array, dq: Array) -> tuple[Array, Array]:
     """Planar contact force (N,2) at the tip [N] and the decoupled torques (N,3) it takes."""
     magnitude = script.dig_force(t)[0]
     if not np.any(magnitude):
@@ -146,7 +150,7 @@ def _back_pressure(options: Options, t: Array, rng: np.random.Generator) -> Arra
     return base + amp * np.sin(2 * np.pi * freq * t[:, None] + phase)
 
 
-def _dig_scale(machine, f_other: Array, f_contact: Array, back: Array) -> float:
+def _dig_scale(machine: Machine, f_other: Array, f_contact: Array, back: Array) -> float:
     """Largest factor ≤ 1 on the contact forces that keeps both chambers under PRESSURE_LIMIT."""
     cap, rod = cylinder_areas(machine)
     hi = PRESSURE_LIMIT * cap - back * rod
@@ -157,7 +161,7 @@ def _dig_scale(machine, f_other: Array, f_contact: Array, back: Array) -> float:
     return float(np.clip(np.min(room), 0.0, 1.0)) if room.size else 1.0
 
 
-def _pressure_truth(machine, script: Script, arm: truth.TrueArm, friction: dict, options: Options,
+def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, friction: dict, options: Options,
                     t: Array, tilt, rngs: dict) -> Truth:
     theta, dtheta, ddtheta = script.joint_motion(t)
     slew, slew_rate, _ = script.slew(t)
@@ -187,7 +191,7 @@ def _pressure_truth(machine, script: Script, arm: truth.TrueArm, friction: dict,
                  force=force, friction_force=f_friction, lever=lever, pressures=raw, dig_scale=scale)
 
 
-def _link_terms(machine, name: str, theta: Array, dtheta: Array, ddtheta: Array,
+def _link_terms(machine: Machine, name: str, theta: Array, dtheta: Array, ddtheta: Array,
                 position: tuple[float, float]) -> tuple[list, Array, Array]:
     """Point terms (for the accelerometer) and the IMU's cabin-relative angle and rate."""
     q, dq, ddq = _cumulative(theta), _cumulative(dtheta), _cumulative(ddtheta)
@@ -224,7 +228,7 @@ class _ImuTruth:
     accel_bias: Array
 
 
-def _imu_stream(machine, name: str, script: Script, options: Options, noise: SensorNoise, tilt,
+def _imu_stream(machine: Machine, name: str, script: Script, options: Options, noise: SensorNoise, tilt,
                 duration: float, rng: np.random.Generator) -> tuple[bags.ImuStream, _ImuTruth]:
     yaw = float(rng.uniform(-np.pi, np.pi))
     lo, hi = noise.gyro_bias
@@ -249,7 +253,7 @@ def _abs(t: Array) -> Array:
     return bags.ns_to_s(T0_NS + np.round(np.asarray(t) * 1e9).astype(np.int64))
 
 
-def simulate(machine, scenario: str, payload: float, seed: int, options: Options = Options()) -> Result:
+def simulate(machine: Machine, scenario: str, payload: float, seed: int, options: Options = Options()) -> Result:
     """Simulate one bag's worth of the machine (see module docstring)."""
     rngs = _rngs(seed)
     arm = truth.true_arm(machine, rngs['arm'])
@@ -274,7 +278,8 @@ def simulate(machine, scenario: str, payload: float, seed: int, options: Options
     return Result(machine, scenario, float(payload), int(seed), options, script, arm, imus, pressures, real, record)
 
 
-def _record(machine, scenario, payload, seed, options, script, arm, friction, noise, imu_truth, real) -> dict:
+def _record(machine: Machine, scenario: str, payload: float, seed: int, options: Options, script: Script,
+            arm: truth.TrueArm, friction: dict, noise: SensorNoise, imu_truth: dict, real: Truth) -> dict:
     """The ground-truth file's content (see the package docstring)."""
     t10 = np.arange(0.0, script.duration + 1e-9, 0.1)
     boom, stick, bucket = arm.boom, arm.stick, arm.bucket

@@ -18,11 +18,15 @@ plane; a boxy slender body of length L, height h and width w, Ixy = Iyz = 0):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from excavator_payload.dynamics import ArmGeometry, LinkInertia, parameters_from_links
 from excavator_payload.simulation.friction import CylinderFriction
+
+if TYPE_CHECKING:
+    from excavator_payload.machine import Machine
 
 CYLINDER_NAMES = ('boom', 'stick', 'bucket')
 
@@ -35,7 +39,7 @@ def _box_inertia(mass: float, length: float, height: float, width: float, ixz: f
     return np.array([[ixx, 0.0, ixz], [0.0, iyy, 0.0], [ixz, 0.0, izz]])
 
 
-def true_links(machine) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
+def true_links(machine: Machine) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
     """Boom, stick and bucket inertias of the simulated machine (see module docstring)."""
     a2, a3, a4 = machine.a2, machine.a3, machine.a4
     m2 = 290.0 * a2
@@ -48,11 +52,11 @@ def true_links(machine) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
     return boom, stick, bucket
 
 
-def geometry(machine) -> ArmGeometry:
+def geometry(machine: Machine) -> ArmGeometry:
     return ArmGeometry(machine.a2, machine.a3, machine.slew_offset)
 
 
-def true_friction(machine, scale: float = 1.0) -> dict[str, CylinderFriction]:
+def true_friction(machine: Machine, scale: float = 1.0) -> dict[str, CylinderFriction]:
     """Friction of each cylinder, growing with its bore (seal circumference).
 
     Coulomb 1.5 kN and viscous 20 kN·s/m at a 0.11 m bore, static 1.3× Coulomb;
@@ -66,7 +70,7 @@ def true_friction(machine, scale: float = 1.0) -> dict[str, CylinderFriction]:
     return out
 
 
-def imu_positions(machine) -> dict[str, tuple[float, float]]:
+def imu_positions(machine: Machine) -> dict[str, tuple[float, float]]:
     """Where each IMU sits on its link, (x, z) in the link frame [m] (for the accelerometers)."""
     positions = {
         'cabin': (-0.6, 1.2),
@@ -95,7 +99,7 @@ class TrueArm:
         return parameters_from_links(self.geometry, self.boom, self.stick, self.bucket)
 
 
-def true_arm(machine, rng: np.random.Generator) -> TrueArm:
+def true_arm(machine: Machine, rng: np.random.Generator) -> TrueArm:
     """The machine's true arm plus a load CoG 3–8 cm from the empty bucket's CoG (per seed)."""
     boom, stick, bucket = true_links(machine)
     distance = rng.uniform(0.03, 0.08)
