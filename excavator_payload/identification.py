@@ -9,7 +9,8 @@
   (each row weighted by the inverse of its residual variance, two passes).
   Parameters a bag does not excite (no slew, for example) are held at zero
   and reported.
-- Held friction at rest: from the static poses' residuals under the full model.
+- Friction held at rest by the last direction of motion (history-dependent
+  stiction), fitted jointly with the rest on every sample of every bag.
 - Bucket CoG polar coordinates r4, α4 from π_s1, π_s2 and the known empty
   bucket mass (eq. 22–23).
 """
@@ -35,6 +36,7 @@ TAU23_NAMES = ('pi_d3',) + STATIC_NAMES
 SLEW_NAMES = tuple(n for n in PARAM_NAMES if n.startswith('pi_w'))
 MIN_SLEW_RATE = np.deg2rad(5.0)
 MAX_FIT_SAMPLES = 40000
+HELD_NAMES = ('f_boom_held', 'f_stick_held', 'f_bucket_held')
 
 
 @dataclass(frozen=True)
@@ -140,28 +142,34 @@ def static_mape(fit: Fit, poses: Poses, index: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DynamicData:
-    """Stacked regressors of the moving samples of the dynamic bags."""
+    """Stacked regressors of bag samples: rigid body y, friction f (moving and held), torques."""
 
     y: np.ndarray
     f: np.ndarray
     tau: np.ndarray
     omega_s: np.ndarray
     bag_index: np.ndarray
+    moving: np.ndarray
 
 
-def collect_dynamic(machine: Machine, records: Sequence[Record], shape: FrictionShape) -> DynamicData:
-    ys, fs, taus, oms, idx = [], [], [], [], []
+def collect_dynamic(machine: Machine, records: Sequence[Record], shape: FrictionShape,
+                    moving_only: bool = True) -> DynamicData:
+    ys, fs, taus, oms, idx, mov = [], [], [], [], [], []
     for k, rec in enumerate(records):
         s = rec.signals
         moving = segmentation.moving_mask(s.motion.deps, s.valid)
-        sub = s.take(moving)
+        keep = moving if moving_only else s.valid
+        directions = motion_directions(np.where(s.valid[:, None], s.ldot, 0.0), shape.v_stribeck)[keep]
+        sub = s.take(keep)
         ys.append(regressor(sub.motion, geometry(machine)))
-        fs.append(friction_regressor(sub.jac, sub.ldot, shape))
+        held = rest_friction_regressor(sub.jac, sub.ldot, directions, shape.v_eps)
+        fs.append(np.concatenate([friction_regressor(sub.jac, sub.ldot, shape), held], axis=2))
         taus.append(sub.tau_dec)
         oms.append(sub.motion.omega_s)
         idx.append(np.full(len(sub), k))
+        mov.append(moving[keep])
     return DynamicData(np.concatenate(ys), np.concatenate(fs), np.concatenate(taus), np.concatenate(oms),
-                       np.concatenate(idx))
+                       np.concatenate(idx), np.concatenate(mov))
 
 
 def _thin(n: int, limit: int) -> np.ndarray:
@@ -188,7 +196,7 @@ def tau23_mape(fit: Fit, data: DynamicData, mask: np.ndarray) -> float:
 
 def fit_full(data: DynamicData, warn: Callable[[str], None]) -> Fit:
     """All rows, all rigid-body and friction parameters, weighted by row noise (eq. 14 extended)."""
-    names = PARAM_NAMES + FRICTION_NAMES
+    names = PARAM_NAMES + FRICTION_NAMES + HELD_NAMES
     rows = _thin(len(data.tau), MAX_FIT_SAMPLES // 3 * 3)
     a = np.concatenate([data.y[rows], data.f[rows]], axis=2)
     fixed = []
@@ -214,24 +222,14 @@ def fit_full(data: DynamicData, warn: Callable[[str], None]) -> Fit:
     return Fit(names, x, std, rms, cond, len(rows), tuple(fixed))
 
 
-def fit_rest_friction(machine: Machine, poses: Poses, full: Fit, shape: FrictionShape) -> np.ndarray:
-    """The friction each cylinder holds at rest, signed by the last motion, from the static residuals."""
-    if len(poses.g_plane) == 0:
-        return np.zeros(3)
-    p = len(PARAM_NAMES)
-    pred = static_regressor(poses.eps, poses.g_plane) @ full.values[[PARAM_NAMES.index(n) for n in STATIC_NAMES]]
-    resid = poses.tau_dec - pred
-    cols = rest_friction_regressor(poses.jac, np.zeros_like(poses.jac), poses.directions, shape.v_eps)
-    del p
-    x, *_ = weighted_lstsq(cols.reshape(-1, 3), resid.reshape(-1))
-    return x
-
-
 # --- the whole job ----------------------------------------------------------------------------
 
 
-def velocity_rmse(records: Sequence[Record], max_s: float = 30.0) -> dict[str, np.ndarray]:
-    """RMSE [deg/s] of the estimated link rates against the gyros, bias removed (Table 4)."""
+def velocity_rmse(records: Sequence[Record], max_s: float = 6.0) -> dict[str, np.ndarray]:
+    """RMSE [deg/s] of the estimated link rates against the gyros, bias removed (Table 4).
+
+    Over the first max_s seconds of each bag: the spline's GCV costs O(N) Python work.
+    """
     from excavator_payload.derivatives import smoothing_spline
     out: dict[str, list[np.ndarray]] = {'savitzky_golay': [], 'smoothing_spline': []}
     for rec in records:
@@ -283,20 +281,21 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     tau23_test = [(str(dynamic[k].path), tau23_mape(tau23, data, data.bag_index == k)) for k in others]
     if not tau23_test:
         tau23_test = [(str(dynamic[0].path) + ' (training bag)', tau23_mape(tau23, data, first))]
-    full = fit_full(data, warn)
+    everything = collect_dynamic(machine, list(dynamic) + list(static), shape, moving_only=False)
+    full = fit_full(everything, warn)
     if full.condition > 1e6:
         warn(f'the dynamic bags excite the model poorly (condition number {full.condition:.3g})')
-    rest = fit_rest_friction(machine, poses, full, shape)
-
     p = len(PARAM_NAMES)
+    q = p + len(FRICTION_NAMES)
+    rest = full.values[q:]
     pi_s1, pi_s2 = full.value('pi_s1'), full.value('pi_s2')
     alpha4 = float(np.arctan2(pi_s2, pi_s1))
     r4 = float(np.hypot(pi_s1, pi_s2) / machine.bucket_mass_empty)
     from excavator_payload.derivatives import SavitzkyGolay
     from excavator_payload.model import PayloadModel
     model = PayloadModel(
-        machine_name=machine.name, pi=full.values[:p], pi_std=full.std[:p], friction=full.values[p:],
-        friction_std=full.std[p:], rest_friction=rest, static_pi_s=static_fit.values, r4=r4, alpha4=alpha4,
+        machine_name=machine.name, pi=full.values[:p], pi_std=full.std[:p], friction=full.values[p:q],
+        friction_std=full.std[p:q], rest_friction=rest, static_pi_s=static_fit.values, r4=r4, alpha4=alpha4,
         friction_shape=shape, filter=SavitzkyGolay(window_s=filt_window, order=filt_order),
         quality={'residual_rms_tau4': float(full.residual_rms[0]), 'residual_rms_tau34': float(full.residual_rms[1]),
                  'residual_rms_tau23': float(full.residual_rms[2]), 'condition_number': float(full.condition),

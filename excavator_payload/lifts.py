@@ -9,7 +9,10 @@ estimator node.
   solved for the load over a short window, disagree — a force at the tip
   loads the two joints in different proportions than a mass in the bucket.
 - Lift: free space, with the short-window mass above `on_kg` for `confirm_s`.
-  Its samples accumulate from the start of that run.
+  Its samples accumulate from the start of that run; blocks in contact are
+  left out. When the lift is closed, its ends are trimmed to where the
+  short-window mass has settled within `settle_fraction` of the lift's
+  median (the tail of the dig and the start of the dump are not weighed).
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
   estimate (or contact returns). The lift is weighed by least squares over
   its samples up to `guard_s` before the fall began, and reported once.
@@ -31,10 +34,13 @@ class LiftConfig:
     on_kg: float = 120.0
     confirm_s: float = 1.0
     dump_fraction: float = 0.5
-    contact_kg: float = 250.0
+    contact_kg: float = 500.0
     short_s: float = 0.5
+    start_guard_s: float = 0.25
+    settle_fraction: float = 0.03
+    settle_kg: float = 25.0
     guard_s: float = 0.4
-    min_lift_s: float = 1.5
+    min_lift_s: float = 1.0
     block_s: float = BLOCK / 200.0
 
 
@@ -106,9 +112,8 @@ class LiftDetector:
     def step(self, block: Block) -> Lift | None:
         cfg = self.config
         if not block.valid:
-            dropped = self.in_lift
             self.reset()
-            return None if not dropped else None
+            return None
         n_short = max(int(round(cfg.short_s / cfg.block_s)), 1)
         self._short.append(block)
         while len(self._short) > n_short:
@@ -141,6 +146,8 @@ class LiftDetector:
 
     def _step_lift(self, block: Block) -> Lift | None:
         cfg = self.config
+        if self.contact:
+            return None
         self._lift.append(block)
         yd = sum(b.yd[1] for b in self._lift)
         yy = sum(b.yy[1] for b in self._lift)
@@ -154,15 +161,27 @@ class LiftDetector:
         return lift
 
     def _close(self) -> Lift | None:
+        """Weigh the finished lift, leaving out the dump and the unsettled end of the dig."""
         cfg = self.config
         n_short = max(int(round(cfg.short_s / cfg.block_s)), 1)
         n_guard = int(round(cfg.guard_s / cfg.block_s))
-        body = self._lift[:max(len(self._lift) - n_short - n_guard, 0)]
-        if not body or body[-1].t1 - body[0].t0 < cfg.min_lift_s:
+        n_start = int(round(cfg.start_guard_s / cfg.block_s))
+        body = self._lift[n_start:max(len(self._lift) - n_short - n_guard, 0)]
+        if len(body) < n_short:
             return None
-        yd = sum(b.yd[1] for b in body)
-        yy = sum(b.yy[1] for b in body)
-        return Lift(start=body[0].t0, end=body[-1].t1, mass_kg=float(yd / yy))
+        yd = np.cumsum([0.0] + [b.yd[1] for b in body])
+        yy = np.cumsum([0.0] + [b.yy[1] for b in body])
+        short = (yd[n_short:] - yd[:-n_short]) / np.maximum(yy[n_short:] - yy[:-n_short], 1e-12)
+        ref = float(np.median(short))
+        settled = np.flatnonzero(np.abs(short - ref) <= max(cfg.settle_fraction * abs(ref), cfg.settle_kg))
+        if settled.size == 0:
+            return None
+        body = body[settled[0]:settled[-1] + n_short]
+        if body[-1].t1 - body[0].t0 < cfg.min_lift_s:
+            return None
+        num = sum(b.yd[1] for b in body)
+        den = sum(b.yy[1] for b in body)
+        return Lift(start=body[0].t0, end=body[-1].t1, mass_kg=float(num / den))
 
 
 def detect_lifts(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray,
