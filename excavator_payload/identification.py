@@ -194,6 +194,25 @@ def tau23_mape(fit: Fit, data: DynamicData, mask: np.ndarray) -> float:
     return float(100.0 * np.mean(np.abs(pred - meas) / np.maximum(np.abs(meas), 1e-9)))
 
 
+def correlation_time(r: np.ndarray, max_lag: int = 2000) -> float:
+    """Integrated autocorrelation time of a residual series, in samples (≥ 1).
+
+    Friction held at rest and model errors make residuals correlated over many
+    samples; weighting by 1/(σ²·τ) counts each independent stretch once, so the
+    standard errors are honest and priors keep their weight.
+    """
+    r = np.asarray(r, dtype=float) - np.mean(r)
+    n = len(r)
+    if n < 10 or not np.any(r):
+        return 1.0
+    f = np.fft.rfft(r, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:min(n, max_lag)]
+    acf /= acf[0]
+    below = np.flatnonzero(acf < 0.05)
+    cut = int(below[0]) if below.size else len(acf)
+    return float(max(1.0, 1.0 + 2.0 * np.sum(acf[1:cut])))
+
+
 def fit_full(data: DynamicData, warn: Callable[[str], None]) -> Fit:
     """All rows, all rigid-body and friction parameters, weighted by row noise (eq. 14 extended)."""
     names = PARAM_NAMES + FRICTION_NAMES + HELD_NAMES
@@ -205,12 +224,18 @@ def fit_full(data: DynamicData, warn: Callable[[str], None]) -> Fit:
         warn('the dynamic bags hold no slew motion (|ω_s| < 5 deg/s): slew terms π_w not identified, held at 0')
     free = [i for i, n in enumerate(names) if n not in fixed]
     b = data.tau[rows]
+    a_free = a[:, :, free].reshape(-1, len(free))
     weights = np.ones(3)
-    for _ in range(2):
-        w = np.broadcast_to(weights, b.shape).reshape(-1)
-        x_free, std_free, cond, resid = weighted_lstsq(a[:, :, free].reshape(-1, len(free)), b.reshape(-1), w)
-        rms = np.sqrt(np.mean(resid.reshape(-1, 3) ** 2, axis=0))
-        weights = 1.0 / np.maximum(rms, 1e-6) ** 2
+    prior = np.zeros((0, len(free)))
+    for _ in range(3):
+        w = np.concatenate([np.broadcast_to(weights, b.shape).reshape(-1), np.ones(len(prior))])
+        x_free, std_free, cond, resid = weighted_lstsq(np.vstack([a_free, prior]),
+                                                       np.concatenate([b.reshape(-1), np.zeros(len(prior))]), w)
+        r3 = resid[:b.size].reshape(-1, 3)
+        rms = np.sqrt(np.mean(r3 ** 2, axis=0))
+        corr = np.array([correlation_time(r3[:, k]) for k in range(3)])
+        weights = 1.0 / (np.maximum(rms, 1e-6) ** 2 * corr)
+        prior = _slenderness_prior([names[i] for i in free], x_free)
     x = np.zeros(len(names))
     std = np.zeros(len(names))
     x[free] = x_free
@@ -220,6 +245,24 @@ def fit_full(data: DynamicData, warn: Callable[[str], None]) -> Fit:
         if scale * abs(x[i]) > 0 and std[i] > abs(x[i]) and scale * std[i] > 0.05 * float(np.min(rms)):
             warn(f'{names[i]} is poorly excited by the dynamic bags (±{std[i]:.3g} on {x[i]:.3g})')
     return Fit(names, x, std, rms, cond, len(rows), tuple(fixed))
+
+
+SLENDERNESS = (('pi_d1', 'pi_w1', 0.5), ('pi_d2', 'pi_w3', 0.03), ('pi_d3', 'pi_w5', 0.03))
+"""π_d − π_w = 2∫ζ² dm of a link (ζ across the link in the arm plane): small for the slender
+boom and stick, less so for the bucket. A Gaussian prior of that relative width keeps the
+slew terms, which the bags excite only during a few swings, physical."""
+
+
+def _slenderness_prior(free: list[str], x: np.ndarray) -> np.ndarray:
+    """Prior rows (π_d − π_w)/σ = 0 with σ = fraction·|π_d|, over the free parameters."""
+    rows = []
+    for d, w, fraction in SLENDERNESS:
+        if d in free and w in free:
+            row = np.zeros(len(free))
+            sigma = max(fraction * abs(x[free.index(d)]), 1.0)
+            row[free.index(d)], row[free.index(w)] = 1.0 / sigma, -1.0 / sigma
+            rows.append(row)
+    return np.array(rows).reshape(-1, len(free))
 
 
 # --- the whole job ----------------------------------------------------------------------------

@@ -4,8 +4,11 @@ Per sample (no memory): the contract's kinematics give elevations, pitch φ,
 roll ρ, slew rate ω_s and the gyro's in-plane rates; the cylinders give the
 joint torques from the pressures. These raw channels then pass one
 fixed-lag Savitzky–Golay filter (derivatives.py): its value smooths them,
-its derivative gives the rates ε̇ (from the angles, unbiased) and the
-accelerations ε̈ (from the gyro rates, whose bias drops out). Offline the
+its derivative gives the joint rates θ̇ (from the joint angles: unbiased)
+and the accelerations ε̈ (from the gyro rates, whose bias drops out). The
+links' in-plane rates are the cabin's own (gyro) rate plus the joint rates:
+on a sloped machine the cabin's pitch φ changes as it slews without the cabin
+turning about its pin axis, so dφ/dt is no rate of the arm. Offline the
 filter runs over the whole array; a node runs it sample by sample with the
 same taps, so both get the same numbers, the node `lag_s` later.
 """
@@ -25,12 +28,14 @@ EPS = slice(0, 3)
 PHI, G_PLANE, OMEGA_S = 3, 4, 5
 GYRO = slice(6, 9)
 TAU = slice(9, 12)
-N_CHANNELS = 12
+CABIN_RATE = 12
+N_CHANNELS = 13
 
 
 def raw_channels(machine: Machine, quats: Mapping[str, np.ndarray], gyros: Mapping[str, np.ndarray],
                  pressures: np.ndarray) -> np.ndarray:
-    """(N, N_CHANNELS) per-sample channels: ε2, ε23, ε234, φ, g·cos ρ, ω_s, gyro ε̇ (3), τ2, τ3, τ4."""
+    """(N, N_CHANNELS) per-sample channels: ε2, ε23, ε234, φ, g·cos ρ, ω_s, gyro ε̇ (3), τ2, τ3, τ4,
+    and the cabin's own in-plane gyro rate."""
     state = kinematics.arm_state(machine, quats, gyros)
     tau = cylinders.joint_torques(machine, state.theta, np.asarray(pressures, dtype=float))
     n = state.phi.shape[0]
@@ -41,6 +46,7 @@ def raw_channels(machine: Machine, quats: Mapping[str, np.ndarray], gyros: Mappi
     out[:, OMEGA_S] = state.omega_s
     out[:, GYRO] = state.deps
     out[:, TAU] = tau
+    out[:, CABIN_RATE] = state.deps[:, 0] - state.dtheta[:, 0]
     return out
 
 
@@ -77,9 +83,11 @@ def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarra
     """ArmSignals from the filtered channels (value) and their time derivative (rate), both (N, N_CHANNELS)."""
     eps = value[:, EPS]
     phi = value[:, PHI]
-    deps = rate[:, EPS]
     theta = np.column_stack([eps[:, 0] - phi, eps[:, 1] - eps[:, 0], eps[:, 2] - eps[:, 1]])
-    dtheta = np.column_stack([deps[:, 0], deps[:, 1] - deps[:, 0], deps[:, 2] - deps[:, 1]])
+    elevation_rate = rate[:, EPS]
+    dtheta = np.column_stack([elevation_rate[:, 0] - rate[:, PHI], elevation_rate[:, 1] - elevation_rate[:, 0],
+                              elevation_rate[:, 2] - elevation_rate[:, 1]])
+    deps = value[:, CABIN_RATE][:, None] + np.cumsum(dtheta, axis=1)
     valid = np.all(np.isfinite(value), axis=1) & np.all(np.isfinite(rate), axis=1)
     theta_ok = np.where(valid[:, None], theta, 0.0)
     jac = cylinders.length_jacobians(machine, theta_ok)
