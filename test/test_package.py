@@ -59,10 +59,10 @@ def test_colcon_installs_executables_and_share(colcon_install: Path) -> None:
 def test_installed_cli_runs_from_install_space(colcon_install: Path) -> None:
     exe = colcon_install / 'lib' / 'excavator_payload' / 'excavator-payload'
     env = _installed_env(colcon_install)
-    result = subprocess.run([sys.executable, str(exe), '--help'], env=env,
+    result = subprocess.run([sys.executable, str(exe), '--help'], env=env, cwd=colcon_install,
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert 'example:' in result.stdout
     where = subprocess.run([sys.executable, '-c', 'import excavator_payload; print(excavator_payload.__file__)'],
-                           env=env, capture_output=True, text=True, timeout=60)
+                           env=env, cwd=colcon_install, capture_output=True, text=True, timeout=60)
     assert str(colcon_install) in where.stdout, 'the installed copy was not the one imported'
