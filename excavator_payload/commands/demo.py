@@ -1,0 +1,159 @@
+"""`excavator-payload demo`: the whole job on the shipped default machine and bags.
+
+Identify from the empty-bucket bags, weigh every loaded bag by every method,
+compare with the ground truth and the paper's figures, write a report with
+plots, then (unless --offline) weigh the cycles bag live through the node
+suite over DDS and show the operator's view.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from excavator_payload.commands.common import Progress, machine_arg
+from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.errors import UserError
+from excavator_payload.estimation import METHODS, load_terms
+from excavator_payload.identification import identify
+from excavator_payload.records import load_record
+from excavator_payload.report import markdown_table, write_identification_report
+from excavator_payload.weighing import weigh_record
+
+EXAMPLE = """example:
+  excavator-payload demo --out out/demo
+  excavator-payload demo --offline            # skip the live DDS part
+"""
+
+IDENTIFY_STATIC = ('static_empty',)
+IDENTIFY_DYNAMIC = ('dynamic_empty',)
+WEIGH = ('static_loaded', 'dynamic_loaded_400', 'dynamic_loaded_800', 'cycles')
+PAPER = {'static': '9.4–14 % (Table 3)', 'windowed': '1.24 % mean, 4.62 % max (Table 7)',
+         'moving': '3.1 % mean (Table 8)', 'all': '8.0 % mean (Table 9)'}
+
+
+def shipped_root() -> Path:
+    """Where config/ and bags/ are: the installed share folder, else the source tree."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        try:
+            share = Path(get_package_share_directory('excavator_payload'))
+            if (share / 'bags').is_dir():
+                return share
+        except (PackageNotFoundError, OSError, ValueError):
+            pass
+    except ImportError:
+        pass
+    root = Path(__file__).resolve().parents[2]
+    if (root / 'bags').is_dir() and (root / 'config').is_dir():
+        return root
+    raise UserError('the shipped bags were not found (neither an installed share/excavator_payload nor a source tree)')
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser('demo', help='the whole job on the shipped machine and bags',
+                       description=__doc__, epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--out', default='out/demo', help='folder for the parameters, report and plots')
+    p.add_argument('--offline', action='store_true', help='skip the live part over DDS')
+    p.add_argument('--rate', type=float, default=4.0, help='replay speed of the live part (× real time)')
+    p.set_defaults(run=run)
+
+
+def _truth(bag: Path) -> dict:
+    return json.loads(bag.with_name(bag.name + '.truth.json').read_text())
+
+
+def _pct(est: float | None, true: float) -> float:
+    return float('nan') if est is None or true == 0 else round(100.0 * (est - true) / true, 2)
+
+
+def plot_cycles(path: Path, machine, model, record, result, truth: dict) -> None:
+    """Short-window mass over the cycles bag, with the weighed lifts against the truth."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    sig = record.signals
+    terms = load_terms(machine, model, sig)
+    w = 100
+    ok = terms.valid
+    num = np.convolve(np.where(ok, terms.y[:, 2] * terms.dtau[:, 2], 0.0), np.ones(w), 'same')
+    den = np.convolve(np.where(ok, terms.y[:, 2] ** 2, 0.0), np.ones(w), 'same')
+    t0 = sig.t[0]
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    ax.plot(sig.t - t0, np.where(den > 0, num / np.maximum(den, 1e-9), np.nan), lw=0.7, color='0.6',
+            label='0.5 s estimate (τ23), incl. digging')
+    tt = np.asarray(truth['payload']['t']) - t0
+    ax.plot(tt, truth['payload']['mass_kg'], 'k--', lw=1, label='true load')
+    for k, lift in enumerate(result.lifts):
+        ax.hlines(lift.mass_kg, lift.start - t0, lift.end - t0, colors='C3', lw=3,
+                  label='weighed lift' if k == 0 else None)
+    ax.set_ylim(-300, 1.6 * max([1.0] + [l['mass_kg'] for l in truth['lifts']]))
+    ax.set_xlabel('time [s]')
+    ax.set_ylabel('load [kg]')
+    ax.legend(loc='upper right', fontsize=8)
+    ax.set_title('cycles: dig, lift and swing, dump, return')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    progress = Progress()
+    root = shipped_root()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    machine_path = root / 'config' / 'machine.yaml'
+    machine = machine_arg(str(machine_path))
+    filt = SavitzkyGolay()
+    bags = root / 'bags'
+    progress(f'machine {machine.name} from {machine_path}; bags from {bags}')
+    static = [load_record(machine, bags / n, filt) for n in IDENTIFY_STATIC]
+    dynamic = [load_record(machine, bags / n, filt) for n in IDENTIFY_DYNAMIC]
+    progress('identifying from the empty-bucket bags')
+    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=progress)
+    params = out / 'params.yaml'
+    ident.model.save(params)
+    write_identification_report(out / 'identification', machine, ident, static, dynamic)
+    progress(f'wrote {params} and {out / "identification" / "report.md"}')
+
+    rows, lift_rows, errors = [], [], {m: [] for m in METHODS}
+    for name in WEIGH:
+        bag = bags / name
+        record = load_record(machine, bag, ident.model.filter)
+        result = weigh_record(machine, ident.model, record)
+        truth = _truth(bag)
+        if truth['lifts']:
+            for k, (lift, true) in enumerate(zip(result.lifts, truth['lifts']), 1):
+                lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, _pct(lift.mass_kg, true['mass_kg'])))
+            lift_rows.append((name, 'lifts found', len(truth['lifts']), len(result.lifts), float('nan')))
+            plot_cycles(out / 'cycles.png', machine, ident.model, record, result, truth)
+            continue
+        true = truth['payload_kg']
+        row = [name, true]
+        for m in METHODS:
+            est = result.methods[m].mass_kg
+            row += [float('nan') if est is None else est, _pct(est, true)]
+            if est is not None:
+                errors[m].append(abs(_pct(est, true)))
+        rows.append(row)
+        progress(f'{name}: true {true:.0f} kg, suite {result.estimate_kg:.1f} kg')
+
+    header = ['bag', 'true [kg]'] + [h for m in METHODS for h in (f'{m} [kg]', 'err [%]')]
+    summary = [(m, float(np.mean(errors[m])) if errors[m] else float('nan'),
+                float(np.max(errors[m])) if errors[m] else float('nan'), PAPER[m]) for m in METHODS]
+    text = ['# excavator_payload demo', '', f'Machine `{machine.name}`, parameters `{params}`.', '',
+            '## Loaded bags: true vs estimated, per method', '', markdown_table(header, rows), '',
+            '## Mean and max absolute error per method, beside the paper', '',
+            markdown_table(('method', 'mean abs. error [%]', 'max abs. error [%]', 'paper'), summary), '',
+            '## Lifts in the cycles bag (dig, swing up to 40 deg/s, dump; on a slope)', '',
+            markdown_table(('bag', 'lift', 'true [kg]', 'weighed [kg]', 'err [%]'), lift_rows), '',
+            '![cycles](cycles.png)', '']
+    (out / 'demo.md').write_text('\n'.join(text))
+    print('\n'.join(text[4:-2]))
+    progress(f'wrote {out / "demo.md"}')
+    if not args.offline:
+        from excavator_payload.nodes.demo_live import run_live_demo
+        run_live_demo(str(machine_path), str(params), str(bags / 'cycles'), args.rate, out)
+    return 0
