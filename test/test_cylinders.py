@@ -46,7 +46,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def test_default_machine_has_a_sane_working_range(machine: Machine) -> None:
+SHIPPED = sorted(DEFAULT.parent.glob('*.yaml'))
+
+
+@pytest.mark.parametrize('path', SHIPPED, ids=[p.name for p in SHIPPED])
+def test_shipped_machines_have_a_sane_working_range(path: Path) -> None:
+    machine = load_machine(path)
     theta = _grid(machine)
     lk = machine.linkage
     assert lk is not None
