@@ -70,21 +70,23 @@ class Identification:
 
 
 def weighted_lstsq(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """x, its standard errors, the condition number (column-scaled) and residuals of min ‖√w(Ax − b)‖."""
+    """x, its standard errors, the condition number (column-scaled) and residuals of min ‖√w(Ax − b)‖.
+
+    One thin SVD of the column-scaled, weighted matrix gives all three.
+    """
     sw = np.ones(len(b)) if w is None else np.sqrt(w)
     aw = a * sw[:, None]
-    bw = b * sw
     scale = np.linalg.norm(aw, axis=0)
     scale[scale == 0] = 1.0
-    x_s, *_ = np.linalg.lstsq(aw / scale, bw, rcond=None)
-    x = x_s / scale
+    u, sv, vt = np.linalg.svd(aw / scale, full_matrices=False)
+    keep = sv > sv[0] * 1e-12
+    inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
+    x = (vt.T @ (inv * (u.T @ (b * sw)))) / scale
     resid = b - a @ x
     dof = max(len(b) - a.shape[1], 1)
     sigma2 = float(np.sum((resid * sw) ** 2) / dof)
-    sv = np.linalg.svd(aw / scale, compute_uv=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float('inf')
-    cov_s = np.linalg.pinv((aw / scale).T @ (aw / scale)) * sigma2
-    std = np.sqrt(np.clip(np.diag(cov_s), 0, None)) / scale
+    std = np.sqrt(np.sum((vt.T * inv) ** 2, axis=1) * sigma2) / scale
     return x, std, cond, resid
 
 
@@ -268,7 +270,7 @@ def _slenderness_prior(free: list[str], x: np.ndarray) -> np.ndarray:
 # --- the whole job ----------------------------------------------------------------------------
 
 
-def velocity_rmse(records: Sequence[Record], max_s: float = 6.0) -> dict[str, np.ndarray]:
+def velocity_rmse(records: Sequence[Record], max_s: float = 4.0) -> dict[str, np.ndarray]:
     """RMSE [deg/s] of the estimated link rates against the gyros, bias removed (Table 4).
 
     Over the first max_s seconds of each bag: the spline's GCV costs O(N) Python work.

@@ -92,6 +92,7 @@ class LiftDetector:
     contact: bool = False
     _short: deque = field(default_factory=deque, repr=False)
     _lift: list = field(default_factory=list, repr=False)
+    _lift_sums: np.ndarray = field(default_factory=lambda: np.zeros(2), repr=False)
     _above_since: float | None = field(default=None, repr=False)
     _pending: list = field(default_factory=list, repr=False)
 
@@ -102,6 +103,7 @@ class LiftDetector:
         self.contact = False
         self._short.clear()
         self._lift.clear()
+        self._lift_sums = np.zeros(2)
         self._pending.clear()
         self._above_since = None
 
@@ -138,6 +140,7 @@ class LiftDetector:
             if block.t1 - self._above_since >= cfg.confirm_s:
                 self.state = 'lift'
                 self._lift = list(self._pending)
+                self._lift_sums = np.array([sum(b.yd[1] for b in self._lift), sum(b.yy[1] for b in self._lift)])
                 self._pending.clear()
         else:
             self._above_since = None
@@ -149,8 +152,8 @@ class LiftDetector:
         if self.contact:
             return None
         self._lift.append(block)
-        yd = sum(b.yd[1] for b in self._lift)
-        yy = sum(b.yy[1] for b in self._lift)
+        self._lift_sums += (block.yd[1], block.yy[1])
+        yd, yy = self._lift_sums
         current = yd / yy if yy > 0 else 0.0
         if self.mass_kg is not None and self.mass_kg >= cfg.dump_fraction * current:
             return None
@@ -158,6 +161,7 @@ class LiftDetector:
         self.state = 'empty'
         self._above_since = None
         self._lift.clear()
+        self._lift_sums = np.zeros(2)
         return lift
 
     def _close(self) -> Lift | None:

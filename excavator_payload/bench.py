@@ -1,0 +1,211 @@
+"""`make bench`: accuracy and speed on freshly simulated bags, beside the paper.
+
+Nothing here is tuned to the shipped bags: every bag is simulated anew with
+its own seed, for the default machine and a second one (config/generic-20t:
+larger, pressures in bar, bucket IMU on the bucket). Per machine: identify
+from empty static + dynamic bags, then weigh loaded dynamic bags (three
+loads, several seeds), loaded static bags, and cycles bags (one level, one on
+a 5° slope). Prints one table and writes it to OUT/bench.md and bench.json.
+
+    python -m excavator_payload.bench --out out/bench [--seeds 2] [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.estimation import METHODS
+from excavator_payload.identification import identify
+from excavator_payload.machine import Machine, load_machine
+from excavator_payload.records import load_record
+from excavator_payload.report import markdown_table
+from excavator_payload.simulation.simulator import Options, simulate, write
+from excavator_payload.weighing import weigh_record
+
+ROOT = Path(__file__).resolve().parents[1]
+MACHINES = ('config/machine.yaml', 'config/generic-20t.yaml')
+PAPER = {'static': (9.4, None, 'Table 3: 9.4–14 % MAPE'), 'windowed': (1.24, 4.62, 'Table 7'),
+         'moving': (3.13, 9.86, 'Table 8'), 'all': (8.0, 17.39, 'Table 9')}
+TARGETS = {'windowed': (1.0, 2.5), 'all': (3.0, None), 'static': (5.0, None), 'lifts': (3.0, None)}
+DEG = np.pi / 180.0
+
+
+def log(msg: str) -> None:
+    sys.stderr.write(f'[bench] {msg}\n')
+    sys.stderr.flush()
+
+
+@dataclass
+class MachineResult:
+    name: str
+    errors: dict[str, list[float]] = field(default_factory=lambda: {m: [] for m in METHODS})
+    lift_errors: list[float] = field(default_factory=list)
+    lifts_true: int = 0
+    lifts_found: int = 0
+    lifts_matched: int = 0
+    phantoms: int = 0
+    rows: list[tuple] = field(default_factory=list)
+
+
+def _bag(tmp: Path, machine: Machine, scenario: str, payload: float, seed: int, duration: float,
+         pitch: float = 0.0, roll: float = 0.0) -> tuple[Path, dict]:
+    result = simulate(machine, scenario, payload, seed, Options(duration=duration, pitch=pitch * DEG, roll=roll * DEG))
+    path = write(result, tmp / f'{machine.name}_{scenario}_{int(payload)}_{seed}', overwrite=True)
+    return path, json.loads(path.with_name(path.name + '.truth.json').read_text())
+
+
+def _pct(est: float | None, true: float) -> float | None:
+    return None if est is None else 100.0 * (est - true) / true
+
+
+def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResult:
+    machine = load_machine(ROOT / path)
+    out = MachineResult(machine.name)
+    filt = SavitzkyGolay()
+    base = 1000 * (1 + MACHINES.index(path))
+    log(f'{machine.name}: simulating identification bags')
+    static_bag, _ = _bag(tmp, machine, 'static', 0.0, base + 1, 60.0 if quick else 90.0, 0.6, -0.3)
+    dyn_bag, _ = _bag(tmp, machine, 'dynamic', 0.0, base + 2, 45.0 if quick else 60.0, -0.4, 0.5)
+    ident = identify(machine, [load_record(machine, static_bag, filt)], [load_record(machine, dyn_bag, filt)],
+                     filt.window_s, filt.order, log=lambda m: None)
+    model = ident.model
+    m_empty = machine.bucket_mass_empty
+    loads = (0.4 * m_empty, 0.8 * m_empty, 1.2 * m_empty)
+    cases: list[tuple[str, float, int, float, float, float]] = []
+    for k in range(seeds):
+        for j, load in enumerate(loads):
+            cases.append(('dynamic', load, base + 10 + 10 * k + j, 45.0, 0.8 * (j - 1), -0.5 * (k - 0.5)))
+        cases.append(('static', loads[1 + k % 2], base + 50 + k, 60.0, 0.5, 0.3))
+    cases.append(('cycles', loads[1], base + 70, 95.0, 0.0, 0.0))
+    cases.append(('cycles', loads[2], base + 71, 95.0, 5.0, 0.0))
+    if not quick:
+        cases.append(('cycles', loads[1], base + 72, 95.0, -2.0, 3.0))
+    for scenario, load, seed, duration, pitch, roll in cases:
+        bag, truth = _bag(tmp, machine, scenario, round(load), seed, duration, pitch, roll)
+        result = weigh_record(machine, model, load_record(machine, bag, model.filter))
+        slope = f'{pitch:+.1f}/{roll:+.1f}°'
+        if scenario == 'cycles':
+            true_lifts = truth['lifts']
+            out.lifts_true += len(true_lifts)
+            out.lifts_found += len(result.lifts)
+            for lift in result.lifts:
+                match = [t for t in true_lifts if lift.start < t['end'] and lift.end > t['start']]
+                if not match:
+                    out.phantoms += 1
+                    continue
+                out.lifts_matched += 1
+                err = _pct(lift.mass_kg, match[0]['mass_kg'])
+                out.lift_errors.append(abs(err))
+                out.rows.append((machine.name, f'cycles {seed} ({slope})', round(match[0]['mass_kg'], 1),
+                                 'lift', round(lift.mass_kg, 1), round(err, 2)))
+            log(f'{machine.name}: cycles seed {seed}: {len(result.lifts)}/{len(true_lifts)} lifts')
+            continue
+        true = truth['payload_kg']
+        for m in METHODS:
+            if scenario == 'static' and m != 'static' or scenario == 'dynamic' and m == 'static':
+                continue
+            err = _pct(result.methods[m].mass_kg, true)
+            if err is not None:
+                out.errors[m].append(abs(err))
+                out.rows.append((machine.name, f'{scenario} {seed} ({slope})', true, m,
+                                 round(result.methods[m].mass_kg, 1), round(err, 2)))
+        log(f'{machine.name}: {scenario} {true:.0f} kg seed {seed}: suite {result.estimate_kg:.1f} kg')
+    return out
+
+
+def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
+    """estimate throughput (× real time, one core) and identify seconds per 5 minutes of data."""
+    machine = load_machine(ROOT / MACHINES[0])
+    filt = SavitzkyGolay()
+    duration = 120.0 if quick else 300.0
+    bag, _ = _bag(tmp, machine, 'dynamic', 600.0, 9001, duration)
+    st, _ = _bag(tmp, machine, 'static', 0.0, 9002, duration / 2)
+    dy, _ = _bag(tmp, machine, 'dynamic', 0.0, 9003, duration / 2)
+    affinity = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(affinity)})
+    try:
+        t0 = time.perf_counter()
+        ident = identify(machine, [load_record(machine, st, filt)], [load_record(machine, dy, filt)],
+                         filt.window_s, filt.order, log=lambda m: None)
+        t_identify = time.perf_counter() - t0
+        best = float('inf')
+        for _ in range(3):
+            t0 = time.perf_counter()
+            weigh_record(machine, ident.model, load_record(machine, bag, ident.model.filter))
+            best = min(best, time.perf_counter() - t0)
+    finally:
+        os.sched_setaffinity(0, affinity)
+    return {'estimate_x_realtime': duration / best, 'estimate_s': best, 'bag_s': duration,
+            'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
+
+
+def _stat(values: list[float], f: Callable) -> float:
+    return float(f(values)) if values else float('nan')
+
+
+def summarize(results: list[MachineResult], speed: dict[str, float]) -> tuple[str, dict]:
+    rows = []
+    figures: dict = {'machines': {}, 'speed': speed}
+    for r in results:
+        fig = {}
+        for m in METHODS:
+            mean, mx = _stat(r.errors[m], np.mean), _stat(r.errors[m], np.max)
+            paper = PAPER[m]
+            fig[m] = {'mean_abs_pct': mean, 'max_abs_pct': mx, 'bags': len(r.errors[m])}
+            rows.append((r.name, m, len(r.errors[m]), round(mean, 2), round(mx, 2), paper[2] + f' ({paper[0]} % mean)'))
+        mean, mx = _stat(r.lift_errors, np.mean), _stat(r.lift_errors, np.max)
+        fig['lifts'] = {'mean_abs_pct': mean, 'max_abs_pct': mx, 'true': r.lifts_true, 'found': r.lifts_found,
+                        'matched': r.lifts_matched, 'phantom': r.phantoms,
+                        'missed': r.lifts_true - r.lifts_matched}
+        rows.append((r.name, 'lifts (cycles)', r.lifts_matched, round(mean, 2), round(mx, 2),
+                     f'{r.lifts_matched}/{r.lifts_true} detected, {r.phantoms} phantom'))
+        figures['machines'][r.name] = fig
+    text = ['# excavator_payload benchmark', '',
+            'Freshly simulated bags (own seeds, not the shipped ones); errors are |estimate − truth| / truth.', '',
+            '## Accuracy per method', '',
+            markdown_table(('machine', 'method', 'bags', 'mean abs. error [%]', 'max abs. error [%]', 'paper'), rows), '',
+            '## Speed (one core)', '',
+            markdown_table(('figure', 'value', 'target'),
+                           [('estimate throughput [× real time]', round(speed['estimate_x_realtime'], 1), '≥ 200'),
+                            ('identify [s per 5 min of 200 Hz data]', round(speed['identify_s_per_5min'], 2), '< 10')]),
+            '', '## Every bag', '',
+            markdown_table(('machine', 'bag', 'true [kg]', 'method', 'estimate [kg]', 'error [%]'),
+                           [row for r in results for row in r.rows]), '']
+    return '\n'.join(text), figures
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='python -m excavator_payload.bench', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--out', default='out/bench')
+    parser.add_argument('--seeds', type=int, default=2, help='seeds per loaded-bag condition')
+    parser.add_argument('--quick', action='store_true', help='shorter bags, fewer cases')
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix='excavator-bench-') as tmp:
+        results = [bench_machine(m, args.seeds, Path(tmp), args.quick) for m in MACHINES]
+        log('speed')
+        speed = bench_speed(Path(tmp), args.quick)
+    text, figures = summarize(results, speed)
+    figures['wall_s'] = time.perf_counter() - t0
+    (out / 'bench.md').write_text(text)
+    (out / 'bench.json').write_text(json.dumps(figures, indent=2))
+    print(text)
+    log(f'wrote {out / "bench.md"} and {out / "bench.json"} in {figures["wall_s"]:.0f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
