@@ -3,23 +3,23 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 94997884274
+    nanoseconds: 87998037576
   files:
   - duration:
-      nanoseconds: 94997884274
-    message_count: 95000
+      nanoseconds: 87998037576
+    message_count: 88000
     path: cycles.mcap
     starting_time:
-      nanoseconds_since_epoch: 1700000000001959562
-  message_count: 95000
+      nanoseconds_since_epoch: 1700000000002517939
+  message_count: 88000
   relative_file_paths:
   - cycles.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1700000000001959562
+    nanoseconds_since_epoch: 1700000000002517939
   storage_identifier: mcap
   topics_with_message_count:
-  - message_count: 19000
+  - message_count: 17600
     topic_metadata:
       name: /excavator/imu/cabin
       offered_qos_profiles:
@@ -42,7 +42,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 19000
+  - message_count: 17600
     topic_metadata:
       name: /excavator/imu/boom
       offered_qos_profiles:
@@ -65,7 +65,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 19000
+  - message_count: 17600
     topic_metadata:
       name: /excavator/imu/stick
       offered_qos_profiles:
@@ -88,7 +88,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 19000
+  - message_count: 17600
     topic_metadata:
       name: /excavator/imu/bucket
       offered_qos_profiles:
@@ -111,7 +111,7 @@ rosbag2_bagfile_information:
       type: sensor_msgs/msg/Imu
       type_description_hash: 
         RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b
-  - message_count: 19000
+  - message_count: 17600
     topic_metadata:
       name: /excavator/hydraulics/pressures
       offered_qos_profiles:

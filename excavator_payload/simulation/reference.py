@@ -34,7 +34,7 @@ REFERENCE_SET: tuple[Reference, ...] = (
     Reference('dynamic_empty', 'dynamic', 0.0, 103, 60.0, 0.4, 0.3, 'free-space motion, empty bucket (identification)'),
     Reference('dynamic_loaded_400', 'dynamic', 400.0, 104, 45.0, -0.3, -0.6, 'free-space motion, 400 kg load'),
     Reference('dynamic_loaded_800', 'dynamic', 800.0, 105, 45.0, 0.6, 0.2, 'free-space motion, 800 kg load'),
-    Reference('cycles', 'cycles', 800.0, 106, 95.0, 2.0, -1.5,
+    Reference('cycles', 'cycles', 800.0, 106, 88.0, 2.0, -1.5,
               'dig, lift, swing, dump on a slope; bucketfuls 800 kg ±25 %'),
 )
 
