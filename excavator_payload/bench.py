@@ -124,7 +124,7 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
 
 
 def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
-    """estimate throughput (× real time, one core) and identify seconds per 5 minutes of data."""
+    """estimate throughput (bag seconds per CPU second, pinned to one core) and identify seconds per 5 minutes."""
     machine = load_machine(ROOT / MACHINES[0])
     filt = SavitzkyGolay()
     duration = 120.0 if quick else 300.0
@@ -138,14 +138,15 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
         ident = identify(machine, [load_record(machine, st, filt)], [load_record(machine, dy, filt)],
                          filt.window_s, filt.order, log=lambda m: None)
         t_identify = time.perf_counter() - t0
-        best = float('inf')
+        best = wall = float('inf')
         for _ in range(3):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             weigh_record(machine, ident.model, load_record(machine, bag, ident.model.filter))
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, time.process_time() - c0)
+            wall = min(wall, time.perf_counter() - t0)
     finally:
         os.sched_setaffinity(0, affinity)
-    return {'estimate_x_realtime': duration / best, 'estimate_s': best, 'bag_s': duration,
+    return {'estimate_x_realtime': duration / best, 'estimate_cpu_s': best, 'estimate_wall_s': wall, 'bag_s': duration,
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
 
 

@@ -61,13 +61,27 @@ def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.nd
     return out
 
 
+HELD_WEIGHT = 0.1
+"""Weight of a sample in which the boom or stick cylinder holds friction at rest.
+
+The held force is known only on average (it lies anywhere within the static
+friction); moving, the friction follows the identified curve."""
+
+
 @dataclass(frozen=True)
 class LoadTerms:
-    """Per-sample parts of the load least squares (all rows [τ4, τ34, τ23])."""
+    """Per-sample parts of the load least squares (all rows [τ4, τ34, τ23]) and each sample's weight."""
 
     dtau: np.ndarray
     y: np.ndarray
     valid: np.ndarray
+    weight: np.ndarray | None = None
+
+
+def sample_weights(ldot: np.ndarray, v_move: float) -> np.ndarray:
+    """1 where the boom and stick cylinders slide, HELD_WEIGHT where either holds at rest (τ23's friction)."""
+    held = np.any(np.abs(np.nan_to_num(ldot[:, :2])) < v_move, axis=1)
+    return np.where(held, HELD_WEIGHT, 1.0)
 
 
 def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
@@ -89,7 +103,7 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     y = point_load_regressor(clean.motion, geometry(machine), model.load_point)
     dtau = clean.tau_dec - no_load_torques(machine, model, sig, directions)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
-    return LoadTerms(dtau=dtau, y=y, valid=valid)
+    return LoadTerms(dtau=dtau, y=y, valid=valid, weight=sample_weights(clean.ldot, model.friction_shape.v_stribeck))
 
 
 def _finite(sig: ArmSignals) -> ArmSignals:

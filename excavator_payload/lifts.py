@@ -12,7 +12,9 @@ estimator node.
   Its samples accumulate from the start of that run; blocks in contact are
   left out. When the lift is closed, its ends are trimmed to where the
   short-window mass has settled within `settle_fraction` of the lift's
-  median (the tail of the dig and the start of the dump are not weighed).
+  median (the tail of the dig and the start of the dump are not weighed),
+  and weighed with the samples' weights (estimation.sample_weights: a
+  cylinder holding friction at rest makes a sample less trustworthy).
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
   estimate (or contact returns). The lift is weighed by least squares over
   its samples up to `guard_s` before the fall began, and reported once.
@@ -58,16 +60,23 @@ class Lift:
 
 @dataclass(frozen=True)
 class Block:
-    """Sums over one block of samples: t at its end, Σy·Δτ and Σy² for rows τ34 and τ23, all valid."""
+    """Sums over one block of samples, all valid or not.
+
+    yd, yy: Σy·Δτ and Σy² for rows τ34 and τ23 (detection); wyd, wyy: the same
+    for τ23 with the samples' weights (weighing).
+    """
 
     t0: float
     t1: float
     yd: np.ndarray
     yy: np.ndarray
     valid: bool
+    wyd: float = 0.0
+    wyy: float = 0.0
 
 
-def blocks(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray) -> list[Block]:
+def blocks(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray,
+           weight: np.ndarray | None = None) -> list[Block]:
     """Cut per-sample terms into whole blocks (a trailing part block is left for later)."""
     n = (len(t) // BLOCK) * BLOCK
     if n == 0:
@@ -75,11 +84,15 @@ def blocks(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray) ->
     ok = valid[:n].reshape(-1, BLOCK)
     d = np.where(valid[:n, None], dtau[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
     yy = np.where(valid[:n, None], y[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
+    w = (np.ones(n) if weight is None else np.where(valid[:n], weight[:n], 0.0)).reshape(-1, BLOCK)
     yd_s = np.sum(d * yy, axis=1)
     yy_s = np.sum(yy * yy, axis=1)
+    wyd = np.sum(w * d[:, :, 1] * yy[:, :, 1], axis=1)
+    wyy = np.sum(w * yy[:, :, 1] ** 2, axis=1)
     tt = t[:n].reshape(-1, BLOCK)
     allok = ok.all(axis=1)
-    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd_s[k], yy_s[k], bool(allok[k])) for k in range(len(tt))]
+    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd_s[k], yy_s[k], bool(allok[k]), float(wyd[k]), float(wyy[k]))
+            for k in range(len(tt))]
 
 
 @dataclass
@@ -183,17 +196,19 @@ class LiftDetector:
         body = body[settled[0]:settled[-1] + n_short]
         if body[-1].t1 - body[0].t0 < cfg.min_lift_s:
             return None
-        num = sum(b.yd[1] for b in body)
-        den = sum(b.yy[1] for b in body)
+        num = sum(b.wyd for b in body)
+        den = sum(b.wyy for b in body)
+        if den <= 0:
+            num, den = sum(b.yd[1] for b in body), sum(b.yy[1] for b in body)
         return Lift(start=body[0].t0, end=body[-1].t1, mass_kg=float(num / den))
 
 
 def detect_lifts(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray,
-                 config: LiftConfig = LiftConfig()) -> list[Lift]:
+                 config: LiftConfig = LiftConfig(), weight: np.ndarray | None = None) -> list[Lift]:
     """Offline: run the detector over a whole record."""
     det = LiftDetector(config)
     out = []
-    for b in blocks(t, dtau, y, valid):
+    for b in blocks(t, dtau, y, valid, weight):
         lift = det.step(b)
         if lift is not None:
             out.append(lift)

@@ -28,5 +28,5 @@ def weigh_record(machine: Machine, model: PayloadModel, record: Record,
     sig = record.signals
     terms = load_terms(machine, model, sig)
     methods = weigh_methods(sig, terms)
-    lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid, lift_config)
+    lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid, lift_config, terms.weight)
     return WeighResult(methods=methods, estimate_kg=best_estimate(methods), lifts=lifts)
