@@ -63,11 +63,13 @@ def rest_poses(t: np.ndarray, deps: np.ndarray, valid: np.ndarray, min_rest_s: f
 def moving_windows(t: np.ndarray, moving: np.ndarray, window_s: float = WINDOW_S) -> list[Interval]:
     """Consecutive, non-overlapping windows of window_s in which every sample moves (Table 7)."""
     windows = []
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     for run in runs(moving):
         lo = run.start
-        while True:
+        while lo < run.stop:
             hi = int(np.searchsorted(t, t[lo] + window_s, side='left'))
-            if hi > run.stop or hi >= len(t):
+            complete = hi < len(t) or t[-1] - t[lo] + dt >= window_s - 1e-9
+            if hi > run.stop or not complete:
                 break
             windows.append(Interval(lo, hi))
             lo = hi
