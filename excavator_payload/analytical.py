@@ -296,6 +296,15 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
     )
 
 
+def parameter_template() -> dict[str, Any]:
+    """The flat `analytical_model.*` names a node declares, with example values of the right types
+    (quality and provenance left out)."""
+    example = AnalyticalParameters(machine_name='-', weight_moments=np.ones((3, 2)), damping=np.ones(3),
+                                   inertia=np.ones(3), link_masses=np.ones(3))
+    tree = flatten(example.to_parameters())
+    return {k: v for k, v in tree.items() if not k.startswith((f'{ROOT}.quality', f'{ROOT}.provenance'))}
+
+
 def load_analytical(path: str | Path, machine_name: str | None = None) -> AnalyticalParameters:
     """Read `analytical_model` from PARAMS.yaml; with machine_name, refuse another machine's file."""
     params = analytical_from_parameters(load_parameter_file(path), source=str(path))

@@ -187,6 +187,16 @@ def test_parameters_round_trip_beside_the_payload_model(machine, viscous_fit, tm
         an.load_analytical(path, 'another-machine')
 
 
+def test_parameter_template_names_what_a_node_declares(viscous_fit):
+    params, _ = viscous_fit
+    template = an.parameter_template()
+    given = flatten(params.to_parameters())
+    assert set(template) <= set(given)
+    assert all(type(template[k]) is type(given[k]) for k in template)
+    back = an.analytical_from_parameters({k: given[k] for k in template})
+    assert np.array_equal(back.damping, params.damping)
+
+
 _DROP = object()
 
 
