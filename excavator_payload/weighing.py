@@ -3,7 +3,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from excavator_payload.estimation import MethodResult, best_estimate, load_terms, weigh_methods
+from excavator_payload.analytical import AnalyticalParameters, analytical_load_terms
+from excavator_payload.estimation import LoadTerms, MethodResult, best_estimate, load_terms, weigh_methods
 from excavator_payload.lifts import Lift, LiftConfig, detect_lifts
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
@@ -12,21 +13,49 @@ from excavator_payload.records import Record
 
 @dataclass(frozen=True)
 class WeighResult:
+    """The paper's methods, the suite's figure and the lifts; `analytical` the second seed's, if asked."""
+
     methods: dict[str, MethodResult]
     estimate_kg: float | None
     lifts: list[Lift]
+    analytical: WeighResult | None = None
 
     def as_json(self, bag: str) -> dict:
-        return {'bag': bag,
-                'estimate_kg': None if self.estimate_kg is None else round(float(self.estimate_kg), 3),
-                'methods': {k: v.as_json() for k, v in self.methods.items()},
-                'lifts': [l.as_json() for l in self.lifts]}
+        out = {'bag': bag,
+               'estimate_kg': _round(self.estimate_kg),
+               'methods': {k: v.as_json() for k, v in self.methods.items()},
+               'lifts': [l.as_json() for l in self.lifts]}
+        if self.analytical is not None:
+            a = self.analytical
+            out['methods']['analytical'] = {'mass_kg': _round(a.estimate_kg),
+                                            'samples': max((m.samples for m in a.methods.values()), default=0)}
+            out['analytical'] = {'estimate_kg': _round(a.estimate_kg),
+                                 'methods': {k: v.as_json() for k, v in a.methods.items()},
+                                 'lifts': [l.as_json() for l in a.lifts]}
+        return out
 
 
-def weigh_record(machine: Machine, model: PayloadModel, record: Record,
-                 lift_config: LiftConfig = LiftConfig()) -> WeighResult:
-    sig = record.signals
-    terms = load_terms(machine, model, sig)
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(float(x), 3)
+
+
+def weigh_terms(sig, terms: LoadTerms, lift_config: LiftConfig = LiftConfig()) -> WeighResult:
+    """The four methods and the lifts over one record's load terms, whichever model made them.
+
+    A bag in which lifts were weighed does not carry one load throughout: its
+    single figure is None (contract section 6).
+    """
     methods = weigh_methods(sig, terms)
     lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid, lift_config, terms.weight)
-    return WeighResult(methods=methods, estimate_kg=best_estimate(methods), lifts=lifts)
+    single = best_estimate(methods) if not lifts else None
+    return WeighResult(methods=methods, estimate_kg=single, lifts=lifts)
+
+
+def weigh_record(machine: Machine, model: PayloadModel, record: Record, lift_config: LiftConfig = LiftConfig(),
+                 analytical: AnalyticalParameters | None = None) -> WeighResult:
+    sig = record.signals
+    result = weigh_terms(sig, load_terms(machine, model, sig), lift_config)
+    if analytical is None:
+        return result
+    second = weigh_terms(sig, analytical_load_terms(machine, analytical, sig), lift_config)
+    return WeighResult(result.methods, result.estimate_kg, result.lifts, second)

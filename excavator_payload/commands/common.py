@@ -5,10 +5,11 @@ import sys
 import time
 from pathlib import Path
 
+from excavator_payload.analytical import AnalyticalParameters, load_analytical
 from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine, MachineError, load_machine
 from excavator_payload.model import PayloadModel, load_model
-from excavator_payload.yamlio import ParameterFileError
+from excavator_payload.yamlio import ParameterFileError, load_parameter_file
 
 
 def machine_arg(path: str) -> Machine:
@@ -21,6 +22,17 @@ def machine_arg(path: str) -> Machine:
 def model_arg(path: str, machine: Machine) -> PayloadModel:
     try:
         return load_model(path, machine.name)
+    except ParameterFileError as exc:
+        raise UserError(str(exc)) from None
+
+
+def analytical_arg(path: str, machine: Machine) -> AnalyticalParameters | None:
+    """The second seed's parameters from PARAMS.yaml, or None when the file holds none."""
+    try:
+        tree = load_parameter_file(path)
+        if 'analytical_model' not in tree and not any(k.startswith('analytical_model.') for k in tree):
+            return None
+        return load_analytical(path, machine.name)
     except ParameterFileError as exc:
         raise UserError(str(exc)) from None
 

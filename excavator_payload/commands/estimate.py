@@ -5,7 +5,7 @@ import argparse
 import json
 import sys
 
-from excavator_payload.commands.common import Progress, existing_bag, machine_arg, model_arg
+from excavator_payload.commands.common import Progress, analytical_arg, existing_bag, machine_arg, model_arg
 from excavator_payload.weighing import weigh_record
 from excavator_payload.records import load_record
 
@@ -17,7 +17,8 @@ EXAMPLE = """example:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('estimate', help='weigh the load in each bag', description='Weigh the load in each bag '
-                       'by the paper\'s methods (static, windowed, moving, all) and detect lifts.',
+                       'by the paper\'s methods (static, windowed, moving, all) and the second seed\'s analytical '
+                       'method, and detect lifts.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--machine', required=True, help='machine description YAML')
     p.add_argument('--params', required=True, metavar='PARAMS.yaml', help='parameters written by identify')
@@ -31,12 +32,15 @@ def run(args: argparse.Namespace) -> int:
     progress = Progress(args.quiet or False)
     machine = machine_arg(args.machine)
     model = model_arg(args.params, machine)
+    analytical = analytical_arg(args.params, machine)
+    if analytical is None:
+        progress(f'{args.params} holds no analytical_model: the analytical method is left out')
     paths = [existing_bag(b) for b in args.bags]
     results = []
     for k, path in enumerate(paths, 1):
         progress(f'weighing {path} ({k}/{len(paths)})')
         record = load_record(machine, path, model.filter)
-        results.append(weigh_record(machine, model, record).as_json(str(path)))
+        results.append(weigh_record(machine, model, record, analytical=analytical).as_json(str(path)))
     if args.json:
         json.dump({'bags': results}, sys.stdout)
         sys.stdout.write('\n')
@@ -49,4 +53,6 @@ def run(args: argparse.Namespace) -> int:
                 print(f'  {name:<9} {mass:>10}  ({m["samples"]} samples)')
             for lift in r['lifts']:
                 print(f"  lift {lift['start']:.2f}–{lift['end']:.2f} s: {lift['mass_kg']:.1f} kg")
+            for lift in r.get('analytical', {}).get('lifts', []):
+                print(f"  analytical lift {lift['start']:.2f}–{lift['end']:.2f} s: {lift['mass_kg']:.1f} kg")
     return 0

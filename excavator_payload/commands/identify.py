@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import argparse
 
+from excavator_payload.analytical import identify_analytical
 from excavator_payload.commands.common import Progress, existing_bag, machine_arg
 from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.errors import UserError
 from excavator_payload.identification import identify
 from excavator_payload.records import load_record
+from excavator_payload.yamlio import write_parameter_file
 
 EXAMPLE = """example:
   excavator-payload identify --machine config/machine.yaml \\
@@ -17,7 +20,8 @@ EXAMPLE = """example:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('identify', help='fit the model from empty-bucket bags, write PARAMS.yaml',
                        description='Identify the decoupled arm model (static poses, free-space motion, '
-                       'friction) from empty-bucket rosbag2 bags and write a ROS 2 parameter file.',
+                       'friction) and the second seed\'s analytical model from empty-bucket rosbag2 bags '
+                       'and write both into one ROS 2 parameter file.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--machine', required=True, help='machine description YAML (contract section 3)')
     p.add_argument('--static', nargs='+', required=True, metavar='BAG', help='bags with rest poses (each rest ≥ 1 s)')
@@ -42,7 +46,16 @@ def run(args: argparse.Namespace) -> int:
     static, dynamic = records[:len(args.static)], records[len(args.static):]
     progress('fitting')
     result = identify(machine, static, dynamic, filt.window_s, filt.order, log=progress)
-    result.model.save(args.output)
+    params = result.model.to_parameters()
+    progress('fitting the second seed\'s analytical model (recursive, outermost link first)')
+    try:
+        analytical, notes = identify_analytical(machine, static, dynamic, log=progress)
+        params |= analytical.to_parameters()
+        result.warnings.extend(f'analytical: {n}' for n in notes)
+    except UserError as exc:
+        result.warnings.append(f'analytical model not identified: {exc}')
+        progress(f'warning: analytical model not identified: {exc}')
+    write_parameter_file(args.output, params)
     progress(f'wrote {args.output}')
     if args.report:
         from excavator_payload.report import write_identification_report
