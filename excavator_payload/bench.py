@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from excavator_payload.analytical import identify_analytical
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.estimation import METHODS
 from excavator_payload.identification import identify
@@ -50,6 +51,9 @@ class MachineResult:
     name: str
     errors: dict[str, list[float]] = field(default_factory=lambda: {m: [] for m in METHODS})
     lift_errors: list[float] = field(default_factory=list)
+    analytical_errors: list[float] = field(default_factory=list)
+    analytical_lift_errors: list[float] = field(default_factory=list)
+    analytical_lifts_matched: int = 0
     lifts_true: int = 0
     lifts_found: int = 0
     lifts_matched: int = 0
@@ -76,8 +80,9 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
     log(f'{machine.name}: simulating identification bags')
     static_bag, _ = _bag(tmp, machine, 'static', 0.0, base + 1, 60.0 if quick else 90.0, 0.6, -0.3)
     dyn_bag, _ = _bag(tmp, machine, 'dynamic', 0.0, base + 2, 45.0 if quick else 60.0, -0.4, 0.5)
-    ident = identify(machine, [load_record(machine, static_bag, filt)], [load_record(machine, dyn_bag, filt)],
-                     filt.window_s, filt.order, log=lambda m: None)
+    id_static, id_dynamic = [load_record(machine, static_bag, filt)], [load_record(machine, dyn_bag, filt)]
+    ident = identify(machine, id_static, id_dynamic, filt.window_s, filt.order, log=lambda m: None)
+    analytical, _ = identify_analytical(machine, id_static, id_dynamic, log=lambda m: None)
     model = ident.model
     m_empty = machine.bucket_mass_empty
     loads = (0.4 * m_empty, 0.8 * m_empty, 1.2 * m_empty)
@@ -92,7 +97,8 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
         cases.append(('cycles', loads[1], base + 72, 95.0, -2.0, 3.0))
     for scenario, load, seed, duration, pitch, roll in cases:
         bag, truth = _bag(tmp, machine, scenario, round(load), seed, duration, pitch, roll)
-        result = weigh_record(machine, model, load_record(machine, bag, model.filter))
+        result = weigh_record(machine, model, load_record(machine, bag, model.filter), analytical=analytical)
+        second = result.analytical
         slope = f'{pitch:+.1f}/{roll:+.1f}°'
         if scenario == 'cycles':
             true_lifts = truth['lifts']
@@ -108,9 +114,16 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
                 out.lift_errors.append(abs(err))
                 out.rows.append((machine.name, f'cycles {seed} ({slope})', round(match[0]['mass_kg'], 1),
                                  'lift', round(lift.mass_kg, 1), round(err, 2)))
+            for lift in second.lifts:
+                match = [t for t in true_lifts if lift.start < t['end'] and lift.end > t['start']]
+                if match:
+                    out.analytical_lifts_matched += 1
+                    out.analytical_lift_errors.append(abs(_pct(lift.mass_kg, match[0]['mass_kg'])))
             log(f'{machine.name}: cycles seed {seed}: {len(result.lifts)}/{len(true_lifts)} lifts')
             continue
         true = truth['payload_kg']
+        if scenario == 'dynamic' and second.estimate_kg is not None:
+            out.analytical_errors.append(abs(_pct(second.estimate_kg, true)))
         for m in METHODS:
             if scenario == 'static' and m != 'static' or scenario == 'dynamic' and m == 'static':
                 continue
@@ -135,8 +148,9 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
     os.sched_setaffinity(0, {min(affinity)})
     try:
         t0 = time.perf_counter()
-        ident = identify(machine, [load_record(machine, st, filt)], [load_record(machine, dy, filt)],
-                         filt.window_s, filt.order, log=lambda m: None)
+        static, dynamic = [load_record(machine, st, filt)], [load_record(machine, dy, filt)]
+        ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
+        identify_analytical(machine, static, dynamic, log=lambda m: None)
         t_identify = time.perf_counter() - t0
         best = wall = float('inf')
         for _ in range(3):
@@ -170,6 +184,14 @@ def summarize(results: list[MachineResult], speed: dict[str, float]) -> tuple[st
                         'missed': r.lifts_true - r.lifts_matched}
         rows.append((r.name, 'lifts (cycles)', r.lifts_matched, round(mean, 2), round(mx, 2),
                      f'{r.lifts_matched}/{r.lifts_true} detected, {r.phantoms} phantom'))
+        a_mean, a_max = _stat(r.analytical_errors, np.mean), _stat(r.analytical_errors, np.max)
+        rows.append((r.name, 'analytical (dynamic)', len(r.analytical_errors), round(a_mean, 2), round(a_max, 2),
+                     'second seed: ~2.5 % one run'))
+        l_mean, l_max = _stat(r.analytical_lift_errors, np.mean), _stat(r.analytical_lift_errors, np.max)
+        rows.append((r.name, 'analytical lifts', r.analytical_lifts_matched, round(l_mean, 2), round(l_max, 2),
+                     f'{r.analytical_lifts_matched}/{r.lifts_true} detected; target < 5 % mean'))
+        fig['analytical'] = {'mean_abs_pct': a_mean, 'max_abs_pct': a_max, 'lift_mean_abs_pct': l_mean,
+                             'lift_max_abs_pct': l_max, 'lifts_matched': r.analytical_lifts_matched}
         figures['machines'][r.name] = fig
     text = ['# excavator_payload benchmark', '',
             'Freshly simulated bags (own seeds, not the shipped ones); errors are |estimate − truth| / truth.', '',

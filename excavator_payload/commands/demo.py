@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from excavator_payload.analytical import identify_analytical
 from excavator_payload.commands.common import Progress, machine_arg
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
@@ -21,6 +22,7 @@ from excavator_payload.identification import identify
 from excavator_payload.records import load_record
 from excavator_payload.report import markdown_table, write_identification_report
 from excavator_payload.weighing import weigh_record
+from excavator_payload.yamlio import write_parameter_file
 
 EXAMPLE = """example:
   excavator-payload demo --out out/demo
@@ -31,7 +33,8 @@ IDENTIFY_STATIC = ('static_empty',)
 IDENTIFY_DYNAMIC = ('dynamic_empty',)
 WEIGH = ('static_loaded', 'dynamic_loaded_400', 'dynamic_loaded_800', 'cycles')
 PAPER = {'static': '9.4–14 % (Table 3)', 'windowed': '1.24 % mean, 4.62 % max (Table 7)',
-         'moving': '3.1 % mean (Table 8)', 'all': '8.0 % mean (Table 9)'}
+         'moving': '3.1 % mean (Table 8)', 'all': '8.0 % mean (Table 9)',
+         'analytical': 'second seed: ~2.5 % on one run, < 5 % claimed'}
 
 
 def shipped_root() -> Path:
@@ -113,42 +116,50 @@ def run(args: argparse.Namespace) -> int:
     dynamic = [load_record(machine, bags / n, filt) for n in IDENTIFY_DYNAMIC]
     progress('identifying from the empty-bucket bags')
     ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=progress)
+    analytical, _ = identify_analytical(machine, static, dynamic, log=progress)
     params = out / 'params.yaml'
-    ident.model.save(params)
+    write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
     write_identification_report(out / 'identification', machine, ident, static, dynamic)
     progress(f'wrote {params} and {out / "identification" / "report.md"}')
 
-    rows, lift_rows, errors = [], [], {m: [] for m in METHODS}
+    methods = METHODS + ('analytical',)
+    rows, lift_rows, errors = [], [], {m: [] for m in methods}
     for name in WEIGH:
         bag = bags / name
         record = load_record(machine, bag, ident.model.filter)
-        result = weigh_record(machine, ident.model, record)
+        result = weigh_record(machine, ident.model, record, analytical=analytical)
+        second = result.analytical
         truth = _truth(bag)
         if truth['lifts']:
             for k, (lift, true) in enumerate(zip(result.lifts, truth['lifts']), 1):
-                lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, _pct(lift.mass_kg, true['mass_kg'])))
-            lift_rows.append((name, 'lifts found', len(truth['lifts']), len(result.lifts), float('nan')))
+                other = second.lifts[k - 1].mass_kg if k <= len(second.lifts) else None
+                lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, _pct(lift.mass_kg, true['mass_kg']),
+                                  float('nan') if other is None else other, _pct(other, true['mass_kg'])))
+            lift_rows.append((name, 'lifts found', len(truth['lifts']), len(result.lifts), float('nan'),
+                              len(second.lifts), float('nan')))
             plot_cycles(out / 'cycles.png', machine, ident.model, record, result, truth)
             continue
         true = truth['payload_kg']
         row = [name, true]
-        for m in METHODS:
-            est = result.methods[m].mass_kg
+        found = {m: result.methods[m].mass_kg for m in METHODS} | {'analytical': second.estimate_kg}
+        for m in methods:
+            est = found[m]
             row += [float('nan') if est is None else est, _pct(est, true)]
             if est is not None:
                 errors[m].append(abs(_pct(est, true)))
         rows.append(row)
         progress(f'{name}: true {true:.0f} kg, suite {result.estimate_kg:.1f} kg')
 
-    header = ['bag', 'true [kg]'] + [h for m in METHODS for h in (f'{m} [kg]', 'err [%]')]
-    summary = [(m, float(np.mean(errors[m])) if errors[m] else float('nan'),
-                float(np.max(errors[m])) if errors[m] else float('nan'), PAPER[m]) for m in METHODS]
+    header = ['bag', 'true [kg]'] + [h for m in methods for h in (f'{m} [kg]', 'err [%]')]
+    summary = [(m, round(float(np.mean(errors[m])), 2) if errors[m] else float('nan'),
+                round(float(np.max(errors[m])), 2) if errors[m] else float('nan'), PAPER[m]) for m in methods]
     text = ['# excavator_payload demo', '', f'Machine `{machine.name}`, parameters `{params}`.', '',
             '## Loaded bags: true vs estimated, per method', '', markdown_table(header, rows), '',
             '## Mean and max absolute error per method, beside the paper', '',
             markdown_table(('method', 'mean abs. error [%]', 'max abs. error [%]', 'paper'), summary), '',
             '## Lifts in the cycles bag (dig, swing up to 40 deg/s, dump; on a slope)', '',
-            markdown_table(('bag', 'lift', 'true [kg]', 'weighed [kg]', 'err [%]'), lift_rows), '',
+            markdown_table(('bag', 'lift', 'true [kg]', 'least squares [kg]', 'err [%]', 'analytical [kg]', 'err [%]'),
+                           lift_rows), '',
             '![cycles](cycles.png)', '']
     (out / 'demo.md').write_text('\n'.join(text))
     print('\n'.join(text[4:-2]))
