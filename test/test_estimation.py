@@ -11,6 +11,7 @@ method weighs the load to rounding.
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,8 +28,6 @@ from excavator_payload.model import PayloadModel
 from excavator_payload.segmentation import moving_mask, rest_poses
 from excavator_payload.signals import ArmSignals
 from excavator_payload.simulation.truth import true_links
-
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE = 200.0
