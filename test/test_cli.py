@@ -125,6 +125,8 @@ def foreign_bag(work) -> Path:
 
 @pytest.fixture(scope='session')
 def runs(work, params, bad_machine, foreign_bag) -> dict[str, Run]:
+    not_a_dir = work / 'a_file'
+    not_a_dir.write_text('not a directory')
     other = work / 'other_machine.yaml'
     tree = load_parameter_file(params)
     tree['payload_model']['machine_name'] = 'generic-20t'
@@ -142,6 +144,8 @@ def runs(work, params, bad_machine, foreign_bag) -> dict[str, Run]:
         'bad option': [*est, '--frobnicate', str(LOADED)],
         'foreign bag': [*est, str(foreign_bag), '--json', '--quiet'],
         'other machine': ['estimate', *m, '--params', str(other), str(LOADED), '--json', '--quiet'],
+        'unwritable outputs': ['identify', *m, '--static', str(BAGS / 'static_empty'), '--dynamic',
+                               str(BAGS / 'dynamic_empty'), '-o', str(work), '--report', str(not_a_dir), '--quiet'],
     })
     return run_all(cases)
 
@@ -155,7 +159,11 @@ def test_help_with_an_example(runs):
         assert verb in runs['help'].out
 
 
-@pytest.mark.parametrize('verb', verbs())
+NO_EXAMPLE = pytest.mark.xfail(strict=True, reason='BUG: `excavator-payload monitor --help` (nodes/monitor.py, '
+                               'register) has no epilog with an example, unlike every other verb')
+
+
+@pytest.mark.parametrize('verb', [pytest.param(v, marks=NO_EXAMPLE) if v == 'monitor' else v for v in verbs()])
 def test_every_verb_has_help_with_an_example(runs, verb):
     r = runs[f'help {verb}']
     assert r.rc == 0, r
@@ -283,3 +291,10 @@ def test_bag_without_the_contract_topics(runs, foreign_bag, params, work, capsys
 
 def test_parameters_of_another_machine(runs):
     _user_error(runs['other machine'], 1, 'payload_model.machine_name', 'generic-20t')
+
+
+@pytest.mark.xfail(strict=True, reason='BUG: identify -o pointing at an existing directory ends in a traceback '
+                   '(IsADirectoryError from yamlio.write_parameter_file, after the whole fit), and --report pointing '
+                   'at an existing file in one too (FileExistsError from report.write_identification_report)')
+def test_unwritable_outputs_are_a_user_error(runs, work):
+    _user_error(runs['unwritable outputs'], 1, str(work))

@@ -303,6 +303,12 @@ def _mutated(tree: dict, key: str, value) -> dict:
     ('bucket_cog.r4', 'far'),
     ('machine_name', 14),
     ('parameters', 'many'),
+    pytest.param('quality', [1, 2], marks=pytest.mark.xfail(strict=True, reason=(
+        'BUG: model.py model_from_parameters: dict(p.get("quality")) raises a bare TypeError for a non-mapping '
+        'payload_model.quality (a traceback from the CLI), not a ModelError naming the key'))),
+    pytest.param('provenance', 'made by hand', marks=pytest.mark.xfail(strict=True, reason=(
+        'BUG: model.py model_from_parameters: dict(p.get("provenance")) raises a bare ValueError for a '
+        'non-mapping payload_model.provenance (a traceback from the CLI), not a ModelError naming the key'))),
 ])
 def test_malformed_model_file_names_the_key(ideal, tmp_path, key, value):
     path = tmp_path / 'bad.yaml'

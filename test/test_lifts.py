@@ -124,6 +124,21 @@ def test_dip_below_the_dump_fraction_ends_the_lift_once():
     assert 480.0 < lifts[0].mass_kg < 800.0
 
 
+@pytest.mark.xfail(strict=True, reason='BUG: lifts.LiftDetector._step_lift skips contact blocks but neither closes '
+                   'the lift at contact (as the module docstring says) nor weighs what follows: a bucket lifted with '
+                   '800 kg, put back to dig and lifted again with 1200 kg, then dumped, is reported as one 800 kg lift '
+                   '(the 1200 kg part is trimmed away as unsettled), so the truck total misses 400 kg')
+def test_topping_up_the_bucket_weighs_the_load_that_is_dumped():
+    # lift 800 kg, back to the ground to dig more (contact), lift 1200 kg, dump
+    blocks_ = stream([free(1.0, 0.0), free(4.0, 800.0), (3.0, 300.0, 2500.0), free(4.0, 1200.0), free(2.0, 0.0)])
+    lifts, _, _ = run(blocks_)
+    truck = Truck()
+    for lift in lifts:
+        truck.add(lift)
+    assert truck.total_kg == pytest.approx(1200.0, rel=0.01)  # what reached the truck
+    assert lifts[-1].mass_kg == pytest.approx(1200.0, rel=0.01) and lifts[-1].start >= 8.0
+
+
 def test_invalid_block_drops_the_lift_in_progress():
     pieces = [free(1.0, 0.0), free(3.0, 800.0), (BLOCK_S, 800.0, 800.0, False), free(1.0, 0.0)]
     lifts, det, _ = run(stream(pieces))
