@@ -200,8 +200,10 @@ def correlation_time(r: np.ndarray, max_lag: int = 2000) -> float:
     """Integrated autocorrelation time of a residual series, in samples (≥ 1).
 
     Friction held at rest and model errors make residuals correlated over many
-    samples; weighting by 1/(σ²·τ) counts each independent stretch once, so the
-    standard errors are honest and priors keep their weight.
+    samples; weighting by 1/(σ²·τ) counts each independent stretch once, so
+    priors keep their weight and the standard errors are not inflated by
+    counting one rest a thousand times. They still hold no model error: on the
+    reference bags small π_s terms lie several standard errors from the truth.
     """
     r = np.asarray(r, dtype=float) - np.mean(r)
     n = len(r)

@@ -9,14 +9,15 @@ estimator node.
   solved for the load over a short window, disagree — a force at the tip
   loads the two joints in different proportions than a mass in the bucket.
 - Lift: free space, with the short-window mass above `on_kg` for `confirm_s`.
-  Its samples accumulate from the start of that run; blocks in contact are
-  left out. When the lift is closed, its ends are trimmed to where the
+  Its samples accumulate from the start of that run. When the lift is closed, its ends are trimmed to where the
   short-window mass has settled within `settle_fraction` of the lift's
   median (the tail of the dig and the start of the dump are not weighed),
   and weighed with the samples' weights (estimation.sample_weights: a
   cylinder holding friction at rest makes a sample less trustworthy).
+- Top-up: contact during a lift (digging again) starts its weighing afresh:
+  the load that is dumped is the one weighed.
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
-  estimate (or contact returns). The lift is weighed by least squares over
+  estimate. The lift is weighed by least squares over
   its samples up to `guard_s` before the fall began, and reported once.
 """
 from __future__ import annotations
@@ -163,6 +164,8 @@ class LiftDetector:
     def _step_lift(self, block: Block) -> Lift | None:
         cfg = self.config
         if self.contact:
+            self._lift.clear()
+            self._lift_sums = np.zeros(2)
             return None
         self._lift.append(block)
         self._lift_sums += (block.yd[1], block.yy[1])

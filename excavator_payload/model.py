@@ -132,6 +132,12 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
     if not (shape.v_eps > 0 and shape.v_stribeck > 0 and filt.rate_hz > 0 and filt.window_s > 0
             and 1 <= filt.order <= 5):
         raise ModelError(f'{source}: {ROOT}.filter/friction_shape: values out of range')
+    def mapping(key: str) -> dict:
+        node = p.get(key, {}) or {}
+        if not isinstance(node, Mapping):
+            raise ModelError(f'{source}: {ROOT}.{key}: must be a mapping, got {type(node).__name__}')
+        return dict(node)
+
     return PayloadModel(
         machine_name=get('machine_name', str),
         pi=vector('parameters', len(PARAM_NAMES)),
@@ -144,8 +150,8 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
         alpha4=get('bucket_cog.alpha4', float),
         friction_shape=shape,
         filter=filt,
-        quality=dict(p.get('quality', {}) or {}),
-        provenance=dict(p.get('provenance', {}) or {}),
+        quality=mapping('quality'),
+        provenance=mapping('provenance'),
     )
 
 

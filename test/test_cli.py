@@ -293,8 +293,5 @@ def test_parameters_of_another_machine(runs):
     _user_error(runs['other machine'], 1, 'payload_model.machine_name', 'generic-20t')
 
 
-@pytest.mark.xfail(strict=True, reason='BUG: identify -o pointing at an existing directory ends in a traceback '
-                   '(IsADirectoryError from yamlio.write_parameter_file, after the whole fit), and --report pointing '
-                   'at an existing file in one too (FileExistsError from report.write_identification_report)')
 def test_unwritable_outputs_are_a_user_error(runs, work):
     _user_error(runs['unwritable outputs'], 1, str(work))

@@ -124,10 +124,6 @@ def test_dip_below_the_dump_fraction_ends_the_lift_once():
     assert 480.0 < lifts[0].mass_kg < 800.0
 
 
-@pytest.mark.xfail(strict=True, reason='BUG: lifts.LiftDetector._step_lift skips contact blocks but neither closes '
-                   'the lift at contact (as the module docstring says) nor weighs what follows: a bucket lifted with '
-                   '800 kg, put back to dig and lifted again with 1200 kg, then dumped, is reported as one 800 kg lift '
-                   '(the 1200 kg part is trimmed away as unsettled), so the truck total misses 400 kg')
 def test_topping_up_the_bucket_weighs_the_load_that_is_dumped():
     # lift 800 kg, back to the ground to dig more (contact), lift 1200 kg, dump
     blocks_ = stream([free(1.0, 0.0), free(4.0, 800.0), (3.0, 300.0, 2500.0), free(4.0, 1200.0), free(2.0, 0.0)])

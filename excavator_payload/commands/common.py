@@ -1,6 +1,7 @@
 """What the offline verbs share: loading the machine and model, progress on stderr."""
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -35,6 +36,30 @@ def analytical_arg(path: str, machine: Machine) -> AnalyticalParameters | None:
         return load_analytical(path, machine.name)
     except ParameterFileError as exc:
         raise UserError(str(exc)) from None
+
+
+def writable_file(path: str) -> Path:
+    """An output file path that can be written (checked before long work starts)."""
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f'{path}: is a directory, not a file to write')
+    if not p.parent.exists():
+        raise UserError(f'{path}: its folder {p.parent} does not exist')
+    if not os.access(p.parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise UserError(f'{path}: not writable')
+    return p
+
+
+def writable_dir(path: str) -> Path:
+    """An output folder that exists or can be made."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f'{path}: exists and is not a folder')
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f'{path}: cannot make the folder ({exc.strerror})') from None
+    return p
 
 
 def existing_bag(path: str) -> Path:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 
 from excavator_payload.analytical import identify_analytical
-from excavator_payload.commands.common import Progress, existing_bag, machine_arg
+from excavator_payload.commands.common import Progress, existing_bag, machine_arg, writable_dir, writable_file
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.identification import identify
@@ -39,6 +39,9 @@ def run(args: argparse.Namespace) -> int:
     machine = machine_arg(args.machine)
     filt = SavitzkyGolay(window_s=args.window, order=args.order)
     bags = [existing_bag(b) for b in args.static + args.dynamic]
+    writable_file(args.output)
+    if args.report:
+        writable_dir(args.report)
     records = []
     for k, path in enumerate(bags, 1):
         progress(f'reading {path} ({k}/{len(bags)})')
@@ -55,7 +58,10 @@ def run(args: argparse.Namespace) -> int:
     except UserError as exc:
         result.warnings.append(f'analytical model not identified: {exc}')
         progress(f'warning: analytical model not identified: {exc}')
-    write_parameter_file(args.output, params)
+    try:
+        write_parameter_file(args.output, params)
+    except OSError as exc:
+        raise UserError(f'{args.output}: cannot write ({exc.strerror})') from None
     progress(f'wrote {args.output}')
     if args.report:
         from excavator_payload.report import write_identification_report
