@@ -62,9 +62,9 @@ from excavator_payload.dynamics import (PARAM_NAMES, ArmGeometry, Motion, decoup
 from excavator_payload.errors import UserError
 from excavator_payload.estimation import LoadTerms, geometry
 from excavator_payload.machine import Machine
-from excavator_payload.model import ModelError
+from excavator_payload.model import ModelError, Section
 from excavator_payload.signals import ArmSignals
-from excavator_payload.yamlio import flatten, load_parameter_file, unflatten, write_parameter_file
+from excavator_payload.yamlio import flatten, load_parameter_file, write_parameter_file
 
 if TYPE_CHECKING:
     from excavator_payload.records import Record
@@ -235,27 +235,8 @@ def _geometric_centre_mass(own_moment: Array, length: float) -> float:
 
 def analytical_from_parameters(params: Mapping[str, Any], source: str = 'parameters') -> AnalyticalParameters:
     """Parse the nested or rclpy-flat parameters; ModelError (one line naming the key) when bad."""
-    try:
-        tree = unflatten(flatten(params)) if any('.' in str(k) for k in params) else params
-    except ValueError as exc:
-        raise ModelError(f'{source}: {exc}') from None
-    if ROOT not in tree:
-        raise ModelError(f'{source}: {ROOT}: missing (identify writes it beside payload_model)')
-    p = tree[ROOT]
-    if not isinstance(p, Mapping):
-        raise ModelError(f'{source}: {ROOT}: must be a mapping')
-
-    def get(key: str, kind: type | tuple[type, ...]) -> Any:
-        node: Any = p
-        for part in key.split('.'):
-            if not isinstance(node, Mapping) or part not in node:
-                raise ModelError(f'{source}: {ROOT}.{key}: missing')
-            node = node[part]
-        if kind is float and isinstance(node, int) and not isinstance(node, bool):
-            node = float(node)
-        if not isinstance(node, kind) or isinstance(node, bool):
-            raise ModelError(f'{source}: {ROOT}.{key}: wrong type {type(node).__name__}')
-        return node
+    section = Section(params, ROOT, source, 'identify writes it beside payload_model')
+    get = section.get
 
     def number(key: str, positive: bool = False, nonnegative: bool = False) -> float:
         value = get(key, float)
@@ -291,8 +272,8 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
         link_masses=np.array([number(f'joints.{name}.mass', positive=name == 'bucket', nonnegative=True)
                               for name in JOINTS]),
         load_reference=reference,
-        quality=dict(p.get('quality', {}) or {}),
-        provenance=dict(p.get('provenance', {}) or {}),
+        quality=section.mapping('quality'),
+        provenance=section.mapping('provenance'),
     )
 
 

@@ -85,59 +85,74 @@ def _floats(a: np.ndarray) -> list[float]:
     return [float(x) for x in np.asarray(a, dtype=float).ravel()]
 
 
-def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters') -> PayloadModel:
-    """Parse the nested or rclpy-flat parameters into a PayloadModel; ModelError names the key."""
-    tree = unflatten(flatten(params)) if any('.' in k for k in params) else params
-    if ROOT not in tree:
-        raise ModelError(f'{source}: {ROOT}: missing (not a parameter file written by identify)')
-    p = tree[ROOT]
-    if not isinstance(p, Mapping):
-        raise ModelError(f'{source}: {ROOT}: must be a mapping')
+class Section:
+    """One root key of a parameter file (nested or rclpy-flat), read with one-line errors naming the key."""
 
-    def get(key: str, kind: type | tuple[type, ...]) -> Any:
-        node: Any = p
+    def __init__(self, params: Mapping[str, Any], root: str, source: str, hint: str) -> None:
+        try:
+            tree = unflatten(flatten(params)) if any('.' in str(k) for k in params) else params
+        except ValueError as exc:
+            raise ModelError(f'{source}: {exc}') from None
+        if root not in tree:
+            raise ModelError(f'{source}: {root}: missing ({hint})')
+        if not isinstance(tree[root], Mapping):
+            raise ModelError(f'{source}: {root}: must be a mapping')
+        self.node, self.root, self.source = tree[root], root, source
+
+    def error(self, key: str, reason: str) -> ModelError:
+        return ModelError(f'{self.source}: {self.root}.{key}: {reason}')
+
+    def get(self, key: str, kind: type | tuple[type, ...]) -> Any:
+        node: Any = self.node
         for part in key.split('.'):
             if not isinstance(node, Mapping) or part not in node:
-                raise ModelError(f'{source}: {ROOT}.{key}: missing')
+                raise self.error(key, 'missing')
             node = node[part]
         if kind is float and isinstance(node, int) and not isinstance(node, bool):
             node = float(node)
         if not isinstance(node, kind) or isinstance(node, bool):
-            raise ModelError(f'{source}: {ROOT}.{key}: wrong type {type(node).__name__}')
+            raise self.error(key, f'wrong type {type(node).__name__}')
         return node
+
+    def mapping(self, key: str) -> dict:
+        """An optional free-form mapping (quality, provenance)."""
+        node = self.node.get(key, {}) or {}
+        if not isinstance(node, Mapping):
+            raise self.error(key, f'must be a mapping, got {type(node).__name__}')
+        return dict(node)
+
+
+def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters') -> PayloadModel:
+    """Parse the nested or rclpy-flat parameters into a PayloadModel; ModelError names the key."""
+    section = Section(params, ROOT, source, 'not a parameter file written by identify')
+    get = section.get
 
     def vector(key: str, n: int) -> np.ndarray:
         raw = get(key, (list, tuple))
         try:
             arr = np.asarray(raw, dtype=float)
         except (TypeError, ValueError):
-            raise ModelError(f'{source}: {ROOT}.{key}: must be a list of numbers') from None
+            raise section.error(key, 'must be a list of numbers') from None
         if arr.shape != (n,):
-            raise ModelError(f'{source}: {ROOT}.{key}: must hold {n} numbers, got {arr.size}')
+            raise section.error(key, f'must hold {n} numbers, got {arr.size}')
         if not np.all(np.isfinite(arr)):
-            raise ModelError(f'{source}: {ROOT}.{key}: must be finite')
+            raise section.error(key, 'must be finite')
         return arr
 
     version = get('format_version', int)
     if version != FORMAT_VERSION:
-        raise ModelError(f'{source}: {ROOT}.format_version: {version} is not supported (expected {FORMAT_VERSION})')
+        raise section.error('format_version', f'{version} is not supported (expected {FORMAT_VERSION})')
     names = tuple(get('parameter_names', (list, tuple)))
     if names != PARAM_NAMES:
-        raise ModelError(f'{source}: {ROOT}.parameter_names: do not match this version ({", ".join(PARAM_NAMES)})')
+        raise section.error('parameter_names', f'do not match this version ({", ".join(PARAM_NAMES)})')
     if tuple(get('friction_names', (list, tuple))) != FRICTION_NAMES:
-        raise ModelError(f'{source}: {ROOT}.friction_names: do not match this version')
+        raise section.error('friction_names', 'do not match this version')
     shape = FrictionShape(v_eps=get('friction_shape.v_eps', float), v_stribeck=get('friction_shape.v_stribeck', float))
     filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float), window_s=get('filter.window_s', float),
                          order=get('filter.order', int))
     if not (shape.v_eps > 0 and shape.v_stribeck > 0 and filt.rate_hz > 0 and filt.window_s > 0
             and 1 <= filt.order <= 5):
-        raise ModelError(f'{source}: {ROOT}.filter/friction_shape: values out of range')
-    def mapping(key: str) -> dict:
-        node = p.get(key, {}) or {}
-        if not isinstance(node, Mapping):
-            raise ModelError(f'{source}: {ROOT}.{key}: must be a mapping, got {type(node).__name__}')
-        return dict(node)
-
+        raise section.error('filter/friction_shape', 'values out of range')
     return PayloadModel(
         machine_name=get('machine_name', str),
         pi=vector('parameters', len(PARAM_NAMES)),
@@ -150,8 +165,8 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
         alpha4=get('bucket_cog.alpha4', float),
         friction_shape=shape,
         filter=filt,
-        quality=mapping('quality'),
-        provenance=mapping('provenance'),
+        quality=section.mapping('quality'),
+        provenance=section.mapping('provenance'),
     )
 
 
