@@ -123,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     progress(f'wrote {params} and {out / "identification" / "report.md"}')
 
     methods = METHODS + ('analytical',)
+    cycles_lifts: list = []
     rows, lift_rows, errors = [], [], {m: [] for m in methods}
     for name in WEIGH:
         bag = bags / name
@@ -138,6 +139,7 @@ def run(args: argparse.Namespace) -> int:
             lift_rows.append((name, 'lifts found', len(truth['lifts']), len(result.lifts), float('nan'),
                               len(second.lifts), float('nan')))
             plot_cycles(out / 'cycles.png', machine, ident.model, record, result, truth)
+            cycles_lifts = result.lifts
             continue
         true = truth['payload_kg']
         row = [name, true]
@@ -165,6 +167,13 @@ def run(args: argparse.Namespace) -> int:
     print('\n'.join(text[4:-2]))
     progress(f'wrote {out / "demo.md"}')
     if not args.offline:
+        import sys
+
         from excavator_payload.nodes.demo_live import run_live_demo
-        run_live_demo(str(machine_path), str(params), str(bags / 'cycles'), args.rate, out)
+        live = run_live_demo(str(machine_path), str(params), str(bags / 'cycles'), args.rate, sys.stdout)
+        offline = [lift.mass_kg for lift in cycles_lifts]
+        for k, (a, b) in enumerate(zip(live, offline), 1):
+            print(f'lift {k}: live {a:.1f} kg, offline {b:.1f} kg ({100 * (a - b) / b:+.2f} %)')
+        if len(live) != len(offline):
+            print(f'live saw {len(live)} lifts, offline {len(offline)}')
     return 0

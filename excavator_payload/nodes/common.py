@@ -1,0 +1,245 @@
+"""What the three nodes share: QoS profiles, the base node, and the process entry point.
+
+`PayloadNode` declares and validates the machine and the common parameters,
+owns the node's `Health`, its `InputMux` (inputs drained in reception order)
+and the /diagnostics timer (on the steady clock, so it ticks in sim time too),
+and guards run-time parameter changes. `run_nodes` is every executable's
+main: one `LeanExecutor` for the given node classes, one line on stderr and
+exit 1 when a node cannot start, a quiet exit on Ctrl-C.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from contextlib import ExitStack
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from excavator_payload.machine import Machine
+from excavator_payload.nodes.diagnostics import Extra, Health
+from excavator_payload.nodes.inputs import InputMux, ReceiveClock
+from excavator_payload.nodes.params import (StartupError, check_number, declare_machine, declare_number,
+                                            guard_changes)
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+"""High-rate inputs: the sensor-data profile (best effort, keep last), 1000 deep (1 s at 5x replay) to ride out a busy moment."""
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+"""Our per-sample outputs (joint states, joint torques)."""
+MASS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+LIFT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+TOTAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+DIAGNOSTICS_TOPIC = '/diagnostics'
+RESET_SERVICE = '/excavator/payload/reset_truck'
+
+
+class PayloadNode(Node):
+    """Base of the three nodes; subclasses declare parameters (`setup`) and inputs and outputs (`connect`).
+
+    chained: the node's input from the node before it in the pipeline does not wake the
+    executor; a `LeanExecutor` takes it after every callback instead (one process only,
+    where a publish reaches the next node's reader at once).
+    """
+
+    def __init__(self, name: str, chained: bool = False, **kwargs: Any) -> None:
+        overrides = [Parameter('start_type_description_service', value=False)] + list(
+            kwargs.pop('parameter_overrides', None) or [])
+        super().__init__(name, parameter_overrides=overrides, **kwargs)
+        self.chained = chained
+        try:
+            self.machine: Machine = declare_machine(self)
+            self.stale_timeout_s = declare_number(
+                self, 'stale_timeout_s', 0.5, 0.001, 3600.0,
+                'an input with no message for this long is reported stale on /diagnostics [s]')
+            self.diagnostics_period_s = declare_number(
+                self, 'diagnostics_period_s', 1.0, 0.01, 3600.0, 'period of the /diagnostics status [s]')
+            self.setup()
+        except StartupError:
+            self.destroy_node()
+            raise
+        sim = bool(self.get_parameter('use_sim_time').value)
+        self.health = Health(name, self.machine.name, self.stale_timeout_s, extra=self.extra_status)
+        self.mux = InputMux(self, ReceiveClock(sim), self._batch, self.health)
+        if sim:
+            self.mux.add_clock(CLOCK_QOS)
+        self.connect()
+        self.health.inputs = self.mux.data_inputs()
+        self._diagnostics = self.publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_diagnostics, clock=self._steady)
+        guard_changes(self, {
+            'stale_timeout_s': (lambda v: check_number(v, 0.001, 3600.0), self._set_stale),
+            'diagnostics_period_s': (lambda v: check_number(v, 0.01, 3600.0), self._set_period),
+        } | self.live_parameters())
+
+    def setup(self) -> None:
+        """Declare the node's own parameters (may raise StartupError)."""
+
+    def connect(self) -> None:
+        """Create the node's subscriptions (through self.mux), publishers and services."""
+
+    def on_batch(self) -> None:
+        """Process what the input handlers collected."""
+
+    def extra_status(self) -> Extra:
+        return Extra()
+
+    def live_parameters(self) -> dict[str, tuple[Callable[[Any], str | None], Callable[[Any], None]]]:
+        return {}
+
+    def publisher(self, msg_type: type, topic: str, qos: QoSProfile):
+        """A publisher without rclpy's default QoS-event handlers: every waitable costs each executor wake-up."""
+        return self.create_publisher(msg_type, topic, qos,
+                                     event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+    def count_published(self, topic: str, n: int = 1) -> None:
+        self.health.published[topic] += n
+
+    def _batch(self) -> None:
+        self.health.guarded('processing', self.on_batch)
+
+    def _set_stale(self, value: Any) -> None:
+        self.stale_timeout_s = float(value)
+        self.health.stale_timeout_s = float(value)
+
+    def _set_period(self, value: Any) -> None:
+        self.diagnostics_period_s = float(value)
+        self.destroy_timer(self._diag_timer)
+        self._diag_timer = self.create_timer(float(value), self._publish_diagnostics, clock=self._steady)
+
+    def _publish_diagnostics(self) -> None:
+        self.health.guarded('diagnostics', self._diagnostics_now)
+
+    def _diagnostics_now(self) -> None:
+        self.mux.poll()
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.health.status()]
+        self._diagnostics.publish(msg)
+
+
+class LeanExecutor(SingleThreadedExecutor):
+    """A SingleThreadedExecutor whose data path skips rclpy's per-wake-up bookkeeping.
+
+    Measured here, rclpy's executor costs 0.33 ms of CPU per wake-up for one
+    subscription and 0.7 ms for three nodes with their parameter services: more
+    than a pressure sample's whole numpy work in some nodes. So subscriptions
+    that wake the executor are waited on through one plain rcl wait set and their
+    callbacks called directly; every `FULL_SPIN_S` one ordinary `spin_once` serves
+    timers, services (parameters, reset) and everything else, so those answer within
+    that period. `chain`: nodes whose inputs are taken after every callback (see
+    `PayloadNode`).
+    """
+
+    FULL_SPIN_S = 0.05
+
+    def __init__(self, chain: Sequence[PayloadNode] = (), **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.chain = list(chain)
+        self._next_full = 0.0
+        self._subs: list[Subscription] = []
+        self._wait_set: Any = None
+
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        now = time.monotonic()
+        if now >= self._next_full:
+            self._next_full = now + self.FULL_SPIN_S
+            super().spin_once(timeout_sec=0.0)
+            self._subs = [s for node in self.get_nodes() for s in node.subscriptions if self.can_execute(s)]
+            self._wait_set = None
+        else:
+            wait = self._next_full - now
+            if timeout_sec is not None and timeout_sec >= 0:
+                wait = min(wait, timeout_sec)
+            self._wait_data(wait)
+        for node in self.chain:
+            node.mux.poll()
+
+    def _wait_data(self, wait_s: float) -> None:
+        if not self._subs:
+            time.sleep(wait_s)
+            return
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self.context.handle)
+        ws = self._wait_set
+        with ExitStack() as stack:
+            for sub in self._subs:
+                stack.enter_context(sub.handle)
+            ws.clear_entities()
+            for sub in self._subs:
+                ws.add_subscription(sub.handle)
+            ws.wait(int(wait_s * 1e9))
+            ready = ws.get_ready_entities('subscription')
+            taken = []
+            for sub in self._subs:
+                if sub.handle.pointer in ready:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if got is not None:
+                        taken.append((sub, got))
+        for sub, (msg, info) in taken:
+            if getattr(sub, '_callback_type', None) is Subscription.CallbackType.WithMessageInfo:
+                sub.callback(msg, info)
+            else:
+                sub.callback(msg)
+
+
+NodeFactory = Callable[..., Node]
+
+
+def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] | None = None,
+              chained: bool = False) -> int:
+    """Start the nodes in one executor and spin; exit 1 with one line if one cannot start.
+
+    chained: the nodes form a pipeline in this order (see `LeanExecutor.chain`).
+    """
+    argv = list(sys.argv if args is None else args)
+    try:
+        rclpy.init(args=argv)
+    except Exception as exc:  # noqa: BLE001 - rcl reports a bad --params-file here
+        sys.stderr.write(f'{prog}: error: {_one_line(exc)}\n')
+        return 1
+    nodes: list[Node] = []
+    executor = LeanExecutor()
+    try:
+        for k, factory in enumerate(factories):
+            nodes.append(factory(chained=chained and k > 0) if chained else factory())
+        if chained:
+            executor.chain = [n for n in nodes[1:] if isinstance(n, PayloadNode)]
+        for node in nodes:
+            executor.add_node(node)
+        executor.spin()
+    except StartupError as exc:
+        sys.stderr.write(f'{prog}: error: {exc}\n')
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown(timeout_sec=0.1)
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    text = ' '.join(str(exc).split())
+    return text or type(exc).__name__

@@ -1,0 +1,131 @@
+"""A node's health for /diagnostics: input rates, stale inputs, bad messages, internal errors.
+
+Each node publishes one DiagnosticStatus (name `excavator_payload/<node>`,
+hardware_id the machine name) every `diagnostics_period_s`. Its level is
+ERROR when a callback raised since the last report (the exception is counted
+and the node goes on), STALE when an input has had no message for
+`stale_timeout_s` (or none yet), WARN when bad messages arrived since the last
+report or the node itself warns (an overloaded truck), else OK. Rates and
+staleness use the monotonic wall clock of reception, never header stamps.
+"""
+from __future__ import annotations
+
+import time
+import traceback
+from collections import Counter
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+
+
+def _level(value: int | bytes) -> int:
+    return value[0] if isinstance(value, (bytes, bytearray)) else int(value)
+
+
+OK, WARN, ERROR, STALE = (_level(v) for v in (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,
+                                              DiagnosticStatus.STALE))
+LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
+
+
+@dataclass
+class Extra:
+    """What a node adds to its status: a level (OK or WARN), a message and key/values."""
+
+    level: int = OK
+    message: str = ''
+    values: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass
+class Health:
+    """Counters of one node, turned into a DiagnosticStatus by `status()`."""
+
+    node: str
+    hardware_id: str
+    stale_timeout_s: float
+    inputs: Sequence = ()
+    extra: Callable[[], Extra] | None = None
+    bad: Counter = field(default_factory=Counter)
+    published: Counter = field(default_factory=Counter)
+    errors: int = 0
+    last_error: str = ''
+    _reported_bad: int = 0
+    _reported_errors: int = 0
+    _last_report: float = field(default_factory=time.monotonic)
+
+    def count_bad(self, reason: str) -> None:
+        self.bad[reason] += 1
+
+    def count_error(self, where: str, exc: BaseException) -> None:
+        self.errors += 1
+        frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        at = f' at {frame.filename.rsplit("/", 1)[-1]}:{frame.lineno}' if frame else ''
+        self.last_error = f'{where}: {type(exc).__name__}: {exc}{at}'
+
+    def guarded(self, where: str, fn: Callable, *args: object) -> None:
+        """Run fn(*args); an exception is counted and reported, never raised."""
+        try:
+            fn(*args)
+        except Exception as exc:  # noqa: BLE001 - a node never dies of its input
+            self.count_error(where, exc)
+
+    def status(self, now: float | None = None) -> DiagnosticStatus:
+        """The status for the period since the previous call."""
+        now = time.monotonic() if now is None else now
+        period = max(now - self._last_report, 1e-6)
+        self._last_report = now
+        values: list[tuple[str, str]] = []
+        stale = []
+        for entry in self.inputs:
+            values.append((f'rate_hz {entry.topic}', f'{entry.window_count / period:.1f}'))
+            values.append((f'received {entry.topic}', str(entry.received)))
+            entry.window_count = 0
+            if entry.last_wall is None or now - entry.last_wall > self.stale_timeout_s:
+                stale.append(entry.topic)
+        values.append(('stale', ', '.join(stale)))
+        for topic, n in sorted(self.published.items()):
+            values.append((f'published {topic}', str(n)))
+        total_bad = sum(self.bad.values())
+        values.append(('bad_messages', str(total_bad)))
+        values.extend((f'bad {reason}', str(n)) for reason, n in sorted(self.bad.items()))
+        values.append(('errors', str(self.errors)))
+        if self.last_error:
+            values.append(('last_error', self.last_error))
+        extra = self.extra() if self.extra is not None else Extra()
+        values.extend(extra.values)
+        new_bad = total_bad - self._reported_bad
+        new_errors = self.errors - self._reported_errors
+        self._reported_bad, self._reported_errors = total_bad, self.errors
+        if new_errors:
+            level, message = ERROR, f'{new_errors} internal error(s): {self.last_error}'
+        elif stale:
+            level, message = STALE, f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}'
+        elif new_bad:
+            level, message = WARN, f'{new_bad} bad message(s) skipped'
+        else:
+            level, message = extra.level, extra.message or 'running'
+        if level != OK and extra.level == WARN and extra.message and extra.message not in message:
+            message = f'{message}; {extra.message}'
+        return DiagnosticStatus(level=bytes([level]), name=f'excavator_payload/{self.node}', message=message,
+                                hardware_id=self.hardware_id,
+                                values=[KeyValue(key=k, value=v) for k, v in values])
+
+
+def key_values(status: DiagnosticStatus) -> dict[str, str]:
+    """A status's key/values as a dict."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def level_name(status: DiagnosticStatus) -> str:
+    return LEVEL_NAMES.get(_level(status.level), str(_level(status.level)))
+
+
+def statuses(arrays: Iterable) -> dict[str, DiagnosticStatus]:
+    """The latest status per name from DiagnosticArray messages in arrival order."""
+    out: dict[str, DiagnosticStatus] = {}
+    for array in arrays:
+        for status in array.status:
+            out[status.name] = status
+    return out

@@ -1,0 +1,213 @@
+"""Receive times and in-order draining of a node's input subscriptions.
+
+The contract pairs the streams by receive time. A node takes its inputs
+through an `InputMux`: whenever the executor hands it one message, it also
+takes every message already waiting on its other subscriptions, orders them
+all by their DDS reception timestamp (rmw `received_timestamp`, so the order
+does not depend on which callback the executor runs first) and handles them
+in that order; then `on_batch` runs once over what was collected. In sim
+time the order is the publisher's (rmw `source_timestamp`): a replay is the
+one source of the sensor topics and of /clock, and its publishing order is
+the bag's log-time order, which reception timestamps taken by different
+readers may invert by microseconds. When the
+node keeps up, a batch is one sample; when it falls behind (a fast replay,
+a busy machine), batches grow and the core's vectorised functions run over
+several samples at once instead of one by one. Only the input that starts a
+sample (the pressures for the ingest, the joint states downstream) wakes the
+executor; the others are `polled`, in a callback group the executor never
+waits on, and taken with it (and before each /diagnostics report), since each
+wake-up of rclpy's executor costs far more than the message itself.
+
+`ReceiveClock` puts reception timestamps on the node's ROS time base: the
+system clock live, or, with `use_sim_time`, the `/clock` a replay publishes
+(each message gets the latest clock value received before it), so a bag
+replayed at any rate has the sample times it recorded.
+"""
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rosgraph_msgs.msg import Clock
+
+from excavator_payload.nodes.conversions import BadMessage, decode_clock
+from excavator_payload.nodes.diagnostics import Health
+
+CLOCK_TOPIC = '/clock'
+
+
+@dataclass
+class ReceiveClock:
+    """Reception timestamps [ns, system clock] to ROS time [s]: the system clock live, /clock in sim time.
+
+    In sim time a message's receive time is the latest /clock value received before
+    it, as the node's ROS clock would read on its arrival (`replay` publishes /clock
+    just before every pressure message, so a sample's time is its recorded log time).
+    """
+
+    sim: bool
+    _sim_last: float | None = None
+
+    def on_clock(self, sim_s: float) -> None:
+        """A /clock message with value sim_s."""
+        self._sim_last = sim_s
+
+    def time(self, wall_ns: int) -> float | None:
+        """ROS time [s] of a reception at wall_ns, or None in sim time before any /clock."""
+        if not self.sim:
+            return wall_ns * 1e-9
+        return self._sim_last
+
+
+Handler = Callable[[Any, float], None]
+
+
+class Polled(CallbackGroup):
+    """Entities the executor never waits on or runs: their node takes their messages itself."""
+
+    def can_execute(self, entity: Any) -> bool:
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        pass
+
+
+@dataclass
+class _Input:
+    name: str
+    topic: str
+    handler: Handler | None
+    priority: int
+    clocked: bool = False
+    subscription: Any = None
+    received: int = 0
+    last_wall: float | None = None
+    window_count: int = 0
+
+
+@dataclass
+class InputMux:
+    """A node's inputs, drained together and handled in reception order (see the module docstring)."""
+
+    node: Node
+    clock: ReceiveClock
+    on_batch: Callable[[], None]
+    health: Health
+    inputs: list[_Input] = field(default_factory=list)
+    _held: list[list] = field(default_factory=list)
+    _polled: Polled = field(default_factory=Polled)
+    _clock_seq: int = 0
+    _clocked_seq: int = 0
+
+    def add(self, name: str, msg_type: type, topic: str, qos: QoSProfile, handler: Handler, raw: bool,
+            priority: int = 1, clocked: bool = False, wakes: bool = True) -> None:
+        """Subscribe `topic`; handler(msg, t) gets each message with its receive time t [s]; it raises
+        BadMessage to have the message counted under `<name>.<reason>` and skipped.
+
+        Among equal timestamps lower priorities go first (IMUs before pressures). In sim time a
+        `clocked` message (the pressures, before each of which a replay publishes /clock) that
+        finds no /clock since the previous one waits for the next wake-up, once, so that a clock
+        message not yet delivered to its reader still comes first. An input that does not
+        `wake` the executor is taken when one that does delivers (see the module docstring).
+        """
+        self._subscribe(_Input(name, topic, handler, priority, clocked), msg_type, qos, raw, wakes)
+
+    def add_clock(self, qos: QoSProfile) -> None:
+        """Follow /clock for ReceiveClock (only with use_sim_time)."""
+        self._subscribe(_Input('clock', CLOCK_TOPIC, None, -1), Clock, qos, True, False)
+
+    def _subscribe(self, entry: _Input, msg_type: type, qos: QoSProfile, raw: bool, wakes: bool) -> None:
+        index = len(self.inputs)
+        self.inputs.append(entry)
+
+        def callback(msg: Any, info: Any) -> None:
+            self._wake(index, msg, info)
+
+        group = None if wakes else self._polled
+        entry.subscription = self.node.create_subscription(
+            msg_type, entry.topic, callback, qos, raw=raw, callback_group=group,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+    def _wake(self, index: int, msg: Any, info: Any) -> None:
+        self.health.guarded('input', self._handle, index, msg, info)
+
+    def poll(self) -> None:
+        """Take and handle whatever waits on every input (e.g. before a /diagnostics report)."""
+        self.health.guarded('input', self._handle, None, None, None)
+
+    def _handle(self, index: int | None, msg: Any, info: Any) -> None:
+        sim = self.clock.sim
+        key = 'source_timestamp' if sim else 'received_timestamp'
+        now = time.monotonic()
+        items = self._held
+        self._held = []
+        first = [] if index is None else [(index, msg, info)]
+        for k, m, inf in first + [(k, m, inf) for k, e in enumerate(self.inputs) for m, inf in drain(e.subscription)]:
+            entry = self.inputs[k]
+            entry.received += 1
+            entry.window_count += 1
+            entry.last_wall = now
+            items.append([_stamp(inf, key), entry.priority, k, m, False])
+        if len(items) > 1:
+            items.sort(key=lambda it: (it[0], it[1]))
+        for i, (wall_ns, _, k, m, held) in enumerate(items):
+            entry = self.inputs[k]
+            if entry.handler is None:
+                self._clock_seq += 1
+                try:
+                    self.clock.on_clock(decode_clock(m))
+                except BadMessage as exc:
+                    self.health.count_bad(f'clock.{exc.reason}')
+                continue
+            if sim and entry.clocked:
+                if self._clocked_seq == self._clock_seq and self._clock_seq and not held:
+                    self._held = [items[i][:4] + [True]] + items[i + 1:]
+                    break
+                self._clocked_seq = self._clock_seq
+            t = self.clock.time(wall_ns)
+            if t is None:
+                self.health.count_bad(f'{entry.name}.before_clock')
+                continue
+            try:
+                entry.handler(m, t)
+            except BadMessage as exc:
+                self.health.count_bad(f'{entry.name}.{exc.reason}')
+            except Exception as exc:  # noqa: BLE001 - a node never dies of its input
+                self.health.count_error(entry.name, exc)
+        self.on_batch()
+
+    def data_inputs(self) -> list[_Input]:
+        """The inputs other than /clock."""
+        return [e for e in self.inputs if e.handler is not None]
+
+
+def _stamp(info: Any, key: str) -> int:
+    """A message's rmw timestamp `key` [ns, system clock]; now if the middleware gives none."""
+    ns = info.get(key, 0) if isinstance(info, dict) else 0
+    return int(ns) if ns else time.time_ns()
+
+
+def drain(subscription: Any) -> list[tuple[Any, Any]]:
+    """Take every message waiting on a subscription, with its message info, without the executor.
+
+    rclpy has no public `take`; this is what its executor does for one message
+    (`Subscription.handle.take_message`). Messages the executor is about to hand out
+    are taken here instead; it then finds nothing and skips the callback.
+    """
+    out = []
+    handle = subscription.handle
+    with handle:
+        while True:
+            taken = handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is None:
+                return out
+            out.append(taken)

@@ -1,0 +1,243 @@
+"""Live figures of the node suite over real DDS, for the bench: latency, CPU, message loss.
+
+Each function starts the installed executables as child processes on a
+private ROS domain, replays a bag through them from this process and returns
+a dict of figures (the bench prints them):
+
+- `latency`: from each pressure message (system time just before publishing)
+  to the next `/excavator/payload/mass` message (its DDS reception time
+  here), mean / p50 / p99 / max in ms, `payload_pipeline` live (no sim
+  time) at 1×. Use a bag in which the estimate stays valid (free-space
+  motion), so that every pressure message is followed by its own mass.
+- `cpu`: CPU use of `payload_pipeline`, or of the three separate nodes,
+  while the bag plays at 1× real time (psutil, % of one core), and this
+  machine's load average meanwhile (other work on the machine inflates it).
+- `loss`: the bag replayed at `rate` × (5 by default) into the pipeline with
+  use_sim_time; per topic what the replay sent against what the nodes
+  received (their /diagnostics key/values), and per internal hop what one
+  node published against what the next received.
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from excavator_payload.nodes.diagnostics import key_values, statuses
+from excavator_payload.nodes.params import INPUT_TOPICS, OUR_TOPICS
+from excavator_payload.nodes.processes import NODE_EXECUTABLES, PIPELINE, NodeProcesses, private_domain
+
+START_TIMEOUT_S = 30.0
+WARMUP_S = 3.0
+
+
+class _Session:
+    """A private-domain rclpy context with a replay node and a listener node spun in a thread."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain)
+        self.replay_node = rclpy.create_node('excavator_payload_bench_replay', context=self.context)
+        self.listener = rclpy.create_node('excavator_payload_bench_listener', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.listener)
+        self.diagnostics: list = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutdown races end the thread
+                return
+
+    def listen_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from excavator_payload.nodes.common import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+        self.listener.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.diagnostics.append,
+                                          DIAGNOSTICS_QOS)
+
+    def start(self) -> _Session:
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        import rclpy
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=0.1)
+        self.listener.destroy_node()
+        self.replay_node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _replay(session: _Session, bag: str | os.PathLike[str], rate: float, clock: bool,
+            on_sent: Callable[[str, int], None] | None = None, nodes: NodeProcesses | None = None):
+    from excavator_payload.nodes.replay import BagReplay
+    replay = BagReplay(session.replay_node, bag, rate, clock=clock)
+    if not replay.wait_for_subscribers(START_TIMEOUT_S) or (nodes is not None and not nodes.alive()):
+        raise RuntimeError('the nodes did not come up' + ('' if nodes is None else f':\n{nodes.output()}'))
+    return replay
+
+
+def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
+            duration_s: float | None = 30.0, domain: int | None = None) -> dict[str, Any]:
+    """Pressure message → next mass message, with payload_pipeline as a child process (see the module docstring)."""
+    from std_msgs.msg import Float64
+
+    from excavator_payload.nodes.common import MASS_QOS
+
+    domain = private_domain(21) if domain is None else domain
+    session = _Session(domain)
+    received: list[int] = []
+    session.listener.create_subscription(
+        Float64, OUR_TOPICS['topics.mass'],
+        lambda _msg, info: received.append(int(info['received_timestamp']) or time.time_ns()), MASS_QOS)
+    sent: list[int] = []
+    pressures = INPUT_TOPICS['topics.pressures']
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=False)
+    try:
+        nodes.start()
+        session.start()
+        replay = _replay(session, bag, 1.0, clock=False, nodes=nodes)
+        if duration_s is not None:
+            threading.Timer(duration_s, replay.stop.set).start()
+        replay.play(on_sent=lambda topic, ns: sent.append(ns) if topic == pressures else None)
+        time.sleep(0.5)
+    finally:
+        nodes.close()
+        session.close()
+    return _latency_figures(np.array(sent, dtype=np.int64), np.array(sorted(received), dtype=np.int64))
+
+
+def _latency_figures(sent: np.ndarray, received: np.ndarray, gap_s: float = 1.0) -> dict[str, Any]:
+    """Latency of each pressure message to the first mass message received after it, in ms.
+
+    Pressure messages before the first mass, and those with no mass within gap_s (the
+    estimate was not valid then), are counted apart, not in the figures.
+    """
+    if received.size == 0 or sent.size == 0:
+        return {'samples': 0, 'pressure_messages': int(sent.size), 'mass_messages': int(received.size)}
+    sent = sent[np.searchsorted(sent, received[0]):]
+    idx = np.searchsorted(received, sent, side='right')
+    has = idx < received.size
+    lat = (received[idx[has]] - sent[has]) * 1e-6
+    gaps = int((~has).sum() + (lat > gap_s * 1e3).sum())
+    lat = lat[lat <= gap_s * 1e3]
+    return {
+        'samples': int(lat.size),
+        'pressure_messages': int(sent.size),
+        'mass_messages': int(received.size),
+        'without_mass_within_s': gaps,
+        'mean_ms': float(np.mean(lat)) if lat.size else None,
+        'p50_ms': float(np.percentile(lat, 50)) if lat.size else None,
+        'p99_ms': float(np.percentile(lat, 99)) if lat.size else None,
+        'max_ms': float(np.max(lat)) if lat.size else None,
+    }
+
+
+def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
+        pipeline: bool = True, duration_s: float = 30.0, domain: int | None = None) -> dict[str, Any]:
+    """CPU use (% of one core) of the pipeline or the three nodes while the bag plays at 1×."""
+    import psutil
+
+    domain = private_domain(31 if pipeline else 41) if domain is None else domain
+    session = _Session(domain)
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=False)
+    figures: dict[str, Any] = {'setup': PIPELINE if pipeline else 'three nodes', 'rate': 1.0}
+    try:
+        nodes.start()
+        session.start()
+        replay = _replay(session, bag, 1.0, clock=False, nodes=nodes)
+        player = threading.Thread(target=replay.play, daemon=True)
+        player.start()
+        time.sleep(WARMUP_S)
+        procs = [psutil.Process(pid) for pid in nodes.pids]
+        before = [p.cpu_times() for p in procs]
+        load0, t0 = os.getloadavg()[0], time.monotonic()
+        player.join(timeout=duration_s)
+        after = [p.cpu_times() for p in procs]
+        elapsed = time.monotonic() - t0
+        replay.stop.set()
+        player.join(timeout=5.0)
+        per = {name: 100.0 * ((b.user + b.system) - (a.user + a.system)) / elapsed
+               for name, a, b in zip(nodes.names, before, after)}
+        figures.update(seconds=elapsed, cpu_percent=per, total_percent=sum(per.values()),
+                       load_average=(load0 + os.getloadavg()[0]) / 2, cores=os.cpu_count())
+    finally:
+        nodes.close()
+        session.close()
+    return figures
+
+
+def loss(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
+         rate: float = 5.0, pipeline: bool = True, domain: int | None = None) -> dict[str, Any]:
+    """Messages sent by the replay at `rate` vs received by the nodes (their /diagnostics)."""
+    domain = private_domain(51) if domain is None else domain
+    session = _Session(domain)
+    session.listen_diagnostics()
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=True)
+    try:
+        nodes.start()
+        session.start()
+        replay = _replay(session, bag, rate, clock=True, nodes=nodes)
+        started = time.monotonic()
+        sent = dict(replay.play())
+        played_s = time.monotonic() - started
+        latest = _settled(session.diagnostics)
+    finally:
+        nodes.close()
+        session.close()
+    return _loss_figures(sent, latest, rate, played_s)
+
+
+def _settled(arrays: list, settle_s: float = 2.5, timeout_s: float = 60.0) -> dict:
+    """The latest statuses once the nodes' received counts stop changing."""
+    end = time.monotonic() + timeout_s
+    last, since = None, time.monotonic()
+    while time.monotonic() < end:
+        latest = statuses(list(arrays))
+        counts = {name: {k: v for k, v in key_values(s).items() if k.startswith('received ')}
+                  for name, s in latest.items()}
+        if counts != last:
+            last, since = counts, time.monotonic()
+        elif time.monotonic() - since > settle_s and latest:
+            return latest
+        time.sleep(0.1)
+    return statuses(list(arrays))
+
+
+def _loss_figures(sent: dict[str, int], latest: dict, rate: float, played_s: float) -> dict[str, Any]:
+    kv = {name.rsplit('/', 1)[-1]: key_values(s) for name, s in latest.items()}
+    ingest = kv.get('sensor_ingest', {})
+    inputs = {}
+    for topic, n in sorted(sent.items()):
+        got = int(ingest.get(f'received {topic}', 0))
+        inputs[topic] = {'sent': n, 'received': got, 'lost': n - got}
+    hops = {}
+    for topic, src, dst in ((OUR_TOPICS['topics.joint_states'], 'sensor_ingest', 'torque_computation'),
+                            (OUR_TOPICS['topics.joint_torques'], 'torque_computation', 'payload_estimator')):
+        pub = int(kv.get(src, {}).get(f'published {topic}', 0))
+        got = int(kv.get(dst, {}).get(f'received {topic}', 0))
+        hops[topic] = {'published': pub, 'received': got, 'lost': pub - got}
+    pressures = INPUT_TOPICS['topics.pressures']
+    torque_pressures = int(kv.get('torque_computation', {}).get(f'received {pressures}', 0))
+    lost = sum(v['lost'] for v in inputs.values()) + sum(v['lost'] for v in hops.values())
+    lost += sent.get(pressures, 0) - torque_pressures
+    return {'rate': rate, 'replay_s': played_s, 'inputs': inputs, 'hops': hops,
+            'torque_pressures_received': torque_pressures, 'lost_total': lost,
+            'bad': {name: {k: v for k, v in values.items() if k.startswith('bad ')} for name, values in kv.items()},
+            'lifts': int(kv.get('payload_estimator', {}).get('lifts', 0))}
+
+
+__all__ = ['cpu', 'latency', 'loss', 'NODE_EXECUTABLES']

@@ -1,0 +1,223 @@
+"""`payload_estimator`: the load in the bucket, live; one weight per lift; the truck's total.
+
+Causality: the estimate for a sample uses that sample, the past, and at most
+the derivative filter's fixed lag of future samples (`filter.lag_s` of the
+model file, half the Savitzky–Golay window: 0.125 s for the default 0.25 s
+window); nothing else looks ahead. Every published figure is therefore
+`lag_s` (plus processing time) behind the sensors.
+
+Per joint-torque message: `conversions.raw_channels_from_joint_rows` rebuilds
+the raw channels of `signals.raw_channels`; `derivatives.StreamingSavitzkyGolay`
+(the model's filter, the offline taps) smooths and differentiates them, one
+output row per input sample, `lag_s` later, invalid near the start and gaps
+as offline; `signals.assemble` and `estimation.load_terms` give Δτ and y,
+with the held-friction directions (`estimation.motion_directions`) carried
+across samples. Published:
+
+- `topics.mass` (Float64, kg): least-squares mass over the last
+  `LiftConfig.short_s` of valid samples (τ23 row, `estimation.lsq_mass`), for
+  every valid sample while the bucket is not in contact;
+- `topics.lift` (Float64, transient local): once per lift, at the dump, as
+  `lifts.LiftDetector` weighs it over blocks of `lifts.BLOCK` samples;
+- `topics.truck_total` (Float64, transient local): the sum since the last reset.
+
+`std_srvs/Trigger` `/excavator/payload/reset_truck` starts a new truck (the
+total goes to 0.0 and is published). `truck_target_kg` (≥ 0, 0 = none, may
+change at run time) gives the remaining loadable mass and an overload WARN
+on /diagnostics.
+"""
+from __future__ import annotations
+
+from collections import deque
+from typing import Any
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from excavator_payload import estimation, lifts, signals
+from excavator_payload.derivatives import StreamingSavitzkyGolay
+from excavator_payload.estimation import LoadTerms
+from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, STREAM_QOS, TOTAL_QOS, PayloadNode,
+                                            run_nodes)
+from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
+                                                 raw_channels_from_joint_rows, rows_finite)
+from excavator_payload.nodes.diagnostics import OK, WARN, Extra
+from excavator_payload.nodes.params import check_number, declare_model, declare_number, declare_topics
+
+NAME = 'payload_estimator'
+TARGET_MAX_KG = 1.0e6
+
+
+class ShortWindow:
+    """The last n per-sample load terms, for the short-window mass."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.dtau = np.zeros((n, 3))
+        self.y = np.zeros((n, 3))
+        self.valid = np.zeros(n, dtype=bool)
+        self._k = 0
+        self._all = np.ones(n, dtype=bool)
+
+    def push(self, dtau: np.ndarray, y: np.ndarray, valid: bool) -> None:
+        self.dtau[self._k] = dtau
+        self.y[self._k] = y
+        self.valid[self._k] = valid
+        self._k = (self._k + 1) % self.n
+
+    def mass(self) -> float | None:
+        """The least-squares mass over the window, None with fewer than half of it valid."""
+        if 2 * int(self.valid.sum()) < self.n:
+            return None
+        return estimation.lsq_mass(LoadTerms(self.dtau, self.y, self.valid), self._all).mass_kg
+
+    def clear(self) -> None:
+        self.valid[:] = False
+
+
+class PayloadEstimator(PayloadNode):
+    """Joint torques → mass, lifts, truck total (see the module docstring)."""
+
+    def __init__(self, chained: bool = False, **kwargs: Any) -> None:
+        super().__init__(NAME, chained, **kwargs)
+
+    def setup(self) -> None:
+        self.model = declare_model(self, self.machine)
+        self.topics = declare_topics(self, ['topics.joint_torques', 'topics.mass', 'topics.lift',
+                                            'topics.truck_total'])
+        self.truck = lifts.Truck(target_kg=declare_number(
+            self, 'truck_target_kg', 0.0, 0.0, TARGET_MAX_KG,
+            'load target of the current truck [kg]; 0 = none. Gives the remaining mass and an overload WARN'))
+        self.config = lifts.LiftConfig()
+        self.filter = StreamingSavitzkyGolay(self.model.filter)
+        self.lag = self.model.filter.half
+        self._times: deque[float] = deque(maxlen=self.lag + 1)
+        self._nan_row = np.full((2, signals.N_CHANNELS), np.nan)
+        self.directions = np.zeros(3)
+        self.detector = lifts.LiftDetector(self.config)
+        self.window = ShortWindow(max(int(round(self.config.short_s * self.model.filter.rate_hz)), 1))
+        self._block: list[tuple[float, np.ndarray, np.ndarray, bool, float]] = []
+        self._pending: list[JointRows] = []
+        self.mass_kg: float | None = None
+        self.last_lift: lifts.Lift | None = None
+        self.n_lifts = 0
+        self.invalid_inputs = 0
+
+    def connect(self) -> None:
+        self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS, self._on_torques,
+                     raw=True, wakes=not self.chained)
+        self.mass_pub = self.publisher(Float64, self.topics['mass'], MASS_QOS)
+        self.lift_pub = self.publisher(Float64, self.topics['lift'], LIFT_QOS)
+        self.total_pub = self.publisher(Float64, self.topics['truck_total'], TOTAL_QOS)
+        self.reset_srv = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
+        self._publish_total()
+
+    def live_parameters(self):
+        return {'truck_target_kg': (lambda v: check_number(v, 0.0, TARGET_MAX_KG), self._set_target)}
+
+    def _set_target(self, value: Any) -> None:
+        self.truck.target_kg = float(value)
+
+    def _on_torques(self, raw: bytes, _t: float) -> None:
+        rows = checked_rows(decode_joint_state(raw), need_effort=True)
+        if not rows_finite(rows):
+            self.invalid_inputs += 1
+        self._pending.append(rows)
+
+    def on_batch(self) -> None:
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        raw = raw_channels_from_joint_rows(self.machine.gravity, np.array([p.position for p in pending]),
+                                           np.array([p.velocity for p in pending]),
+                                           np.array([p.effort[0:3] for p in pending]))
+        times, outputs = [], []
+        for k, rows in enumerate(pending):
+            t = rows.stamp
+            out = self.filter.push(t, raw[k])
+            self._times.append(t)
+            if len(self._times) > self.lag:
+                times.append(self._times[0])
+                outputs.append(self._nan_row if out is None else out)
+        if not outputs:
+            return
+        filtered = np.stack(outputs)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            sig = signals.assemble(self.machine, np.array(times), filtered[:, 0], filtered[:, 1])
+            ldot = np.where(sig.valid[:, None], sig.ldot, 0.0)
+            directions = estimation.motion_directions(ldot, self.model.friction_shape.v_stribeck, self.directions)
+            self.directions = directions[-1].copy()
+            terms = estimation.load_terms(self.machine, self.model, sig, directions)
+        weight = terms.weight if terms.weight is not None else np.ones(len(times))
+        for k in range(len(times)):
+            self._sample(times[k], terms.dtau[k], terms.y[k], bool(terms.valid[k]), float(weight[k]))
+
+    def _sample(self, t: float, dtau: np.ndarray, y: np.ndarray, valid: bool, weight: float) -> None:
+        self.window.push(dtau, y, valid)
+        self._block.append((t, dtau, y, valid, weight))
+        if len(self._block) == lifts.BLOCK:
+            self._step_block()
+        mass = self.window.mass() if valid and not self.detector.contact else None
+        self.mass_kg = mass
+        if mass is not None:
+            self.mass_pub.publish(Float64(data=float(mass)))
+            self.count_published(self.topics['mass'])
+
+    def _step_block(self) -> None:
+        rows, self._block = self._block, []
+        (block,) = lifts.blocks(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                                np.array([r[2] for r in rows]), np.array([r[3] for r in rows]),
+                                np.array([r[4] for r in rows]))
+        lift = self.detector.step(block)
+        if lift is None:
+            return
+        self.truck.add(lift)
+        self.last_lift = lift
+        self.n_lifts += 1
+        self.lift_pub.publish(Float64(data=float(lift.mass_kg)))
+        self.count_published(self.topics['lift'])
+        self._publish_total()
+        self.get_logger().info(f'lift {self.n_lifts}: {lift.mass_kg:.1f} kg ({lift.start:.2f}–{lift.end:.2f} s), '
+                               f'truck {self.truck.total_kg:.1f} kg')
+
+    def _publish_total(self) -> None:
+        self.total_pub.publish(Float64(data=self.truck.total_kg))
+        self.count_published(self.topics['truck_total'])
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was = self.truck.total_kg
+        self.truck.reset()
+        self._publish_total()
+        response.success = True
+        response.message = f'new truck: total 0.0 kg (was {was:.1f} kg)'
+        self.get_logger().info(response.message)
+        return response
+
+    def extra_status(self) -> Extra:
+        truck = self.truck
+        state = 'contact' if self.detector.contact else self.detector.state
+        values = [
+            ('state', state),
+            ('valid', 'true' if self.mass_kg is not None else 'false'),
+            ('mass_kg', '' if self.mass_kg is None else f'{self.mass_kg:.1f}'),
+            ('lifts', str(self.n_lifts)),
+            ('last_lift_kg', '' if self.last_lift is None else f'{self.last_lift.mass_kg:.1f}'),
+            ('truck_total_kg', f'{truck.total_kg:.1f}'),
+            ('truck_target_kg', f'{truck.target_kg:.1f}'),
+            ('remaining_kg', f'{truck.remaining_kg:.1f}' if truck.target_kg > 0 else ''),
+            ('lag_s', f'{self.model.filter.lag_s:.3f}'),
+            ('invalid_samples_in', str(self.invalid_inputs)),
+        ]
+        if truck.overloaded:
+            return Extra(WARN, f'truck overloaded: {truck.total_kg:.0f} kg > target {truck.target_kg:.0f} kg', values)
+        return Extra(OK, f'{state}, {"estimate valid" if self.mass_kg is not None else "no valid estimate"}', values)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_nodes(NAME, [PayloadEstimator], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,179 @@
+"""`excavator-payload replay BAG [--rate X]`: publish a bag's contract topics live, at its recorded pace × X.
+
+The five contract topics (section 2) are read with rosbags in log-time order
+and published as the recorded serialized messages, so header stamps are kept
+as recorded (the pressure message has none). The pace follows the log times:
+message k goes out at start + (log_k − log_0) / X on the wall clock. Unless
+`--no-clock`, `/clock` (rosgraph_msgs/Clock) carries the bag's log time: it
+is published just before every pressure message (the sample instants) and at
+least every `CLOCK_MAX_GAP_S` of bag time, so nodes started with
+`use_sim_time:=true` receive each sample at the time the bag recorded,
+whatever the rate or the load (as `ros2 bag play --clock` does, finer).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from pathlib import Path
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64MultiArray
+
+from excavator_payload.errors import UserError
+
+PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+"""As a sensor driver offers it (and `ros2 bag record` stores it): best effort, keep last."""
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+MSG_TYPES = {'sensor_msgs/msg/Imu': Imu, 'std_msgs/msg/Float64MultiArray': Float64MultiArray}
+CLOCK_MAX_GAP_S = 0.05
+
+EXAMPLE = """examples:
+  excavator-payload replay bags/cycles
+  excavator-payload replay bags/cycles --rate 5      # nodes started with use_sim_time:=true keep the bag's times
+"""
+
+
+class BagReplay:
+    """Publishes one bag through `node`; `play()` blocks until the end or `stop` is set."""
+
+    def __init__(self, node: Node, bag: str | Path, rate: float = 1.0, clock: bool = True,
+                 topics: object | None = None) -> None:
+        from excavator_payload.bags import TYPESTORE, Topics
+
+        if not (math.isfinite(rate) and rate > 0):
+            raise UserError(f'--rate must be a positive number, got {rate}', 2)
+        self.node = node
+        self.path = Path(bag)
+        if not self.path.exists():
+            raise UserError(f'{bag}: no such bag')
+        self.rate = rate
+        self.topics = topics if topics is not None else Topics()
+        self.typestore = TYPESTORE
+        self.sent: Counter[str] = Counter()
+        self.stop = threading.Event()
+        self.publishers: dict[str, object] = {}
+        for _, topic, msgtype in self.topics.streams():
+            self.publishers[topic] = node.create_publisher(MSG_TYPES[msgtype], topic, PUBLISH_QOS)
+        self.clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
+        self.start_log: float | None = None
+        self.end_log: float | None = None
+
+    def wait_for_subscribers(self, timeout_s: float) -> bool:
+        """Wait up to timeout_s until every topic has a subscriber (then a moment for them to match back)."""
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and not self.stop.is_set():
+            if all(p.get_subscription_count() > 0 for p in self.publishers.values()):
+                time.sleep(0.5)
+                return True
+            time.sleep(0.02)
+        return False
+
+    def play(self, progress: Callable[[float], None] | None = None,
+             on_sent: Callable[[str, int], None] | None = None) -> Counter[str]:
+        """Publish every contract message at its pace; returns the messages sent per topic.
+
+        progress(fraction) is called every tenth of the bag; on_sent(topic, wall_ns) after each
+        message, with the system time just before it was published.
+        """
+        from rosbags.highlevel import AnyReader
+
+        try:
+            reader = AnyReader([self.path], default_typestore=self.typestore)
+            reader.open()
+        except Exception as exc:  # noqa: BLE001 - any storage failure is one line for the user
+            raise UserError(f'{self.path}: cannot read bag: {" ".join(str(exc).split())}') from None
+        try:
+            wanted = {topic: msgtype for _, topic, msgtype in self.topics.streams()}
+            conns = [c for c in reader.connections if wanted.get(c.topic) == c.msgtype]
+            missing = sorted(set(wanted) - {c.topic for c in conns})
+            if missing:
+                raise UserError(f'{self.path}: missing topic {missing[0]} ({wanted[missing[0]]})')
+            self._play(reader, conns, progress, on_sent)
+        finally:
+            reader.close()
+        return self.sent
+
+    def _play(self, reader, conns, progress: Callable[[float], None] | None,
+              on_sent: Callable[[str, int], None] | None) -> None:
+        t0_log = reader.start_time
+        span = max(reader.end_time - t0_log, 1)
+        self.start_log = t0_log * 1e-9
+        wall0 = time.monotonic_ns()
+        pressures = self.topics.pressures
+        max_gap = int(CLOCK_MAX_GAP_S * 1e9)
+        last_clock = t0_log - max_gap
+        next_progress = 0.0
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            if self.stop.is_set():
+                break
+            target = wall0 + int((t_ns - t0_log) / self.rate)
+            now = time.monotonic_ns()
+            if target > now:
+                time.sleep((target - now) * 1e-9)
+            if self.clock_pub is not None and (conn.topic == pressures or t_ns - last_clock >= max_gap):
+                clock = Clock()
+                clock.clock.sec, clock.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
+                self.clock_pub.publish(clock)
+                last_clock = t_ns
+            sent_ns = time.time_ns()
+            self.publishers[conn.topic].publish(bytes(raw))
+            self.sent[conn.topic] += 1
+            if on_sent is not None:
+                on_sent(conn.topic, sent_ns)
+            self.end_log = t_ns * 1e-9
+            if progress is not None:
+                fraction = (t_ns - t0_log) / span
+                if fraction >= next_progress:
+                    progress(fraction)
+                    next_progress = fraction + 0.1
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser('replay', help='publish a bag live at its recorded pace (x --rate)',
+                       description='Publish the contract topics of a rosbag2 bag at the recorded pace times '
+                       '--rate, keeping the recorded header stamps; /clock carries the bag time for nodes '
+                       'with use_sim_time:=true.', epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('bag', metavar='BAG', help='rosbag2 bag (directory, .mcap or .db3)')
+    p.add_argument('--rate', type=float, default=1.0, metavar='X', help='speed factor (default 1.0)')
+    p.add_argument('--no-clock', dest='clock', action='store_false',
+                   help='do not publish /clock (nodes then stamp with their wall clock)')
+    p.add_argument('--wait', type=float, default=2.0, metavar='S',
+                   help='wait up to S seconds for a subscriber on every topic before starting (default 2)')
+    p.add_argument('--quiet', action='store_true', help='no summary on stderr')
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(args=[], context=context)
+    node = rclpy.create_node('excavator_payload_replay', context=context)
+    try:
+        replay = BagReplay(node, args.bag, args.rate, args.clock)
+        if args.wait > 0:
+            replay.wait_for_subscribers(args.wait)
+        started = time.monotonic()
+        sent = replay.play()
+        if not args.quiet:
+            total = sum(sent.values())
+            sys.stderr.write(f'replayed {args.bag}: {total} messages in {time.monotonic() - started:.1f} s '
+                             f'at {args.rate:g}x ({", ".join(f"{t} {n}" for t, n in sorted(sent.items()))})\n')
+    except KeyboardInterrupt:
+        sys.stderr.write('interrupted\n')
+        return 130
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    return 0

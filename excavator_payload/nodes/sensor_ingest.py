@@ -1,0 +1,98 @@
+"""`sensor_ingest`: the four IMUs and the pressures paired into one arm state per pressure message.
+
+Subscribes the contract's five topics (sensor-data QoS, taken serialized and
+decoded in `conversions`), pairs them with `samples.LatestPairer` (each
+pressure message is a sample, its receive time the sample time, each IMU's
+latest message received before it), runs `kinematics.arm_state` and
+publishes `sensor_msgs/JointState` on `topics.joint_states` with
+header.stamp = that receive time, names `conversions.JOINT_NAMES`, position
+[θ2, θ3, θ4, φ, ρ, 0], velocity [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s] (gyro based),
+no effort. Bad messages (NaN/inf, zero quaternion, pressures not six values)
+are counted per reason on /diagnostics and skipped. A pressure message
+before every IMU has spoken, or whose angles the kinematics cannot resolve,
+still gives a JointState, with NaN values (unknown): downstream it is an
+invalid sample, so the online sample sequence is the offline one exactly.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray
+
+from excavator_payload import kinematics
+from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
+from excavator_payload.nodes.conversions import BadMessage, decode_imu, decode_pressures, encode_joint_state, joint_state_rows
+from excavator_payload.nodes.diagnostics import Extra
+from excavator_payload.nodes.params import declare_topics
+from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples, pressure_ok
+
+NAME = 'sensor_ingest'
+
+
+class SensorIngest(PayloadNode):
+    """IMUs + pressures → JointState (see the module docstring)."""
+
+    def __init__(self, chained: bool = False, **kwargs: Any) -> None:
+        super().__init__(NAME, chained, **kwargs)
+
+    def setup(self) -> None:
+        self.topics = declare_topics(self, [f'topics.{n}' for n in (*IMU_NAMES, 'pressures', 'joint_states')])
+        self.pairer = LatestPairer(IMU_NAMES)
+        self._rows: list[Samples] = []
+        self.waiting = 0
+        self.unknown = 0
+
+    def connect(self) -> None:
+        for name in IMU_NAMES:
+            self.mux.add(name, Imu, self.topics[name], SENSOR_QOS, self._imu_handler(name), raw=True, priority=0,
+                         wakes=False)
+        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
+                     raw=True, priority=1, clocked=True)
+        self.output = self.publisher(JointState, self.topics['joint_states'], STREAM_QOS)
+
+    def _imu_handler(self, name: str):
+        def handle(raw: bytes, t: float) -> None:
+            s = decode_imu(raw)
+            self.pairer.on_imu(name, t, s.quat, s.gyro, s.accel)
+        return handle
+
+    def _on_pressure(self, raw: bytes, t: float) -> None:
+        values = decode_pressures(raw)
+        reason = pressure_ok(values)
+        if reason is not None:
+            raise BadMessage(reason)
+        row = self.pairer.on_pressure(t, values)
+        if row is None:
+            raise BadMessage('rejected')
+        if not row.valid[0]:
+            self.waiting += 1
+        self._rows.append(row)
+
+    def on_batch(self) -> None:
+        if not self._rows:
+            return
+        rows, self._rows = self._rows, []
+        samples = rows[0] if len(rows) == 1 else concat_samples(rows, IMU_NAMES)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            state = kinematics.arm_state(self.machine, samples.quats, samples.gyros)
+            pos, vel = joint_state_rows(state, samples.gyros['cabin'])
+        finite = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+        self.unknown += int(len(rows) - finite.sum())
+        topic = self.topics['joint_states']
+        for k in range(len(rows)):
+            self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(), vel[k].tolist()))
+            self.count_published(topic)
+
+    def extra_status(self) -> Extra:
+        return Extra(values=[('samples_before_all_imus', str(self.waiting)),
+                             ('samples_with_unknown_angles', str(self.unknown))])
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_nodes(NAME, [SensorIngest], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

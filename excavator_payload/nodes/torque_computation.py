@@ -1,0 +1,97 @@
+"""`torque_computation`: joint torques τ2, τ3, τ4 from the cylinder pressures, per arm state.
+
+Subscribes `topics.joint_states` and the pressure topic. For each joint state
+it takes the pressure message the ingest paired it with: the one whose
+receive time (on the same ROS time base) is nearest the joint state's stamp,
+i.e. the latest pressure message at that instant. `cylinders.joint_torques`
+gives the torques; the JointState goes out on `topics.joint_torques` with the
+same header, names, position and velocity and effort [τ2, τ3, τ4, 0, 0, 0]
+(NaN where the angles are unknown: an invalid sample downstream).
+"""
+from __future__ import annotations
+
+import bisect
+from typing import Any
+
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from excavator_payload import cylinders
+from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
+from excavator_payload.nodes.conversions import (BadMessage, JointRows, checked_rows, decode_joint_state,
+                                                 decode_pressures, encode_joint_state)
+from excavator_payload.nodes.params import declare_topics
+from excavator_payload.samples import pressure_ok
+
+NAME = 'torque_computation'
+HISTORY = 2000
+
+
+class TorqueComputation(PayloadNode):
+    """JointState + pressures → JointState with effort (see the module docstring)."""
+
+    def __init__(self, chained: bool = False, **kwargs: Any) -> None:
+        super().__init__(NAME, chained, **kwargs)
+
+    def setup(self) -> None:
+        self.topics = declare_topics(self, ['topics.pressures', 'topics.joint_states', 'topics.joint_torques'])
+        self._times: list[float] = []
+        self._values: list[tuple[float, ...]] = []
+        self._pending: list[tuple[JointRows, tuple[float, ...]]] = []
+
+    def connect(self) -> None:
+        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
+                     raw=True, priority=0, clocked=True, wakes=False)
+        self.mux.add('joint_states', JointState, self.topics['joint_states'], STREAM_QOS, self._on_joint_state,
+                     raw=True, priority=1, wakes=not self.chained)
+        self.output = self.publisher(JointState, self.topics['joint_torques'], STREAM_QOS)
+
+    def _on_pressure(self, raw: bytes, t: float) -> None:
+        values = decode_pressures(raw)
+        reason = pressure_ok(values)
+        if reason is not None:
+            raise BadMessage(reason)
+        if len(self._times) >= 2 * HISTORY:
+            del self._times[:HISTORY], self._values[:HISTORY]
+        self._times.append(t)
+        self._values.append(values)
+
+    def _on_joint_state(self, raw: bytes, _t: float) -> None:
+        rows = checked_rows(decode_joint_state(raw), need_effort=False)
+        pressure = self._match(rows.stamp)
+        if pressure is None:
+            raise BadMessage('no_pressure')
+        self._pending.append((rows, pressure))
+
+    def _match(self, t: float) -> tuple[float, ...] | None:
+        """The pressures received nearest t (the later one on a tie), if within stale_timeout_s."""
+        i = bisect.bisect_left(self._times, t)
+        best, best_dt = None, self.stale_timeout_s
+        for j in (i, i - 1):
+            if 0 <= j < len(self._times):
+                dt = abs(self._times[j] - t)
+                if dt < best_dt or (best is None and dt <= best_dt):
+                    best, best_dt = self._values[j], dt
+        return best
+
+    def on_batch(self) -> None:
+        if not self._pending:
+            return
+        pending, self._pending = self._pending, []
+        theta = np.array([rows.position[0:3] for rows, _ in pending])
+        with np.errstate(invalid='ignore', divide='ignore'):
+            tau = cylinders.joint_torques(self.machine, theta, np.array([p for _, p in pending]))
+        topic = self.topics['joint_torques']
+        for k, (rows, _) in enumerate(pending):
+            effort = (float(tau[k, 0]), float(tau[k, 1]), float(tau[k, 2]), 0.0, 0.0, 0.0)
+            self.output.publish(encode_joint_state(rows.stamp, rows.position, rows.velocity, effort))
+            self.count_published(topic)
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_nodes(NAME, [TorqueComputation], args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
