@@ -159,11 +159,7 @@ def test_help_with_an_example(runs):
         assert verb in runs['help'].out
 
 
-NO_EXAMPLE = pytest.mark.xfail(strict=True, reason='BUG: `excavator-payload monitor --help` (nodes/monitor.py, '
-                               'register) has no epilog with an example, unlike every other verb')
-
-
-@pytest.mark.parametrize('verb', [pytest.param(v, marks=NO_EXAMPLE) if v == 'monitor' else v for v in verbs()])
+@pytest.mark.parametrize('verb', verbs())
 def test_every_verb_has_help_with_an_example(runs, verb):
     r = runs[f'help {verb}']
     assert r.rc == 0, r
