@@ -164,13 +164,47 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
 
 
+def bench_live(tmp: Path, quick: bool) -> dict:
+    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (nodes/live_bench.py)."""
+    from excavator_payload.nodes import live_bench
+    from excavator_payload.yamlio import write_parameter_file
+    machine_path = ROOT / MACHINES[0]
+    machine = load_machine(machine_path)
+    filt = SavitzkyGolay()
+    static, dynamic = [load_record(machine, ROOT / 'bags/static_empty', filt)], \
+        [load_record(machine, ROOT / 'bags/dynamic_empty', filt)]
+    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
+    analytical, _ = identify_analytical(machine, static, dynamic, log=lambda m: None)
+    params = tmp / 'live_params.yaml'
+    write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
+    seconds = 15.0 if quick else 30.0
+    log('live: latency (payload_pipeline, 1x)')
+    lat = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty', duration_s=seconds)
+    log('live: CPU at 1x (pipeline, then three nodes)')
+    cpu_pipeline = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=True, duration_s=seconds)
+    cpu_nodes = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=False, duration_s=seconds)
+    log('live: loss at 5x')
+    lost = live_bench.loss(machine_path, params, ROOT / 'bags/cycles', rate=5.0)
+    return {'latency': lat, 'cpu_pipeline': cpu_pipeline, 'cpu_three_nodes': cpu_nodes, 'loss_5x': lost}
+
+
 def _stat(values: list[float], f: Callable) -> float:
     return float(f(values)) if values else float('nan')
 
 
-def summarize(results: list[MachineResult], speed: dict[str, float]) -> tuple[str, dict]:
+def _live_rows(live: dict) -> list[tuple]:
+    lat, lost = live['latency'], live['loss_5x']
+    fmt = (lambda v: '—' if v is None else round(float(v), 2))
+    return [('latency pressure → mass, mean [ms]', fmt(lat.get('mean_ms')), '< 5'),
+            ('latency pressure → mass, p99 [ms]', fmt(lat.get('p99_ms')), '< 20'),
+            ('payload_pipeline CPU at 1× [% of one core]', fmt(live['cpu_pipeline'].get('total_percent')), '< 50'),
+            ('three nodes CPU at 1× [% of one core, sum]', fmt(live['cpu_three_nodes'].get('total_percent')), '—'),
+            ('messages lost at 5× replay', lost.get('lost_total'), '0')]
+
+
+def summarize(results: list[MachineResult], speed: dict[str, float], live: dict | None = None) -> tuple[str, dict]:
     rows = []
-    figures: dict = {'machines': {}, 'speed': speed}
+    figures: dict = {'machines': {}, 'speed': speed, 'live': live}
     for r in results:
         fig = {}
         for m in METHODS:
@@ -201,6 +235,8 @@ def summarize(results: list[MachineResult], speed: dict[str, float]) -> tuple[st
             markdown_table(('figure', 'value', 'target'),
                            [('estimate throughput [× real time]', round(speed['estimate_x_realtime'], 1), '≥ 200'),
                             ('identify [s per 5 min of 200 Hz data]', round(speed['identify_s_per_5min'], 2), '< 10')]),
+            '', '## Live, over DDS', '',
+            markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live else '(not run: --no-live)',
             '', '## Every bag', '',
             markdown_table(('machine', 'bag', 'true [kg]', 'method', 'estimate [kg]', 'error [%]'),
                            [row for r in results for row in r.rows]), '']
@@ -213,6 +249,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', default='out/bench')
     parser.add_argument('--seeds', type=int, default=2, help='seeds per loaded-bag condition')
     parser.add_argument('--quick', action='store_true', help='shorter bags, fewer cases')
+    parser.add_argument('--no-live', action='store_true', help='skip the DDS figures')
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -221,10 +258,11 @@ def main(argv: list[str] | None = None) -> int:
         results = [bench_machine(m, args.seeds, Path(tmp), args.quick) for m in MACHINES]
         log('speed')
         speed = bench_speed(Path(tmp), args.quick)
-    text, figures = summarize(results, speed)
+        live = None if args.no_live else bench_live(Path(tmp), args.quick)
+    text, figures = summarize(results, speed, live)
     figures['wall_s'] = time.perf_counter() - t0
     (out / 'bench.md').write_text(text)
-    (out / 'bench.json').write_text(json.dumps(figures, indent=2))
+    (out / 'bench.json').write_text(json.dumps(figures, indent=2, default=str))
     print(text)
     log(f'wrote {out / "bench.md"} and {out / "bench.json"} in {figures["wall_s"]:.0f} s')
     return 0
