@@ -9,6 +9,7 @@ exit 1 when a node cannot start, a quiet exit on Ctrl-C.
 """
 from __future__ import annotations
 
+import gc
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -29,13 +30,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from excavator_payload.machine import Machine
 from excavator_payload.nodes.diagnostics import Extra, Health
 from excavator_payload.nodes.inputs import InputMux, ReceiveClock
-from excavator_payload.nodes.params import (StartupError, check_number, declare_machine, declare_number,
-                                            guard_changes)
+from excavator_payload.nodes.params import (StartupError, check_number, check_parameter_files, declare_machine,
+                                            declare_number, guard_changes)
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT,
                         durability=DurabilityPolicy.VOLATILE)
-"""High-rate inputs: the sensor-data profile (best effort, keep last), 1000 deep (1 s at 5x replay) to ride out a busy moment."""
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+"""High-rate inputs: the sensor-data profile (best effort, keep last), 2000 deep (2 s of a 5x replay) to ride out a busy moment."""
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.VOLATILE)
 """Our per-sample outputs (joint states, joint torques)."""
 MASS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
@@ -46,7 +47,7 @@ TOTAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_TOPIC = '/diagnostics'
 RESET_SERVICE = '/excavator/payload/reset_truck'
@@ -81,6 +82,7 @@ class PayloadNode(Node):
         self.mux = InputMux(self, ReceiveClock(sim), self._batch, self.health)
         if sim:
             self.mux.add_clock(CLOCK_QOS)
+            self.health.before_clock = lambda: self.mux.before_clock
         self.connect()
         self.health.inputs = self.mux.data_inputs()
         self._diagnostics = self.publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
@@ -150,7 +152,7 @@ class LeanExecutor(SingleThreadedExecutor):
     `PayloadNode`).
     """
 
-    FULL_SPIN_S = 0.05
+    FULL_SPIN_S = 0.1
 
     def __init__(self, chain: Sequence[PayloadNode] = (), **kwargs: Any) -> None:
         super().__init__(**kwargs)
@@ -213,6 +215,11 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
     """
     argv = list(sys.argv if args is None else args)
     try:
+        check_parameter_files(argv)
+    except StartupError as exc:
+        sys.stderr.write(f'{prog}: error: {exc}\n')
+        return 1
+    try:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rcl reports a bad --params-file here
         sys.stderr.write(f'{prog}: error: {_one_line(exc)}\n')
@@ -226,6 +233,8 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
             executor.chain = [n for n in nodes[1:] if isinstance(n, PayloadNode)]
         for node in nodes:
             executor.add_node(node)
+        gc.collect()
+        gc.freeze()
         executor.spin()
     except StartupError as exc:
         sys.stderr.write(f'{prog}: error: {exc}\n')

@@ -3,9 +3,12 @@
 Each node publishes one DiagnosticStatus (name `excavator_payload/<node>`,
 hardware_id the machine name) every `diagnostics_period_s`. Its level is
 ERROR when a callback raised since the last report (the exception is counted
-and the node goes on), STALE when an input has had no message for
-`stale_timeout_s` (or none yet), WARN when bad messages arrived since the last
-report or the node itself warns (an overloaded truck), else OK. Rates and
+and the node goes on) or when some inputs have had no message for
+`stale_timeout_s` while others arrive (a dead sensor, a node down) or all
+have and the node warns (it lost a lift to it), STALE when every input is
+silent (nothing plays, or nothing yet), WARN when bad messages
+arrived since the last report (the message names their reasons) or the node
+itself warns (an overloaded truck, a fault: see `faults`), else OK. Rates and
 staleness use the monotonic wall clock of reception, never header stamps.
 """
 from __future__ import annotations
@@ -47,12 +50,14 @@ class Health:
     stale_timeout_s: float
     inputs: Sequence = ()
     extra: Callable[[], Extra] | None = None
+    before_clock: Callable[[], int] | None = None
     bad: Counter = field(default_factory=Counter)
     published: Counter = field(default_factory=Counter)
     errors: int = 0
     last_error: str = ''
     _reported_bad: int = 0
     _reported_errors: int = 0
+    _reported_reasons: Counter = field(default_factory=Counter)
     _last_report: float = field(default_factory=time.monotonic)
 
     def count_bad(self, reason: str) -> None:
@@ -81,6 +86,7 @@ class Health:
         for entry in self.inputs:
             values.append((f'rate_hz {entry.topic}', f'{entry.window_count / period:.1f}'))
             values.append((f'received {entry.topic}', str(entry.received)))
+            values.append((f'publishers {entry.topic}', str(_publishers(entry))))
             entry.window_count = 0
             if entry.last_wall is None or now - entry.last_wall > self.stale_timeout_s:
                 stale.append(entry.topic)
@@ -91,19 +97,26 @@ class Health:
         values.append(('bad_messages', str(total_bad)))
         values.extend((f'bad {reason}', str(n)) for reason, n in sorted(self.bad.items()))
         values.append(('errors', str(self.errors)))
+        if self.before_clock is not None:
+            values.append(('before_first_clock', str(self.before_clock())))
         if self.last_error:
             values.append(('last_error', self.last_error))
         extra = self.extra() if self.extra is not None else Extra()
         values.extend(extra.values)
         new_bad = total_bad - self._reported_bad
         new_errors = self.errors - self._reported_errors
+        new_reasons = ', '.join(f'{r} {n - self._reported_reasons[r]}' for r, n in sorted(self.bad.items())
+                                if n > self._reported_reasons[r])
         self._reported_bad, self._reported_errors = total_bad, self.errors
+        self._reported_reasons = Counter(self.bad)
         if new_errors:
             level, message = ERROR, f'{new_errors} internal error(s): {self.last_error}'
+        elif stale and (len(stale) < len(self.inputs) or extra.level == WARN):
+            level, message = ERROR, f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}'
         elif stale:
             level, message = STALE, f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}'
         elif new_bad:
-            level, message = WARN, f'{new_bad} bad message(s) skipped'
+            level, message = WARN, f'{new_bad} bad message(s) skipped: {new_reasons}'
         else:
             level, message = extra.level, extra.message or 'running'
         if level != OK and extra.level == WARN and extra.message and extra.message not in message:
@@ -111,6 +124,14 @@ class Health:
         return DiagnosticStatus(level=bytes([level]), name=f'excavator_payload/{self.node}', message=message,
                                 hardware_id=self.hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in values])
+
+
+def _publishers(entry: object) -> int:
+    """How many publishers the input's subscription has matched (-1 if unknown)."""
+    try:
+        return int(entry.subscription.get_publisher_count())  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - destroyed or not a subscription
+        return -1
 
 
 def key_values(status: DiagnosticStatus) -> dict[str, str]:

@@ -105,6 +105,7 @@ class InputMux:
     inputs: list[_Input] = field(default_factory=list)
     _held: list[list] = field(default_factory=list)
     _polled: Polled = field(default_factory=Polled)
+    before_clock: int = 0
     _clock_seq: int = 0
     _clocked_seq: int = 0
 
@@ -175,7 +176,7 @@ class InputMux:
                 self._clocked_seq = self._clock_seq
             t = self.clock.time(wall_ns)
             if t is None:
-                self.health.count_bad(f'{entry.name}.before_clock')
+                self.before_clock += 1
                 continue
             try:
                 entry.handler(m, t)

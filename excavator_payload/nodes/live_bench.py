@@ -4,11 +4,15 @@ Each function starts the installed executables as child processes on a
 private ROS domain, replays a bag through them from this process and returns
 a dict of figures (the bench prints them):
 
-- `latency`: from each pressure message (system time just before publishing)
-  to the next `/excavator/payload/mass` message (its DDS reception time
-  here), mean / p50 / p99 / max in ms, `payload_pipeline` live (no sim
-  time) at 1×. Use a bag in which the estimate stays valid (free-space
-  motion), so that every pressure message is followed by its own mass.
+- `latency`: from each pressure message to the next `/excavator/payload/mass`
+  message (both their DDS reception times here), mean / p50 / p99 / max in
+  ms, `payload_pipeline` at 1×, the replay a process of its own as
+  `ros2 bag play` would be. By default with /clock and use_sim_time: live on
+  the wall clock a replay (or a sensor) that stalls for more than three
+  periods (15 ms) opens a gap in the time base, the derivative filter
+  restarts and no mass comes for 0.25 s, which this figure would count as
+  latency. Use a bag in which the estimate stays valid throughout (the
+  shipped static_empty: rest poses and moves, no contact).
 - `cpu`: CPU use of `payload_pipeline`, or of the three separate nodes,
   while the bag plays at 1× real time (psutil, % of one core), and this
   machine's load average meanwhile (other work on the machine inflates it).
@@ -20,6 +24,8 @@ a dict of figures (the bench prints them):
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
 import threading
 import time
 from collections.abc import Callable
@@ -91,59 +97,76 @@ def _replay(session: _Session, bag: str | os.PathLike[str], rate: float, clock: 
 
 
 def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
-            duration_s: float | None = 30.0, domain: int | None = None) -> dict[str, Any]:
-    """Pressure message → next mass message, with payload_pipeline as a child process (see the module docstring)."""
-    from std_msgs.msg import Float64
+            duration_s: float | None = 30.0, domain: int | None = None, sim_time: bool = True) -> dict[str, Any]:
+    """Pressure message → next mass message, with payload_pipeline and the replay as child processes.
 
-    from excavator_payload.nodes.common import MASS_QOS
+    Both ends are DDS reception times in this process (the rmw's received_timestamp,
+    taken by its receive thread), of the pressure messages and of the mass messages.
+    """
+    from std_msgs.msg import Float64, Float64MultiArray
+
+    from excavator_payload.nodes.common import MASS_QOS, SENSOR_QOS
+    from excavator_payload.nodes.processes import executable, ros_env
 
     domain = private_domain(21) if domain is None else domain
     session = _Session(domain)
-    received: list[int] = []
-    session.listener.create_subscription(
-        Float64, OUR_TOPICS['topics.mass'],
-        lambda _msg, info: received.append(int(info['received_timestamp']) or time.time_ns()), MASS_QOS)
-    sent: list[int] = []
-    pressures = INPUT_TOPICS['topics.pressures']
-    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=False)
+    pressures: list[int] = []
+    masses: list[int] = []
+
+    def stamp(into: list[int]) -> Callable:
+        return lambda _msg, info: into.append(int(info['received_timestamp']) or time.time_ns())
+
+    session.listener.create_subscription(Float64MultiArray, INPUT_TOPICS['topics.pressures'], stamp(pressures),
+                                         SENSOR_QOS, raw=True)
+    session.listener.create_subscription(Float64, OUR_TOPICS['topics.mass'], stamp(masses), MASS_QOS)
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=sim_time)
+    replay = None
     try:
         nodes.start()
         session.start()
-        replay = _replay(session, bag, 1.0, clock=False, nodes=nodes)
-        if duration_s is not None:
-            threading.Timer(duration_s, replay.stop.set).start()
-        replay.play(on_sent=lambda topic, ns: sent.append(ns) if topic == pressures else None)
+        clock = [] if sim_time else ['--no-clock']
+        replay = subprocess.Popen([executable('excavator-payload'), 'replay', os.fspath(bag), *clock,
+                                   '--wait', str(START_TIMEOUT_S), '--quiet'], env=ros_env(domain),
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + START_TIMEOUT_S + (duration_s if duration_s is not None else 1e9)
+        want = None if duration_s is None else int(duration_s * 200)
+        while replay.poll() is None and time.monotonic() < deadline and (want is None or len(pressures) < want):
+            time.sleep(0.1)
         time.sleep(0.5)
     finally:
+        if replay is not None and replay.poll() is None:
+            replay.send_signal(signal.SIGINT)
+            try:
+                replay.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                replay.kill()
+                replay.wait()
         nodes.close()
         session.close()
-    return _latency_figures(np.array(sent, dtype=np.int64), np.array(sorted(received), dtype=np.int64))
+    return _latency_figures(np.array(sorted(pressures), dtype=np.int64), np.array(sorted(masses), dtype=np.int64))
 
 
-def _latency_figures(sent: np.ndarray, received: np.ndarray, gap_s: float = 1.0) -> dict[str, Any]:
-    """Latency of each pressure message to the first mass message received after it, in ms.
+def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
+    """From each pressure message (sent, ns) to the next mass message (received, ns), in ms.
 
-    Pressure messages before the first mass, and those with no mass within gap_s (the
-    estimate was not valid then), are counted apart, not in the figures.
+    Pressure messages before the first mass (the filter and the short window filling)
+    are left out; `pressures_without_mass` counts those after it that had no mass of
+    their own (fewer masses than pressures: the estimate was not valid for a while,
+    and those pressure messages wait for the next valid one).
     """
     if received.size == 0 or sent.size == 0:
         return {'samples': 0, 'pressure_messages': int(sent.size), 'mass_messages': int(received.size)}
-    sent = sent[np.searchsorted(sent, received[0]):]
-    idx = np.searchsorted(received, sent, side='right')
-    has = idx < received.size
-    lat = (received[idx[has]] - sent[has]) * 1e-6
-    gaps = int((~has).sum() + (lat > gap_s * 1e3).sum())
-    lat = lat[lat <= gap_s * 1e3]
-    return {
-        'samples': int(lat.size),
-        'pressure_messages': int(sent.size),
-        'mass_messages': int(received.size),
-        'without_mass_within_s': gaps,
-        'mean_ms': float(np.mean(lat)) if lat.size else None,
-        'p50_ms': float(np.percentile(lat, 50)) if lat.size else None,
-        'p99_ms': float(np.percentile(lat, 99)) if lat.size else None,
-        'max_ms': float(np.max(lat)) if lat.size else None,
-    }
+    sent = sent[max(int(np.searchsorted(sent, received[0])) - 1, 0):]
+    nxt = np.searchsorted(received, sent, side='right')
+    has = nxt < received.size
+    lat = (received[nxt[has]] - sent[has]) * 1e-6
+    masses = int(received.size - np.searchsorted(received, sent[0]))
+    return {'samples': int(lat.size), 'pressure_messages': int(sent.size), 'mass_messages': masses,
+            'pressures_without_mass': max(int(sent.size) - masses, 0),
+            'mean_ms': float(np.mean(lat)) if lat.size else None,
+            'p50_ms': float(np.percentile(lat, 50)) if lat.size else None,
+            'p99_ms': float(np.percentile(lat, 99)) if lat.size else None,
+            'max_ms': float(np.max(lat)) if lat.size else None}
 
 
 def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],

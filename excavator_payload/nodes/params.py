@@ -16,13 +16,13 @@ needs a restart and is rejected with that reason); `truck_target_kg`,
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -34,7 +34,7 @@ from excavator_payload.machine import Machine, MachineError, load_machine, machi
 from excavator_payload.model import ROOT as MODEL_ROOT
 from excavator_payload.model import STATIC_NAMES, ModelError, PayloadModel, model_from_parameters
 from excavator_payload.nodes.conversions import plain
-from excavator_payload.yamlio import ParameterFileError, flatten
+from excavator_payload.yamlio import ParameterFileError, flatten, load_parameter_file
 
 PACKAGE = 'excavator_payload'
 MACHINE_ROOT = 'machine'
@@ -159,18 +159,24 @@ def _declare(node: Node, names: Mapping[str, Any]) -> dict[str, Any]:
                 param = node.declare_parameter(name, None, desc)
             else:
                 param = node.declare_parameter(name, Parameter.Type.STRING, desc)
-        except ParameterException as exc:
-            raise StartupError(f'{name}: {_reason(exc)}') from None
-        except (TypeError, ValueError) as exc:
-            raise StartupError(f'{name}: {" ".join(str(exc).split())}') from None
+        except (ParameterException, TypeError, ValueError) as exc:
+            raise StartupError(f'{name}: {_reason(exc, node, name, desc)}') from None
         if param.type_ != Parameter.Type.NOT_SET:
             values[name] = plain(param.value)
     return values
 
 
-def _reason(exc: Exception) -> str:
-    text = ' '.join(str(exc).split())
-    return text or type(exc).__name__
+def _reason(exc: Exception, node: Node, name: str, desc: ParameterDescriptor) -> str:
+    """One line on why `name` was refused: its range or type if that was it, else rclpy's words."""
+    given = _overrides(node).get(name)
+    value = None if given is None else given.value
+    if isinstance(exc, InvalidParameterValueException) and desc.floating_point_range:
+        r = desc.floating_point_range[0]
+        return f'must lie in [{r.from_value:g}, {r.to_value:g}], got {value!r}'
+    if isinstance(exc, InvalidParameterTypeException):
+        wanted = Parameter.Type(desc.type).name.lower() if desc.type else 'another type'
+        return f'must be a {wanted}, got {type(value).__name__} {value!r}'
+    return ' '.join(str(exc).split()) or type(exc).__name__
 
 
 def declare_machine(node: Node) -> Machine:
@@ -208,7 +214,7 @@ def declare_topics(node: Node, names: Iterable[str]) -> dict[str, str]:
         try:
             value = node.declare_parameter(name, defaults[name], desc).value
         except ParameterException as exc:
-            raise StartupError(f'{name}: {_reason(exc)}') from None
+            raise StartupError(f'{name}: {_reason(exc, node, name, desc)}') from None
         if not isinstance(value, str) or not value.strip():
             raise StartupError(f'{name}: must be a non-empty topic name, got {value!r}')
         out[name.split('.', 1)[1]] = value
@@ -223,8 +229,22 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float, 
     try:
         value = node.declare_parameter(name, float(default), desc).value
     except ParameterException as exc:
-        raise StartupError(f'{name}: {_reason(exc)}') from None
+        raise StartupError(f'{name}: {_reason(exc, node, name, desc)}') from None
     return float(value)
+
+
+def check_parameter_files(argv: Sequence[str]) -> None:
+    """Read every --params-file of a command line as ROS will; StartupError (one line) if one cannot be.
+
+    rcl would otherwise fail inside rclpy.init with two lines and a parser location.
+    """
+    args = list(argv)
+    for k, arg in enumerate(args[:-1]):
+        if arg == '--params-file':
+            try:
+                load_parameter_file(args[k + 1])
+            except ParameterFileError as exc:
+                raise StartupError(f'--params-file {exc}') from None
 
 
 def check_number(value: Any, lo: float, hi: float) -> str | None:

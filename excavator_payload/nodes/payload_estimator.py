@@ -28,6 +28,7 @@ on /diagnostics.
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from typing import Any
 
@@ -37,17 +38,21 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload import estimation, lifts, signals
-from excavator_payload.derivatives import StreamingSavitzkyGolay
+from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, STREAM_QOS, TOTAL_QOS, PayloadNode,
                                             run_nodes)
 from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
                                                  raw_channels_from_joint_rows, rows_finite)
 from excavator_payload.nodes.diagnostics import OK, WARN, Extra
+from excavator_payload.nodes.faults import Faults
 from excavator_payload.nodes.params import check_number, declare_model, declare_number, declare_topics
 
 NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6
+RATE_TOLERANCE = 0.25
+"""Samples are invalid while their mean interval over the filter window is off the model's rate by more
+than this fraction (a flood, a wrong rate): the filter's taps assume that rate."""
 
 
 class ShortWindow:
@@ -104,6 +109,12 @@ class PayloadEstimator(PayloadNode):
         self.last_lift: lifts.Lift | None = None
         self.n_lifts = 0
         self.invalid_inputs = 0
+        self.faults = Faults()
+        self.lifts_dropped = 0
+        self.reason = ''
+        self._last_stamp: float | None = None
+        self._stamps: deque[float] = deque(maxlen=self.model.filter.length)
+        self._rearm = False
 
     def connect(self) -> None:
         self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS, self._on_torques,
@@ -136,11 +147,73 @@ class PayloadEstimator(PayloadNode):
         times, outputs = [], []
         for k, rows in enumerate(pending):
             t = rows.stamp
-            out = self.filter.push(t, raw[k])
+            x = self._checked(t, raw[k], times, outputs)
+            if x is None:
+                continue
+            out = self.filter.push(t, x)
             self._times.append(t)
             if len(self._times) > self.lag:
                 times.append(self._times[0])
                 outputs.append(self._nan_row if out is None else out)
+        self._process(times, outputs)
+
+    def _checked(self, t: float, x: np.ndarray, times: list, outputs: list) -> np.ndarray | None:
+        """The sample's raw channels, NaN if its timing is off; None to skip it (a duplicate stamp).
+
+        A stamp going back (a bag looped, a sensor clock reset) ends the stream: what was
+        collected is processed, then everything held is dropped (a lift in progress too).
+        """
+        rate = self.model.filter.rate_hz
+        last = self._last_stamp
+        if last is not None and t <= last:
+            if t == last:
+                self.health.count_bad('joint_torques.duplicate_stamp')
+                return None
+            self._process(times, outputs)
+            times.clear()
+            outputs.clear()
+            self._restart(f'time jumped back {last - t:.3f} s (at {t:.2f} s)')
+        elif last is not None and t - last > GAP_FACTOR / rate:
+            self._stamps.clear()
+            self.window.clear()  # the short-window mass never spans a gap
+            self._invalid(f'gap of {t - last:.3f} s in the input (at {t:.2f} s)', 'gap')
+        self._last_stamp = t
+        self._stamps.append(t)
+        if len(self._stamps) == self._stamps.maxlen:
+            mean_dt = (self._stamps[-1] - self._stamps[0]) / (len(self._stamps) - 1)
+            if abs(mean_dt * rate - 1.0) > RATE_TOLERANCE:
+                self._invalid(f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz', 'sample_rate')
+                return np.full_like(x, np.nan)
+        if not np.all(np.isfinite(x)):
+            self.reason = 'invalid samples from upstream (see sensor_ingest: stale or frozen input, unknown angles)'
+        return x
+
+    def _invalid(self, reason: str, kind: str) -> None:
+        self.reason = reason
+        self.faults.note(kind, reason)
+
+    def _restart(self, reason: str) -> None:
+        """Forget the stream (filter, windows, detector); a lift in progress is dropped and reported."""
+        self._invalid(reason, 'time_backwards')
+        if self.detector.in_lift:
+            self._drop(reason)
+        self.detector.reset()
+        self.filter.reset()
+        self._times.clear()
+        self._stamps.clear()
+        self._block.clear()
+        self.window.clear()
+        self.directions = np.zeros(3)
+        self.mass_kg = None
+
+    def _drop(self, reason: str) -> None:
+        """A lift in progress is not weighed (and no lift is taken up again until the bucket is emptied)."""
+        self.lifts_dropped += 1
+        self._rearm = True
+        self.faults.note('lift_dropped', reason)
+        self.get_logger().warning(f'lift in progress dropped, not weighed: {reason}')
+
+    def _process(self, times: list[float], outputs: list[np.ndarray]) -> None:
         if not outputs:
             return
         filtered = np.stack(outputs)
@@ -170,7 +243,16 @@ class PayloadEstimator(PayloadNode):
         (block,) = lifts.blocks(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
                                 np.array([r[2] for r in rows]), np.array([r[3] for r in rows]),
                                 np.array([r[4] for r in rows]))
+        was_lift = self.detector.in_lift
         lift = self.detector.step(block)
+        if was_lift and not block.valid:
+            self._drop(self.reason or 'invalid samples')
+        if self._rearm:
+            mass = self.detector.mass_kg
+            if self.detector.contact or (mass is not None and mass < self.config.on_kg):
+                self._rearm = False
+            elif self.detector.in_lift:
+                self.detector.reset()
         if lift is None:
             return
         self.truck.add(lift)
@@ -195,7 +277,21 @@ class PayloadEstimator(PayloadNode):
         self.get_logger().info(response.message)
         return response
 
+    def _check_stale(self) -> None:
+        """A lift in progress whose input has gone silent for stale_timeout_s is dropped now (not when it
+        comes back); run with every /diagnostics report."""
+        if not self.detector.in_lift:
+            return
+        last = [e.last_wall for e in self.health.inputs if e.last_wall is not None]
+        silent = time.monotonic() - max(last) if last else float('inf')
+        if silent > self.stale_timeout_s:
+            reason = f'no input for {silent:.1f} s on {self.topics["joint_torques"]}'
+            self._invalid(reason, 'stale_input')
+            self._drop(reason)
+            self.detector.reset()
+
     def extra_status(self) -> Extra:
+        self._check_stale()
         truck = self.truck
         state = 'contact' if self.detector.contact else self.detector.state
         values = [
@@ -209,10 +305,16 @@ class PayloadEstimator(PayloadNode):
             ('remaining_kg', f'{truck.remaining_kg:.1f}' if truck.target_kg > 0 else ''),
             ('lag_s', f'{self.model.filter.lag_s:.3f}'),
             ('invalid_samples_in', str(self.invalid_inputs)),
+            ('lifts_dropped', str(self.lifts_dropped)),
+            ('last_invalid_reason', self.reason),
         ]
+        extra = self.faults.extra(
+            values, f'{state}, {"estimate valid" if self.mass_kg is not None else "no valid estimate"}')
         if truck.overloaded:
-            return Extra(WARN, f'truck overloaded: {truck.total_kg:.0f} kg > target {truck.target_kg:.0f} kg', values)
-        return Extra(OK, f'{state}, {"estimate valid" if self.mass_kg is not None else "no valid estimate"}', values)
+            faults = f'; {extra.message}' if extra.level == WARN else ''
+            return Extra(WARN, f'truck overloaded: {truck.total_kg:.0f} kg > target {truck.target_kg:.0f} kg{faults}',
+                         extra.values)
+        return extra
 
 
 def main(args: list[str] | None = None) -> int:

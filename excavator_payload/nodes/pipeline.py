@@ -6,7 +6,9 @@ which the torque node and the estimator take their input right after the
 node before them published it instead of waking the executor for it. Why:
 the callbacks are GIL-bound Python, so a MultiThreadedExecutor adds thread
 hand-offs and no throughput, and each executor wake-up is, after the core's
-numpy work, the largest cost per sample (figures in the report of issue 5).
+numpy work, the largest cost per sample. Measured on the 2-vCPU reference VM,
+the cycles bag at 1x, CPU of this process: rclpy's SingleThreadedExecutor
+66-75 %, MultiThreadedExecutor 70-87 %, LeanExecutor with the chain 41-47 %.
 """
 from __future__ import annotations
 

@@ -68,15 +68,51 @@ class BagReplay:
         self.start_log: float | None = None
         self.end_log: float | None = None
 
-    def wait_for_subscribers(self, timeout_s: float) -> bool:
-        """Wait up to timeout_s until every topic has a subscriber (then a moment for them to match back)."""
+    def wait_for_subscribers(self, timeout_s: float, clock_s: float = 2.0) -> bool:
+        """Wait up to timeout_s until every topic has a subscriber, up to clock_s more for one on /clock
+        (nodes in sim time have one, others none), and, where this suite's nodes listen, until their
+        /diagnostics say that their subscriptions matched this replay's publishers (best-effort
+        data reaches a reader only once the reader knows the writer, which can lag behind)."""
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and not self.stop.is_set():
-            if all(p.get_subscription_count() > 0 for p in self.publishers.values()):
-                time.sleep(0.5)
-                return True
+        while not all(p.get_subscription_count() > 0 for p in self.publishers.values()):
+            if time.monotonic() > deadline or self.stop.is_set():
+                return False
             time.sleep(0.02)
-        return False
+        clock_deadline = min(time.monotonic() + clock_s, deadline)
+        while (self.clock_pub is not None and self.clock_pub.get_subscription_count() == 0
+               and time.monotonic() < clock_deadline):
+            time.sleep(0.02)
+        self._wait_matched(deadline)
+        time.sleep(0.2)
+        return True
+
+    def _wait_matched(self, deadline: float, first_status_s: float = 2.5) -> None:
+        """Until every excavator_payload status seen lists >= 1 publisher on each replayed topic
+        (at once if none appears within first_status_s: no node of this suite is listening)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from excavator_payload.nodes.inputs import drain
+
+        seen: list = []
+        sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
+        try:
+            first, started = None, time.monotonic()
+            while time.monotonic() < deadline and not self.stop.is_set():
+                seen.extend(m for m, _ in drain(sub))
+                statuses = {s.name: s for m in seen for s in m.status if s.name.startswith('excavator_payload/')}
+                if statuses and first is None:
+                    first = time.monotonic()
+                if first is None and time.monotonic() - started > first_status_s:
+                    return
+                if first is not None and time.monotonic() - first > 1.2:
+                    counts = [int(kv.value) for s in statuses.values() for kv in s.values
+                              if kv.key.startswith('publishers ') and kv.key.split(' ', 1)[1] in self.publishers]
+                    if all(c >= 1 for c in counts):
+                        return
+                    seen[:] = seen[-10:]
+                time.sleep(0.05)
+        finally:
+            self.node.destroy_subscription(sub)
 
     def play(self, progress: Callable[[float], None] | None = None,
              on_sent: Callable[[str, int], None] | None = None) -> Counter[str]:
@@ -98,7 +134,11 @@ class BagReplay:
             missing = sorted(set(wanted) - {c.topic for c in conns})
             if missing:
                 raise UserError(f'{self.path}: missing topic {missing[0]} ({wanted[missing[0]]})')
-            self._play(reader, conns, progress, on_sent)
+            try:
+                self._play(reader, conns, progress, on_sent)
+            except Exception as exc:  # noqa: BLE001 - a damaged bag found while playing is one line too
+                raise UserError(f'{self.path}: cannot read bag after {sum(self.sent.values())} messages: '
+                                f'{" ".join(str(exc).split()) or type(exc).__name__}') from None
         finally:
             reader.close()
         return self.sent

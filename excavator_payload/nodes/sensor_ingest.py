@@ -7,8 +7,11 @@ latest message received before it), runs `kinematics.arm_state` and
 publishes `sensor_msgs/JointState` on `topics.joint_states` with
 header.stamp = that receive time, names `conversions.JOINT_NAMES`, position
 [θ2, θ3, θ4, φ, ρ, 0], velocity [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s] (gyro based),
-no effort. Bad messages (NaN/inf, zero quaternion, pressures not six values)
-are counted per reason on /diagnostics and skipped. A pressure message
+no effort. Bad messages (NaN/inf, zero or non-unit quaternion, pressures not
+six values or outside -0.1..60 MPa, duplicate, late or frozen messages: see
+`faults`) are counted per reason on /diagnostics and skipped; a sample whose
+latest message of some IMU is older than `max_imu_age_s` (a silent IMU) is
+published invalid (NaN) and reported as the fault `stale_imu`. A pressure message
 before every IMU has spoken, or whose angles the kinematics cannot resolve,
 still gives a JointState, with NaN values (unknown): downstream it is an
 invalid sample, so the online sample sequence is the offline one exactly.
@@ -25,8 +28,9 @@ from excavator_payload import kinematics
 from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import BadMessage, decode_imu, decode_pressures, encode_joint_state, joint_state_rows
 from excavator_payload.nodes.diagnostics import Extra
-from excavator_payload.nodes.params import declare_topics
-from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples, pressure_ok
+from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
+from excavator_payload.nodes.params import declare_number, declare_topics
+from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples
 
 NAME = 'sensor_ingest'
 
@@ -40,7 +44,17 @@ class SensorIngest(PayloadNode):
     def setup(self) -> None:
         self.topics = declare_topics(self, [f'topics.{n}' for n in (*IMU_NAMES, 'pressures', 'joint_states')])
         self.pairer = LatestPairer(IMU_NAMES)
+        self.max_imu_age_s = declare_number(
+            self, 'max_imu_age_s', 0.05, 0.001, 10.0,
+            'a sample whose latest message of some IMU is older than this (or from its future) is invalid [s]')
+        self.frozen_timeout_s = declare_number(
+            self, 'frozen_timeout_s', 0.5, 0.0, 3600.0,
+            'a sensor repeating exactly the same values this long is frozen: its messages are skipped [s]; 0 = never')
+        self.imu_guards = {name: ImuGuard(self.frozen_timeout_s) for name in IMU_NAMES}
+        self.pressure_guard = PressureGuard(self.machine.pressure_scale, self.frozen_timeout_s)
+        self.faults = Faults()
         self._rows: list[Samples] = []
+        self._invalid: list[bool] = []
         self.waiting = 0
         self.unknown = 0
 
@@ -55,39 +69,60 @@ class SensorIngest(PayloadNode):
     def _imu_handler(self, name: str):
         def handle(raw: bytes, t: float) -> None:
             s = decode_imu(raw)
+            self.imu_guards[name].check(s, t)
             self.pairer.on_imu(name, t, s.quat, s.gyro, s.accel)
         return handle
 
     def _on_pressure(self, raw: bytes, t: float) -> None:
         values = decode_pressures(raw)
-        reason = pressure_ok(values)
-        if reason is not None:
-            raise BadMessage(reason)
+        back = self.pressure_guard.check(values, t)
+        if back > 0.0:
+            self.faults.note('time_backwards', f'receive time jumped back {back:.3f} s')
         row = self.pairer.on_pressure(t, values)
         if row is None:
             raise BadMessage('rejected')
         if not row.valid[0]:
             self.waiting += 1
         self._rows.append(row)
+        self._invalid.append(self._stale_imu(row))
+
+    def _stale_imu(self, row: Samples) -> bool:
+        """Whether the sample holds an IMU message older than max_imu_age_s (or received after it)."""
+        late = []
+        for name in IMU_NAMES:
+            age = float(row.imu_age[name][0])
+            if age == age and not 0.0 <= age <= self.max_imu_age_s:
+                late.append(f'{name} {age:.3f} s old')
+        if not late:
+            self.faults.active.pop('stale_imu', None)
+            return False
+        detail = ', '.join(late)
+        self.faults.note('stale_imu', detail)
+        self.faults.active['stale_imu'] = f'samples invalid: {detail}'
+        return True
 
     def on_batch(self) -> None:
         if not self._rows:
             return
         rows, self._rows = self._rows, []
+        invalid, self._invalid = self._invalid, []
         samples = rows[0] if len(rows) == 1 else concat_samples(rows, IMU_NAMES)
         with np.errstate(invalid='ignore', divide='ignore'):
             state = kinematics.arm_state(self.machine, samples.quats, samples.gyros)
             pos, vel = joint_state_rows(state, samples.gyros['cabin'])
         finite = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
         self.unknown += int(len(rows) - finite.sum())
+        if any(invalid):
+            pos[np.array(invalid)] = np.nan
+            vel[np.array(invalid)] = np.nan
         topic = self.topics['joint_states']
         for k in range(len(rows)):
             self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(), vel[k].tolist()))
             self.count_published(topic)
 
     def extra_status(self) -> Extra:
-        return Extra(values=[('samples_before_all_imus', str(self.waiting)),
-                             ('samples_with_unknown_angles', str(self.unknown))])
+        return self.faults.extra([('samples_before_all_imus', str(self.waiting)),
+                                  ('samples_with_unknown_angles', str(self.unknown))])
 
 
 def main(args: list[str] | None = None) -> int:

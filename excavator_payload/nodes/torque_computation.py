@@ -21,11 +21,14 @@ from excavator_payload import cylinders
 from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (BadMessage, JointRows, checked_rows, decode_joint_state,
                                                  decode_pressures, encode_joint_state)
+from excavator_payload.nodes.diagnostics import Extra
+from excavator_payload.nodes.faults import Faults, pressure_reason
 from excavator_payload.nodes.params import declare_topics
-from excavator_payload.samples import pressure_ok
 
 NAME = 'torque_computation'
 HISTORY = 2000
+MATCH_S = 0.05
+"""A joint state takes the pressures received at most this far from its stamp [s] (else 'no_pressure')."""
 
 
 class TorqueComputation(PayloadNode):
@@ -39,6 +42,7 @@ class TorqueComputation(PayloadNode):
         self._times: list[float] = []
         self._values: list[tuple[float, ...]] = []
         self._pending: list[tuple[JointRows, tuple[float, ...]]] = []
+        self.faults = Faults()
 
     def connect(self) -> None:
         self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
@@ -49,9 +53,15 @@ class TorqueComputation(PayloadNode):
 
     def _on_pressure(self, raw: bytes, t: float) -> None:
         values = decode_pressures(raw)
-        reason = pressure_ok(values)
+        reason = pressure_reason(values, self.machine.pressure_scale)
         if reason is not None:
             raise BadMessage(reason)
+        if self._times and t <= self._times[-1]:
+            if t == self._times[-1]:
+                raise BadMessage('duplicate_time')
+            self.faults.note('time_backwards', f'receive time jumped back {self._times[-1] - t:.3f} s')
+            self._times.clear()
+            self._values.clear()
         if len(self._times) >= 2 * HISTORY:
             del self._times[:HISTORY], self._values[:HISTORY]
         self._times.append(t)
@@ -65,9 +75,9 @@ class TorqueComputation(PayloadNode):
         self._pending.append((rows, pressure))
 
     def _match(self, t: float) -> tuple[float, ...] | None:
-        """The pressures received nearest t (the later one on a tie), if within stale_timeout_s."""
+        """The pressures received nearest t (the later one on a tie), if within MATCH_S (and stale_timeout_s)."""
         i = bisect.bisect_left(self._times, t)
-        best, best_dt = None, self.stale_timeout_s
+        best, best_dt = None, min(self.stale_timeout_s, MATCH_S)
         for j in (i, i - 1):
             if 0 <= j < len(self._times):
                 dt = abs(self._times[j] - t)
@@ -87,6 +97,9 @@ class TorqueComputation(PayloadNode):
             effort = (float(tau[k, 0]), float(tau[k, 1]), float(tau[k, 2]), 0.0, 0.0, 0.0)
             self.output.publish(encode_joint_state(rows.stamp, rows.position, rows.velocity, effort))
             self.count_published(topic)
+
+    def extra_status(self) -> Extra:
+        return self.faults.extra([])
 
 
 def main(args: list[str] | None = None) -> int:
