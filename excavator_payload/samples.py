@@ -25,6 +25,11 @@ IMU_NAMES: tuple[str, ...] = ('cabin', 'boom', 'stick', 'bucket')
 
 PRESSURE_COUNT = 6
 """Values per pressure message: boom cap/rod, stick cap/rod, bucket cap/rod."""
+PRESSURE_MIN_PA = -1.0e5
+"""A chamber pressure below this [Pa, gauge] is below vacuum: a broken sensor."""
+PRESSURE_MAX_PA = 60.0e6
+"""A chamber pressure above this [Pa] is far above any excavator's relief pressure: a broken
+sensor or a wrong `pressure_scale` (a bag in Pa read as bar)."""
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -187,6 +192,13 @@ def pressure_ok(data: ArrayLike) -> str | None:
     if not bool(np.all(np.isfinite(values))):
         return 'nonfinite'
     return None
+
+
+def pressures_in_range(data: ArrayLike, scale: float) -> BoolArray:
+    """(N,) whether each row of raw pressures (N, 6), times `scale` in Pa, lies within
+    [PRESSURE_MIN_PA, PRESSURE_MAX_PA]."""
+    pa = np.asarray(data, dtype=np.float64).reshape(-1, PRESSURE_COUNT) * scale
+    return np.all((pa >= PRESSURE_MIN_PA) & (pa <= PRESSURE_MAX_PA), axis=1)
 
 
 class LatestPairer:

@@ -1,0 +1,168 @@
+"""Checks of the nodes' inputs beyond decoding, and the faults they report on /diagnostics.
+
+A weigher on a machine meets loose connectors, dead or frozen sensors, clock
+jumps and replays in a loop. What the nodes check, per message:
+
+- pressures: six finite values whose scaled value (× `pressure_scale`) lies in
+  [`samples.PRESSURE_MIN_PA`, `samples.PRESSURE_MAX_PA`] (below vacuum or far
+  above any relief valve is a broken sensor or a wrong `pressure_scale`);
+  reasons 'negative', 'absurd';
+- IMUs: a unit quaternion (|‖q‖ − 1| ≤ `UNIT_TOLERANCE`, 'non_unit_quaternion';
+  a zero one is 'zero_quaternion' already when decoded); header stamps that
+  move forward per IMU: an equal stamp is a 'duplicate_stamp', an older one
+  'out_of_order', both skipped; a jump back by more than `TIME_JUMP_S` (a
+  sensor restarted, a bag played in a loop) is 'stamp_jump_back': that one
+  message is skipped and the IMU's stamps start afresh from it;
+- frozen sensors: a stream repeating exactly the same values for
+  `frozen_timeout_s` of receive time is 'frozen' from then on, until a value
+  changes (real sensors always carry noise in their last bits);
+- receive times (pressures): an equal one is 'duplicate_time' (skipped); an
+  earlier one (sim time jumping back: a bag looped) is a fault event, not a
+  bad message: the nodes drop what they hold of the old timeline.
+
+Skipped messages leave holes; a hole shorter than the derivative filter's gap
+tolerance is harmless, a longer one (or a held IMU sample older than
+`max_imu_age_s`) makes the samples invalid downstream, so no mass or lift is
+published from them. `Faults` counts fault events by kind and detail and
+turns them into /diagnostics key/values and a WARN while new.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+from excavator_payload.nodes.conversions import BadMessage, ImuSample
+from excavator_payload.nodes.diagnostics import OK, WARN, Extra
+from excavator_payload.samples import PRESSURE_MAX_PA, PRESSURE_MIN_PA, pressure_ok
+
+UNIT_TOLERANCE = 0.01
+"""Largest |‖q‖ − 1| of an orientation accepted as a unit quaternion."""
+TIME_JUMP_S = 1.0
+"""A header stamp this much older than the IMU's latest is a restart of its clock, not a late message."""
+
+
+def pressure_reason(values: Sequence[float], scale: float) -> str | None:
+    """None if the pressure message is usable, else why: 'length', 'nonfinite', 'negative', 'absurd'."""
+    reason = pressure_ok(values)
+    if reason is not None:
+        return reason
+    if min(values) * scale < PRESSURE_MIN_PA:
+        return 'negative'
+    if max(values) * scale > PRESSURE_MAX_PA:
+        return 'absurd'
+    return None
+
+
+@dataclass
+class Frozen:
+    """Whether a stream has repeated exactly the same values for `timeout_s` of receive time (0: never)."""
+
+    timeout_s: float
+    _last: object = None
+    _since: float | None = None
+
+    def same_for(self, values: object, t: float) -> float:
+        """Feed one message (values, receive time t); how long [s] the stream has held these values."""
+        if self._since is None or values != self._last or t < self._since:
+            self._last, self._since = values, t
+            return 0.0
+        return t - self._since
+
+    def frozen(self, values: object, t: float) -> bool:
+        held = self.same_for(values, t)
+        return self.timeout_s > 0 and held >= self.timeout_s
+
+    def reset(self) -> None:
+        self._last, self._since = None, None
+
+
+@dataclass
+class ImuGuard:
+    """Per-IMU checks beyond decoding (see the module docstring); `check` raises BadMessage."""
+
+    frozen_timeout_s: float
+    last_stamp: float | None = None
+    frozen: Frozen = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.frozen = Frozen(self.frozen_timeout_s)
+
+    def check(self, s: ImuSample, t: float) -> None:
+        if abs(math.sqrt(sum(q * q for q in s.quat)) - 1.0) > UNIT_TOLERANCE:
+            raise BadMessage('non_unit_quaternion')
+        last = self.last_stamp
+        if last is not None and s.stamp <= last:
+            if s.stamp == last:
+                raise BadMessage('duplicate_stamp')
+            if last - s.stamp < TIME_JUMP_S:
+                raise BadMessage('out_of_order')
+            self.last_stamp = s.stamp
+            self.frozen.reset()
+            raise BadMessage('stamp_jump_back')
+        self.last_stamp = s.stamp
+        if self.frozen.frozen((s.quat, s.gyro, s.accel), t):
+            raise BadMessage('frozen')
+
+
+@dataclass
+class PressureGuard:
+    """Checks of the pressure stream (see the module docstring); `check` raises BadMessage and
+    returns how far the receive time jumped back [s] (0.0 normally)."""
+
+    scale: float
+    frozen_timeout_s: float
+    last_t: float | None = None
+    frozen: Frozen = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.frozen = Frozen(self.frozen_timeout_s)
+
+    def check(self, values: Sequence[float], t: float) -> float:
+        reason = pressure_reason(values, self.scale)
+        if reason is not None:
+            raise BadMessage(reason)
+        back = 0.0
+        if self.last_t is not None:
+            if t == self.last_t:
+                raise BadMessage('duplicate_time')
+            if t < self.last_t:
+                back = self.last_t - t
+                self.frozen.reset()
+        self.last_t = t
+        if self.frozen.frozen(tuple(values), t):
+            raise BadMessage('frozen')
+        return back
+
+
+@dataclass
+class Faults:
+    """Fault events of one node by kind: counted, the latest detail kept, WARN on /diagnostics while new.
+
+    `active` conditions (e.g. a stale IMU) keep the WARN for as long as they hold.
+    """
+
+    counts: Counter = field(default_factory=Counter)
+    detail: dict[str, str] = field(default_factory=dict)
+    active: dict[str, str] = field(default_factory=dict)
+    _reported: Counter = field(default_factory=Counter)
+
+    def note(self, kind: str, detail: str = '', n: int = 1) -> None:
+        self.counts[kind] += n
+        if detail:
+            self.detail[kind] = detail
+
+    def extra(self, values: list[tuple[str, str]], ok_message: str = '') -> Extra:
+        """The node's Extra: its own `values` plus the faults; WARN naming what is new or active."""
+        new = [k for k, n in self.counts.items() if n > self._reported[k]]
+        self._reported = Counter(self.counts)
+        out = list(values)
+        out.append(('faults', ', '.join(f'{k} {n}' for k, n in sorted(self.counts.items()))))
+        out.extend((f'fault {k}', self.detail.get(k, '')) for k in sorted(self.counts))
+        out.append(('active_faults', '; '.join(f'{k}: {v}' if v else k for k, v in sorted(self.active.items()))))
+        parts = [f'{k}: {v}' if v else k for k, v in sorted(self.active.items())]
+        parts += [f'{k}: {self.detail[k]}' if self.detail.get(k) else k for k in sorted(new) if k not in self.active]
+        if parts:
+            return Extra(WARN, '; '.join(parts), out)
+        return Extra(OK, ok_message, out)
