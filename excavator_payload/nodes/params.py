@@ -26,6 +26,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from excavator_payload import analytical
+from excavator_payload.analytical import AnalyticalParameters
 from excavator_payload.bags import Topics
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
@@ -38,9 +40,12 @@ from excavator_payload.yamlio import ParameterFileError, flatten, load_parameter
 
 PACKAGE = 'excavator_payload'
 MACHINE_ROOT = 'machine'
+ANALYTICAL_ROOT = 'analytical_model'
+METHODS = ('least_squares', 'analytical')
 RESTART = {
     MACHINE_ROOT: 'the machine description is read once at start; restart the node to change it',
     MODEL_ROOT: 'the payload model is read once at start; restart the node to change it',
+    ANALYTICAL_ROOT: 'the analytical model is read once at start; restart the node to change it',
     'topics': 'topic names are fixed at start; restart the node (or remap) to change them',
 }
 
@@ -202,6 +207,31 @@ def declare_model(node: Node, machine: Machine) -> PayloadModel:
         raise StartupError(f'{MODEL_ROOT}.machine_name: identified on "{model.machine_name}", '
                            f'not on this machine "{machine.name}" (machine.name)')
     return model
+
+
+def declare_analytical(node: Node, machine: Machine) -> AnalyticalParameters | None:
+    """Declare `analytical_model.*` when the parameter files hold it (the second seed's method); else None."""
+    given = {k: p.value for k, p in _overrides(node).items() if k.startswith(f'{ANALYTICAL_ROOT}.')}
+    if not given:
+        return None
+    values = _declare(node, analytical.parameter_template() | given)
+    try:
+        params = analytical.analytical_from_parameters(values, source='parameters')
+    except ModelError as exc:
+        raise StartupError(str(exc).removeprefix('parameters: ')) from None
+    if params.machine_name != machine.name:
+        raise StartupError(f'{ANALYTICAL_ROOT}.machine_name: identified on "{params.machine_name}", '
+                           f'not on this machine "{machine.name}" (machine.name)')
+    return params
+
+
+def check_method(value: Any, available: bool) -> str | None:
+    """None if value names a weighing method this node can run, else the reason."""
+    if value not in METHODS:
+        return f'must be one of {", ".join(METHODS)}, got {value!r}'
+    if value == 'analytical' and not available:
+        return 'the parameter files hold no analytical_model (run identify again)'
+    return None
 
 
 def declare_topics(node: Node, names: Iterable[str]) -> dict[str, str]:

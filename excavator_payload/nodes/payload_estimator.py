@@ -33,6 +33,7 @@ from collections import deque
 from typing import Any
 
 import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -44,9 +45,11 @@ from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, S
                                             run_nodes)
 from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
                                                  raw_channels_from_joint_rows, rows_finite)
-from excavator_payload.nodes.diagnostics import OK, WARN, Extra
+from excavator_payload.nodes.diagnostics import WARN, Extra
 from excavator_payload.nodes.faults import Faults
-from excavator_payload.nodes.params import check_number, declare_model, declare_number, declare_topics
+from excavator_payload.analytical import analytical_load_terms
+from excavator_payload.nodes.params import (StartupError, check_method, check_number, declare_analytical, declare_model,
+                                            declare_number, declare_topics)
 
 NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6
@@ -90,6 +93,14 @@ class PayloadEstimator(PayloadNode):
 
     def setup(self) -> None:
         self.model = declare_model(self, self.machine)
+        self.analytical = declare_analytical(self, self.machine)
+        self.method = self.declare_parameter('method', 'least_squares', ParameterDescriptor(
+            name='method', type=ParameterType.PARAMETER_STRING, additional_constraints='least_squares | analytical',
+            description='weighing method: least_squares (the paper, with friction) or analytical (the second '
+                        'seed; needs analytical_model); may change live')).value
+        reason = check_method(self.method, self.analytical is not None)
+        if reason is not None:
+            raise StartupError(f'method: {reason}')
         self.topics = declare_topics(self, ['topics.joint_torques', 'topics.mass', 'topics.lift',
                                             'topics.truck_total'])
         self.truck = lifts.Truck(target_kg=declare_number(
@@ -126,7 +137,20 @@ class PayloadEstimator(PayloadNode):
         self._publish_total()
 
     def live_parameters(self):
-        return {'truck_target_kg': (lambda v: check_number(v, 0.0, TARGET_MAX_KG), self._set_target)}
+        return {'truck_target_kg': (lambda v: check_number(v, 0.0, TARGET_MAX_KG), self._set_target),
+                'method': (lambda v: check_method(v, self.analytical is not None), self._set_method)}
+
+    def _set_method(self, value: Any) -> None:
+        """Switch the weighing method live: the short window starts afresh, a lift in progress is dropped."""
+        if value == self.method:
+            return
+        self.method = str(value)
+        if self.detector.in_lift:
+            self._drop(f'weighing method changed to {self.method}')
+        self.detector.reset()
+        self.window.clear()
+        self._block.clear()
+        self.get_logger().info(f'weighing method: {self.method}')
 
     def _set_target(self, value: Any) -> None:
         self.truck.target_kg = float(value)
@@ -222,7 +246,10 @@ class PayloadEstimator(PayloadNode):
             ldot = np.where(sig.valid[:, None], sig.ldot, 0.0)
             directions = estimation.motion_directions(ldot, self.model.friction_shape.v_stribeck, self.directions)
             self.directions = directions[-1].copy()
-            terms = estimation.load_terms(self.machine, self.model, sig, directions)
+            if self.method == 'analytical':
+                terms = analytical_load_terms(self.machine, self.analytical, sig)
+            else:
+                terms = estimation.load_terms(self.machine, self.model, sig, directions)
         weight = terms.weight if terms.weight is not None else np.ones(len(times))
         for k in range(len(times)):
             self._sample(times[k], terms.dtau[k], terms.y[k], bool(terms.valid[k]), float(weight[k]))
@@ -302,6 +329,7 @@ class PayloadEstimator(PayloadNode):
             ('last_lift_kg', '' if self.last_lift is None else f'{self.last_lift.mass_kg:.1f}'),
             ('truck_total_kg', f'{truck.total_kg:.1f}'),
             ('truck_target_kg', f'{truck.target_kg:.1f}'),
+            ('method', self.method),
             ('remaining_kg', f'{truck.remaining_kg:.1f}' if truck.target_kg > 0 else ''),
             ('lag_s', f'{self.model.filter.lag_s:.3f}'),
             ('invalid_samples_in', str(self.invalid_inputs)),
