@@ -224,6 +224,15 @@ class Listener:
             except Exception:  # noqa: BLE001 - shutdown
                 return
 
+    def wait_for_nodes(self, names, timeout: float = 60.0) -> bool:
+        """Until every node in `names` has published its /diagnostics status (it runs and is discovered)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if all(f'excavator_payload/{n}' in self.diagnostics for n in names):
+                return True
+            time.sleep(0.1)
+        return False
+
     def received(self, node: str, topic: str) -> int:
         status = self.diagnostics.get(f'excavator_payload/{node}')
         return int(key_values(status).get(f'received {topic}', -1)) if status is not None else -1
@@ -266,6 +275,7 @@ def _live(params_yaml: Path, pipeline: bool, salt: int, replay_cli: bool) -> dic
     nodes = NodeProcesses(MACHINE, params_yaml, domain, pipeline=pipeline, sim_time=True)
     try:
         nodes.start()
+        assert listener.wait_for_nodes(NODE_NAMES), nodes.output()
         if replay_cli:
             r = subprocess.run([executable('excavator-payload'), 'replay', str(CYCLES), '--rate', str(RATE),
                                 '--wait', '30'], env=ros_env(domain), capture_output=True, text=True, timeout=120)

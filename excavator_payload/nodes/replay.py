@@ -36,6 +36,8 @@ CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=R
                        durability=DurabilityPolicy.VOLATILE)
 MSG_TYPES = {'sensor_msgs/msg/Imu': Imu, 'std_msgs/msg/Float64MultiArray': Float64MultiArray}
 CLOCK_MAX_GAP_S = 0.05
+SETTLE_S = 1.0
+"""After the subscribers matched: a moment before the first message (the very first ones got lost without)."""
 
 EXAMPLE = """examples:
   excavator-payload replay bags/cycles
@@ -83,10 +85,10 @@ class BagReplay:
                and time.monotonic() < clock_deadline):
             time.sleep(0.02)
         self._wait_matched(deadline)
-        time.sleep(0.2)
+        time.sleep(SETTLE_S)
         return True
 
-    def _wait_matched(self, deadline: float, first_status_s: float = 2.5) -> None:
+    def _wait_matched(self, deadline: float, first_status_s: float = 5.0) -> None:
         """Until every excavator_payload status seen lists >= 1 publisher on each replayed topic
         (at once if none appears within first_status_s: no node of this suite is listening)."""
         from diagnostic_msgs.msg import DiagnosticArray
@@ -193,6 +195,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def _check_bag(replay: BagReplay) -> None:
+    """Read the bag as `estimate` does first: a damaged one (a chunk whose data no checksum guards, an index
+    that does not match) is refused before any message goes out, not played as it decodes."""
+    from excavator_payload.bags import BagError, read_bag
+
+    try:
+        read_bag(replay.path, replay.topics)
+    except BagError as exc:
+        raise UserError(str(exc)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     import rclpy
     from rclpy.context import Context
@@ -202,6 +215,7 @@ def run(args: argparse.Namespace) -> int:
     node = rclpy.create_node('excavator_payload_replay', context=context)
     try:
         replay = BagReplay(node, args.bag, args.rate, args.clock)
+        _check_bag(replay)
         if args.wait > 0:
             replay.wait_for_subscribers(args.wait)
         started = time.monotonic()
