@@ -15,7 +15,7 @@ from excavator_payload.bags import BagData, BagError, Topics, read_bag
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine
-from excavator_payload.samples import pair_latest
+from excavator_payload.samples import PRESSURE_MAX_PA, PRESSURE_MIN_PA, Samples, pair_latest, pressures_in_range
 from excavator_payload.signals import ArmSignals, arm_signals, raw_channels
 
 
@@ -40,9 +40,28 @@ def load_record(machine: Machine, path: str | Path, filt: SavitzkyGolay, topics:
         bag = read_bag(path, topics)
     except BagError as exc:
         raise UserError(str(exc)) from None
-    samples = pair_latest(bag.imus, bag.pressures)
+    samples = _pressures_checked(machine, path, pair_latest(bag.imus, bag.pressures))
     if len(samples.t) < filt.length:
         raise UserError(f'{path}: too short: {len(samples.t)} paired samples, need at least {filt.length}')
     raw = raw_channels(machine, samples.quats, samples.gyros, samples.pressures)
     raw[~samples.valid] = np.nan
     return Record(path=Path(path), bag=bag, signals=arm_signals(machine, samples.t, raw, filt), raw=raw)
+
+
+PRESSURE_HELD_MIN_PA = 0.5e6
+"""A bag whose highest chamber pressure stays below this [Pa] cannot hold the arm up: wrong `pressure_scale`."""
+
+
+def _pressures_checked(machine: Machine, path: str | Path, samples: Samples) -> Samples:
+    """The samples whose pressures are physically possible (as the nodes skip the others); UserError when
+    none are, or when the bag's pressures are all too low to hold the arm (a bag in bar read as Pa)."""
+    scale = machine.pressure_scale
+    hint = f'with pressure_scale {scale:g}; is machine.pressure_scale right for this bag?'
+    ok = pressures_in_range(samples.pressures, scale)
+    if ok.size and not ok.any():
+        raise UserError(f'{path}: every pressure message is outside {PRESSURE_MIN_PA / 1e6:g}..'
+                        f'{PRESSURE_MAX_PA / 1e6:g} MPa {hint}')
+    if ok.size and float(np.max(samples.pressures[ok])) * scale < PRESSURE_HELD_MIN_PA:
+        raise UserError(f'{path}: the highest chamber pressure is '
+                        f'{float(np.max(samples.pressures[ok])) * scale:.3g} Pa {hint}')
+    return samples if ok.all() else samples.select(ok)

@@ -25,6 +25,18 @@ across samples. Published:
 total goes to 0.0 and is published). `truck_target_kg` (≥ 0, 0 = none, may
 change at run time) gives the remaining loadable mass and an overload WARN
 on /diagnostics.
+
+Faults (each a WARN on /diagnostics naming it, see `faults.Faults`): a stamp
+equal to the previous one is skipped; one going back (a bag looped) restarts
+the stream; a gap of more than `GAP_FACTOR` periods restarts the filter and
+the short window; samples whose mean interval over the filter window is off
+the model's rate by more than `RATE_TOLERANCE` (a flood) are invalid; masses
+of samples over `MAX_MASS_DELAY_S` behind the newest input (a backlog worked
+off at once) are not published. A lift in progress when its samples turn
+invalid (any of these, or invalid samples from upstream), or whose input stays
+silent for `LIFT_TIMEOUT_S`, is dropped, not guessed: `lifts_dropped` and
+`fault lift_dropped` (the reason) on /diagnostics and a warning in the log;
+and no lift is taken up again until the bucket has been emptied or digs.
 """
 from __future__ import annotations
 
@@ -53,6 +65,11 @@ from excavator_payload.nodes.params import (StartupError, check_method, check_nu
 
 NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6
+LIFT_TIMEOUT_S = 5.0
+"""A lift in progress whose input stays silent this long (wall clock) is dropped without waiting for it."""
+MAX_MASS_DELAY_S = 0.5
+"""A sample this much (beyond the filter lag) older than the newest input, as when a backlog is worked
+off at once (a node restarted, a busy moment), updates the estimate but is not published as the current mass."""
 RATE_TOLERANCE = 0.25
 """Samples are invalid while their mean interval over the filter window is off the model's rate by more
 than this fraction (a flood, a wrong rate): the filter's taps assume that rate."""
@@ -261,7 +278,11 @@ class PayloadEstimator(PayloadNode):
             self._step_block()
         mass = self.window.mass() if valid and not self.detector.contact else None
         self.mass_kg = mass
-        if mass is not None:
+        if mass is not None and self._last_stamp is not None and \
+                self._last_stamp - t > self.model.filter.lag_s + MAX_MASS_DELAY_S:
+            self.faults.note('late_samples', f'masses of samples over {MAX_MASS_DELAY_S:g} s behind the newest input '
+                                             'not published (a backlog worked off)')
+        elif mass is not None:
             self.mass_pub.publish(Float64(data=float(mass)))
             self.count_published(self.topics['mass'])
 
@@ -305,8 +326,9 @@ class PayloadEstimator(PayloadNode):
         return response
 
     def _check_stale(self) -> None:
-        """A lift in progress whose input has gone silent for stale_timeout_s is dropped now (not when it
-        comes back); run with every /diagnostics report."""
+        """Run with every /diagnostics report: a lift in progress whose input is silent for stale_timeout_s
+        is reported at risk; silent for LIFT_TIMEOUT_S it is dropped. (Input that comes back late but whole,
+        a busy moment, loses nothing; input that comes back with a hole drops the lift then: a gap.)"""
         if not self.detector.in_lift:
             return
         last = [e.last_wall for e in self.health.inputs if e.last_wall is not None]
@@ -314,8 +336,9 @@ class PayloadEstimator(PayloadNode):
         if silent > self.stale_timeout_s:
             reason = f'no input for {silent:.1f} s on {self.topics["joint_torques"]}'
             self._invalid(reason, 'stale_input')
-            self._drop(reason)
-            self.detector.reset()
+            if silent > LIFT_TIMEOUT_S:
+                self._drop(reason)
+                self.detector.reset()
 
     def extra_status(self) -> Extra:
         self._check_stale()
