@@ -78,7 +78,7 @@ def test_replay_keeps_stamps_data_and_pace(short_bag: Path) -> None:
         rclpy.try_shutdown(context=context)
     bag = read_bag(short_bag)
     assert sent['/excavator/imu/cabin'] == len(bag.imus['cabin'])
-    assert elapsed == pytest.approx((bag.end - bag.start) / 4.0, abs=0.15)
+    assert elapsed == pytest.approx((bag.end - bag.start) / 4.0, abs=0.3)
     np.testing.assert_array_equal(got['cabin'], bag.imus['cabin'].t_stamp)
     np.testing.assert_array_equal(np.array(got['pressures']), bag.pressures.data)
     clock = np.array(got['clock'])

@@ -79,8 +79,8 @@ class PayloadNode(Node):
             raise
         sim = bool(self.get_parameter('use_sim_time').value)
         self.health = Health(name, self.machine.name, self.stale_timeout_s, extra=self.extra_status)
-        self.mux = InputMux(self, ReceiveClock(sim), self._batch, self.health)
-        if sim:
+        self.mux = InputMux(self, ReceiveClock(sim and self.receive_times), self._batch, self.health)
+        if sim and self.receive_times:
             self.mux.add_clock(CLOCK_QOS)
             self.health.before_clock = lambda: self.mux.before_clock
         self.connect()
@@ -92,6 +92,9 @@ class PayloadNode(Node):
             'stale_timeout_s': (lambda v: check_number(v, 0.001, 3600.0), self._set_stale),
             'diagnostics_period_s': (lambda v: check_number(v, 0.01, 3600.0), self._set_period),
         } | self.live_parameters())
+
+    receive_times = True
+    """Whether the node stamps its inputs with their receive times (then, in sim time, it follows /clock)."""
 
     def setup(self) -> None:
         """Declare the node's own parameters (may raise StartupError)."""
@@ -231,6 +234,7 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
             nodes.append(factory(chained=chained and k > 0) if chained else factory())
         if chained:
             executor.chain = [n for n in nodes[1:] if isinstance(n, PayloadNode)]
+            _share_time_source(nodes[0], nodes[1:])
         for node in nodes:
             executor.add_node(node)
         gc.collect()
@@ -247,6 +251,23 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def _share_time_source(first: Node, others: Sequence[Node]) -> None:
+    """In sim time, one /clock subscription for the nodes of one process, not one each.
+
+    Every node's rclpy TimeSource follows /clock; in the pipeline that is three Python
+    callbacks per clock message (one per pressure message of a replay). The others' clocks
+    are driven by the first node's TimeSource instead (rclpy keeps it in `_time_source`).
+    """
+    source = getattr(first, '_time_source', None)
+    if source is None or not source.ros_time_is_active:
+        return
+    for node in others:
+        own = getattr(node, '_time_source', None)
+        if own is not None and own.ros_time_is_active:
+            own.detach_node()
+            source.attach_clock(node.get_clock())
 
 
 def _one_line(exc: BaseException) -> str:

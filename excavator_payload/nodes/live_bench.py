@@ -121,6 +121,7 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     session.listener.create_subscription(Float64, OUR_TOPICS['topics.mass'], stamp(masses), MASS_QOS)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=sim_time)
     replay = None
+    load0 = os.getloadavg()[0]
     try:
         nodes.start()
         session.start()
@@ -143,7 +144,9 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
                 replay.wait()
         nodes.close()
         session.close()
-    return _latency_figures(np.array(sorted(pressures), dtype=np.int64), np.array(sorted(masses), dtype=np.int64))
+    figures = _latency_figures(np.array(sorted(pressures), dtype=np.int64), np.array(sorted(masses), dtype=np.int64))
+    return figures | {'load_average': (load0 + os.getloadavg()[0]) / 2, 'cores': os.cpu_count(),
+                      'sim_time': sim_time}
 
 
 def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:

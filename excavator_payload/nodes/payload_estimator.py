@@ -105,6 +105,8 @@ class ShortWindow:
 class PayloadEstimator(PayloadNode):
     """Joint torques → mass, lifts, truck total (see the module docstring)."""
 
+    receive_times = False
+
     def __init__(self, chained: bool = False, **kwargs: Any) -> None:
         super().__init__(NAME, chained, **kwargs)
 
