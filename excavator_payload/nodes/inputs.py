@@ -40,6 +40,8 @@ from excavator_payload.nodes.conversions import BadMessage, decode_clock
 from excavator_payload.nodes.diagnostics import Health
 
 CLOCK_TOPIC = '/clock'
+CLOCK_JUMP_S = 1.0
+"""A /clock value this much older than the latest is a jump back of the clock, not a late message."""
 
 
 @dataclass
@@ -55,7 +57,11 @@ class ReceiveClock:
     _sim_last: float | None = None
 
     def on_clock(self, sim_s: float) -> None:
-        """A /clock message with value sim_s."""
+        """A /clock message with value sim_s. One older than the latest by less than CLOCK_JUMP_S came late
+        (best effort, a busy moment) and is ignored; by more, the clock was set back (a bag looped)."""
+        last = self._sim_last
+        if last is not None and last - CLOCK_JUMP_S < sim_s < last:
+            return
         self._sim_last = sim_s
 
     def time(self, wall_ns: int) -> float | None:
@@ -160,6 +166,9 @@ class InputMux:
             items.append([_stamp(inf, key), entry.priority, k, m, False])
         if len(items) > 1:
             items.sort(key=lambda it: (it[0], it[1]))
+        # a clocked message waits for a /clock still in flight only after the batch's last one: with a /clock
+        # after it, its own was lost (best effort, a busy moment), and holding it would hold all that follows
+        last_clock = max((i for i, it in enumerate(items) if self.inputs[it[2]].handler is None), default=-1)
         for i, (wall_ns, _, k, m, held) in enumerate(items):
             entry = self.inputs[k]
             if entry.handler is None:
@@ -170,7 +179,7 @@ class InputMux:
                     self.health.count_bad(f'clock.{exc.reason}')
                 continue
             if sim and entry.clocked:
-                if self._clocked_seq == self._clock_seq and self._clock_seq and not held:
+                if self._clocked_seq == self._clock_seq and self._clock_seq and not held and i > last_clock:
                     self._held = [items[i][:4] + [True]] + items[i + 1:]
                     break
                 self._clocked_seq = self._clock_seq
