@@ -1,0 +1,372 @@
+"""Soak benchmark: an hour of simulated dig-lift-dump cycles through `payload_pipeline` over DDS.
+
+`soak(machine_yaml, params_yaml, hours=1.0, rate=10.0, seed=...)`:
+
+1. simulates `hours` of the cycles scenario in one run (`simulation.simulator.simulate`: one true
+   machine, consistent increasing times; its truth holds every lift);
+2. starts `payload_pipeline` as a child process on a private ROS domain with `use_sim_time`;
+3. publishes the five contract topics from this process, in log-time order, at `rate` x their pace,
+   with /clock before every pressure message (as `excavator-payload replay` does), the serialized
+   messages encoded one minute of bag at a time (the fastest path: no per-message Python encoding,
+   no bag file in between);
+4. samples the pipeline's resident memory (psutil RSS) as it goes;
+5. returns the figures: RSS after `warmup_s` of bag vs at the end (growth), the lifts reported
+   against the true ones (matched in time: misses, duplicates, phantoms, weight errors), messages
+   sent vs received by the pipeline (its /diagnostics), what the nodes counted as bad or faulty,
+   and whether the publisher kept the pace.
+
+    python -m excavator_payload.nodes.soak --out out/soak [--hours 1] [--rate 10] [--seed 31]
+
+writes OUT/soak.json (and OUT/params.yaml when --params is not given: identified from the shipped
+empty-bucket bags) and prints a summary.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import struct
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from excavator_payload.nodes.diagnostics import key_values, level_name, statuses
+from excavator_payload.nodes.processes import NodeProcesses, private_domain
+
+PAYLOAD_KG = 800.0
+_CLOCK = struct.Struct('<4siI')
+_CDR = b'\x00\x01\x00\x00'
+WINDOW_S = 60.0
+"""Bag seconds encoded at a time."""
+RSS_EVERY_S = 2.0
+"""Wall seconds between RSS samples."""
+START_TIMEOUT_S = 45.0
+LIFT_SLACK_S = 4.0
+"""A reported lift (the interval the estimator weighed it over, from its log line) matches the true lift it
+overlaps, allowing it to start up to this after the true end."""
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _log(msg: str) -> None:
+    sys.stderr.write(f'[soak] {msg}\n')
+    sys.stderr.flush()
+
+
+class _Session:
+    """This process's rclpy side: publishers of the five topics and /clock; lifts, totals, diagnostics."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Imu
+        from std_msgs.msg import Float64, Float64MultiArray
+
+        from excavator_payload.bags import Topics
+        from excavator_payload.nodes.common import DIAGNOSTICS_QOS, LIFT_QOS, TOTAL_QOS
+        from excavator_payload.nodes.replay import CLOCK_QOS, PUBLISH_QOS
+
+        self.Clock = Clock
+        self.context = Context()
+        rclpy.init(args=[], context=self.context, domain_id=domain)
+        self.node = rclpy.create_node('excavator_payload_soak', context=self.context)
+        topics = Topics()
+        self.topics = [topics.imu(n) for n in ('cabin', 'boom', 'stick', 'bucket')] + [topics.pressures]
+        self.pubs = [self.node.create_publisher(Imu, t, PUBLISH_QOS) for t in self.topics[:4]]
+        self.pubs.append(self.node.create_publisher(Float64MultiArray, self.topics[4], PUBLISH_QOS))
+        self.clock = self.node.create_publisher(Clock, '/clock', CLOCK_QOS)
+        self.clock_ns = 0
+        self.lifts: list[tuple[int, float]] = []
+        self.totals: list[float] = []
+        self.diagnostics: list = []
+        self.node.create_subscription(Float64, '/excavator/payload/lift',
+                                      lambda m: self.lifts.append((self.clock_ns, m.data)), LIFT_QOS)
+        self.node.create_subscription(Float64, '/excavator/payload/truck_total',
+                                      lambda m: self.totals.append(m.data), TOTAL_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append, DIAGNOSTICS_QOS)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutdown
+                return
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.pubs) and self.clock.get_subscription_count() > 0
+
+    def close(self) -> None:
+        import rclpy
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=0.1)
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _window(result: Any, a_ns: int, b_ns: int) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
+    """The messages with log time in [a, b): times [ns], topic index (0-3 IMUs, 4 pressures), CDR bytes;
+    in log-time order, IMUs before pressures at equal times (as bags.write_bag orders them)."""
+    from excavator_payload import bags
+
+    times, which, raws = [], [], []
+    for k, name in enumerate(('cabin', 'boom', 'stick', 'bucket')):
+        s = result.imus[name]
+        t = bags.s_to_ns(s.t_log)
+        i = slice(*np.searchsorted(t, [a_ns, b_ns]))
+        times.append(t[i])
+        which.append(np.full(t[i].shape, k))
+        raws += bags.encode_imus(s.t_stamp[i], s.quat[i], s.gyro[i], s.accel[i], f'imu_{name}')
+    t = bags.s_to_ns(result.pressures.t_log)
+    i = slice(*np.searchsorted(t, [a_ns, b_ns]))
+    times.append(t[i])
+    which.append(np.full(t[i].shape, 4))
+    raws += bags.encode_pressures(result.pressures.data[i])
+    times_a, which_a = np.concatenate(times), np.concatenate(which)
+    order = np.lexsort((which_a, times_a))
+    return times_a[order], which_a[order], [raws[k] for k in order]
+
+
+LIFT_LINE = re.compile(r'lift \d+: (-?[\d.]+) kg \((-?[\d.]+)\S(-?[\d.]+) s\)')
+"""The estimator's log line per lift: mass, start and end of the interval it was weighed over [s]."""
+
+
+def _match_lifts(truth: list[dict], reported: list[tuple[float, float, float]]) -> dict[str, Any]:
+    """Reported lifts (start, end, kg: the intervals they were weighed over) against the true ones (start,
+    end: from leaving the dig to the start of the dump), matched by overlap."""
+    hits: list[list[float]] = [[] for _ in truth]
+    phantoms = []
+    starts = np.array([lift['start'] for lift in truth])
+    for a, b, kg in reported:
+        k = int(np.searchsorted(starts, b, side='right')) - 1
+        if k >= 0 and a <= truth[k]['end'] + LIFT_SLACK_S and b >= truth[k]['start']:
+            hits[k].append(kg)
+        else:
+            phantoms.append(round(a, 2))
+    errors = [100.0 * (h[0] - lift['mass_kg']) / lift['mass_kg'] for h, lift in zip(hits, truth) if h]
+    return {
+        'true': len(truth), 'reported': len(reported),
+        'matched': sum(1 for h in hits if h), 'missed': sum(1 for h in hits if not h),
+        'duplicates': sum(len(h) - 1 for h in hits if len(h) > 1), 'phantoms': len(phantoms),
+        'phantom_starts_s': phantoms[:20],
+        'missed_starts_s': [round(lift['start'], 2) for h, lift in zip(hits, truth) if not h][:20],
+        'error_percent': {'mean_abs': float(np.mean(np.abs(errors))) if errors else None,
+                          'max_abs': float(np.max(np.abs(errors))) if errors else None,
+                          'mean': float(np.mean(errors)) if errors else None},
+    }
+
+
+def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], hours: float = 1.0,
+         rate: float = 10.0, seed: int = 31, warmup_s: float = 300.0, domain: int | None = None,
+         log: Callable[[str], None] = _log) -> dict[str, Any]:
+    """Run the soak (see the module docstring); the figures as a dict (JSON-ready)."""
+    import psutil
+
+    from excavator_payload.machine import load_machine
+    from excavator_payload.simulation.simulator import Options, simulate
+
+    machine = load_machine(machine_yaml)
+    duration = float(hours) * 3600.0
+    started = time.monotonic()
+    log(f'simulating {duration:.0f} s of cycles (seed {seed})')
+    result = simulate(machine, 'cycles', PAYLOAD_KG, seed, Options(duration=duration))
+    truth = result.record['lifts']
+    sim_s = time.monotonic() - started
+    log(f'{len(truth)} true lifts; simulated in {sim_s:.0f} s')
+    from excavator_payload import bags
+    t_first = int(min(bags.s_to_ns(s.t_log[:1])[0] for s in [*result.imus.values(), result.pressures]))
+    t_last = int(max(bags.s_to_ns(s.t_log[-1:])[0] for s in [*result.imus.values(), result.pressures]))
+    domain = private_domain(161) if domain is None else domain
+    session = _Session(domain)
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True)
+    sent = np.zeros(5, dtype=np.int64)
+    rss: list[tuple[float, float]] = []
+    behind_max = 0.0
+    try:
+        nodes.start()
+        end = time.monotonic() + START_TIMEOUT_S
+        while not session.matched():
+            if time.monotonic() > end or not nodes.alive():
+                raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
+            time.sleep(0.05)
+        time.sleep(0.5)
+        proc = psutil.Process(nodes.pids[0])
+        log(f'payload_pipeline up (pid {proc.pid}); playing at {rate:g}x')
+        me = psutil.Process()
+        cpu0 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
+        clock_pub = session.clock
+        wall0 = time.monotonic()
+        next_rss = 0.0
+        a = t_first
+        while a <= t_last:
+            b = a + int(WINDOW_S * 1e9)
+            times, which, raws = _window(result, a, b)
+            pubs = session.pubs
+            for t, k, raw in zip(times.tolist(), which.tolist(), raws):
+                target = wall0 + (t - t_first) * 1e-9 / rate
+                now = time.monotonic()
+                if target - now > 0.002:
+                    time.sleep(target - now)
+                elif now - target > behind_max:
+                    behind_max = now - target
+                if k == 4:
+                    clock_pub.publish(_CLOCK.pack(_CDR, *divmod(t, 1_000_000_000)))
+                    session.clock_ns = t
+                pubs[k].publish(raw)
+                sent[k] += 1
+            now = time.monotonic()
+            if now >= next_rss:
+                rss.append(((b - t_first) * 1e-9, proc.memory_info().rss / 2**20))
+                next_rss = now + RSS_EVERY_S
+            if int((b - t_first) * 1e-9) % 600 < WINDOW_S:
+                log(f'{(b - t_first) * 1e-9:5.0f} s of bag played, RSS {rss[-1][1]:.1f} MiB')
+            a = b
+        played_s = time.monotonic() - wall0
+        cpu1 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
+        cpu = {name: 100.0 * (b.user + b.system - a.user - a.system) / (cpu1[2] - cpu0[2])
+               for name, a, b in (('payload_pipeline', cpu0[0], cpu1[0]), ('publisher (this process)', cpu0[1],
+                                                                             cpu1[1]))}
+        load = os.getloadavg()[0]
+        rss.append((duration, proc.memory_info().rss / 2**20))
+        latest = _settled(session.diagnostics)
+        rss.append((duration, proc.memory_info().rss / 2**20))
+        alive = nodes.alive()
+        codes = nodes.stop()
+        output = nodes.output()
+    finally:
+        nodes.close()
+        session.close()
+    return _figures(locals())
+
+
+def _settled(arrays: list, quiet_s: float = 3.0, timeout_s: float = 60.0) -> dict:
+    """The latest status per node once the estimator's received count stops changing."""
+    end = time.monotonic() + timeout_s
+    last, since = None, time.monotonic()
+    while time.monotonic() < end:
+        latest = statuses(list(arrays))
+        est = latest.get('excavator_payload/payload_estimator')
+        got = key_values(est).get('received /excavator/payload/joint_torques') if est is not None else None
+        if got != last:
+            last, since = got, time.monotonic()
+        elif got is not None and time.monotonic() - since > quiet_s:
+            return latest
+        time.sleep(0.2)
+    return statuses(list(arrays))
+
+
+def _figures(v: dict[str, Any]) -> dict[str, Any]:
+    session, rss, rate, duration, warmup_s = v['session'], v['rss'], v['rate'], v['duration'], v['warmup_s']
+    kv = {name.rsplit('/', 1)[-1]: key_values(s) for name, s in v['latest'].items()}
+    levels = {name.rsplit('/', 1)[-1]: level_name(s) for name, s in v['latest'].items()}
+    ingest, est = kv.get('sensor_ingest', {}), kv.get('payload_estimator', {})
+    topics = session.topics
+    messages = {t: {'sent': int(n), 'received': int(ingest.get(f'received {t}', -1))}
+                for t, n in zip(topics, v['sent'])}
+    lost = sum(m['sent'] - m['received'] for m in messages.values())
+    after = [m for t, m in rss if t >= warmup_s] or [m for _, m in rss]
+    logged = [(float(a), float(b), float(kg)) for kg, a, b in LIFT_LINE.findall(v['output'])]
+    lifts = _match_lifts(v['truth'], logged)
+    lifts['published'] = len(session.lifts)
+    lifts['published_equal_logged'] = [round(kg, 1) for _, kg in session.lifts] == [round(kg, 1)
+                                                                                     for _, _, kg in logged]
+    total = session.totals[-1] if session.totals else None
+    return {
+        'hours': duration / 3600.0, 'rate': rate, 'seed': v['seed'], 'payload_kg': PAYLOAD_KG,
+        'simulate_s': v['sim_s'], 'play_wall_s': v['played_s'], 'nominal_wall_s': duration / rate,
+        'publisher_behind_max_s': v['behind_max'],
+        'cpu_percent_of_one_core': v['cpu'], 'load_average_1min': v['load'], 'cores': os.cpu_count(),
+        'rss_mib': {'after_warmup': after[0], 'end': after[-1], 'growth': after[-1] - after[0],
+                    'max': max(m for _, m in rss), 'warmup_s': warmup_s,
+                    'series': [(round(t), round(m, 2)) for t, m in rss[::max(len(rss) // 60, 1)]]},
+        'lifts': lifts,
+        'truck_total_kg': total, 'sum_of_lifts_kg': float(sum(kg for _, kg in session.lifts)),
+        'messages': messages, 'messages_lost': lost,
+        'estimator': {k: est.get(k) for k in ('lifts', 'lifts_dropped', 'faults', 'invalid_samples_in',
+                                              'errors', 'bad_messages')},
+        'bad': {name: {k: x for k, x in values.items() if k.startswith('bad ')} for name, values in kv.items()},
+        'faults': {name: values.get('faults', '') for name, values in kv.items()},
+        'errors': {name: values.get('errors') for name, values in kv.items()},
+        'levels': levels,
+        'alive': v['alive'], 'exit_codes': v['codes'],
+        'tracebacks': v['output'].count('Traceback'),
+    }
+
+
+def summary(fig: dict[str, Any]) -> str:
+    lifts, rss = fig['lifts'], fig['rss_mib']
+    err = lifts['error_percent']
+    return '\n'.join([
+        f"soak: {fig['hours']:g} h of cycles at {fig['rate']:g}x through payload_pipeline "
+        f"({fig['play_wall_s']:.0f} s wall, nominal {fig['nominal_wall_s']:.0f} s; publisher at most "
+        f"{fig['publisher_behind_max_s']:.2f} s behind); CPU % of one core: "
+        + ', '.join(f'{k} {c:.0f}' for k, c in fig['cpu_percent_of_one_core'].items())
+        + f"; load average {fig['load_average_1min']:.1f} on {fig['cores']} cores",
+        f"  RSS {rss['after_warmup']:.1f} MiB after {rss['warmup_s']:g} s of bag -> {rss['end']:.1f} MiB at the end: "
+        f"growth {rss['growth']:+.2f} MiB (max {rss['max']:.1f})",
+        f"  lifts: {lifts['reported']} reported, {lifts['true']} true: {lifts['matched']} matched, "
+        f"{lifts['missed']} missed, {lifts['duplicates']} duplicated, {lifts['phantoms']} phantom; "
+        + (f"weight error mean |{err['mean_abs']:.2f}| %, max |{err['max_abs']:.2f}| %" if err['mean_abs'] is not None
+           else 'no weights'),
+        f"  messages: {sum(m['sent'] for m in fig['messages'].values())} sent, {fig['messages_lost']} lost; "
+        f"estimator faults: {fig['estimator'].get('faults') or 'none'}; dropped lifts "
+        f"{fig['estimator'].get('lifts_dropped')}; errors {fig['errors']}",
+    ])
+
+
+def _identify_shipped(machine_yaml: str, out: Path) -> Path:
+    """PARAMS.yaml from the shipped empty-bucket bags (as `excavator-payload identify` makes it)."""
+    from excavator_payload.derivatives import SavitzkyGolay
+    from excavator_payload.identification import identify
+    from excavator_payload.machine import load_machine
+    from excavator_payload.records import load_record
+
+    machine = load_machine(machine_yaml)
+    filt = SavitzkyGolay()
+    static = [load_record(machine, ROOT / 'bags' / 'static_empty', filt)]
+    dynamic = [load_record(machine, ROOT / 'bags' / 'dynamic_empty', filt)]
+    model = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda _m: None).model
+    path = out / 'params.yaml'
+    model.save(path)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='python -m excavator_payload.nodes.soak',
+                                     description='Soak: simulated hours of cycles through payload_pipeline over DDS; '
+                                     'memory growth and lifts reported vs true.',
+                                     epilog='example: python -m excavator_payload.nodes.soak --out out/soak --hours 1 '
+                                     '--rate 10')
+    parser.add_argument('--out', required=True, metavar='DIR')
+    parser.add_argument('--machine', default=str(ROOT / 'config' / 'machine.yaml'), metavar='M.yaml')
+    parser.add_argument('--params', default=None, metavar='PARAMS.yaml',
+                        help='identified model (default: identify from the shipped empty-bucket bags)')
+    parser.add_argument('--hours', type=float, default=1.0)
+    parser.add_argument('--rate', type=float, default=10.0)
+    parser.add_argument('--seed', type=int, default=31)
+    parser.add_argument('--warmup', type=float, default=300.0, metavar='S', help='bag seconds before the RSS baseline')
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    params = Path(args.params) if args.params else _identify_shipped(args.machine, out)
+    fig = soak(args.machine, params, args.hours, args.rate, args.seed, args.warmup)
+    (out / 'soak.json').write_text(json.dumps(fig, indent=1) + '\n')
+    print(summary(fig))
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
