@@ -5,9 +5,12 @@ its own seed, for the default machine and a second one (config/generic-20t:
 larger, pressures in bar, bucket IMU on the bucket). Per machine: identify
 from empty static + dynamic bags, then weigh loaded dynamic bags (three
 loads, several seeds), loaded static bags, and cycles bags (one level, one on
-a 5° slope). Prints one table and writes it to OUT/bench.md and bench.json.
+a 5° slope). Then the node suite over DDS: latency, CPU, loss, and the soak
+(an hour of simulated cycles at 10× through payload_pipeline: memory growth,
+lifts missed or duplicated). Prints one table and writes it to OUT/bench.md
+and bench.json.
 
-    python -m excavator_payload.bench --out out/bench [--seeds 2] [--quick]
+    python -m excavator_payload.bench --out out/bench [--seeds 2] [--quick] [--soak-hours 1]
 """
 from __future__ import annotations
 
@@ -39,6 +42,7 @@ PAPER = {'static': (9.4, None, 'Table 3: 9.4–14 % MAPE'), 'windowed': (1.24, 4
          'moving': (3.13, 9.86, 'Table 8'), 'all': (8.0, 17.39, 'Table 9')}
 TARGETS = {'windowed': (1.0, 2.5), 'all': (3.0, None), 'static': (5.0, None), 'lifts': (3.0, None)}
 DEG = np.pi / 180.0
+SOAK_RATE = 10.0
 
 
 def log(msg: str) -> None:
@@ -164,12 +168,10 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
 
 
-def bench_live(tmp: Path, quick: bool) -> dict:
-    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (nodes/live_bench.py)."""
-    from excavator_payload.nodes import live_bench
+def live_params(tmp: Path) -> Path:
+    """PARAMS.yaml (both models) identified from the shipped empty-bucket bags, for the DDS figures."""
     from excavator_payload.yamlio import write_parameter_file
-    machine_path = ROOT / MACHINES[0]
-    machine = load_machine(machine_path)
+    machine = load_machine(ROOT / MACHINES[0])
     filt = SavitzkyGolay()
     static, dynamic = [load_record(machine, ROOT / 'bags/static_empty', filt)], \
         [load_record(machine, ROOT / 'bags/dynamic_empty', filt)]
@@ -177,6 +179,13 @@ def bench_live(tmp: Path, quick: bool) -> dict:
     analytical, _ = identify_analytical(machine, static, dynamic, log=lambda m: None)
     params = tmp / 'live_params.yaml'
     write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
+    return params
+
+
+def bench_live(params: Path, quick: bool) -> dict:
+    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (nodes/live_bench.py)."""
+    from excavator_payload.nodes import live_bench
+    machine_path = ROOT / MACHINES[0]
     seconds = 15.0 if quick else 30.0
     log('live: latency (payload_pipeline, 1x)')
     lat = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty', duration_s=seconds)
@@ -186,6 +195,34 @@ def bench_live(tmp: Path, quick: bool) -> dict:
     log('live: loss at 5x')
     lost = live_bench.loss(machine_path, params, ROOT / 'bags/cycles', rate=5.0)
     return {'latency': lat, 'cpu_pipeline': cpu_pipeline, 'cpu_three_nodes': cpu_nodes, 'loss_5x': lost}
+
+
+def bench_soak(params: Path, hours: float) -> dict:
+    """Simulated hours of cycles at 10× through payload_pipeline (nodes/soak.py)."""
+    from excavator_payload.nodes import soak
+    log(f'soak: {hours:g} h of cycles at {SOAK_RATE:g}x through payload_pipeline')
+    fig = soak.soak(ROOT / MACHINES[0], params, hours=hours, rate=SOAK_RATE, log=log)
+    log(soak.summary(fig))
+    return fig
+
+
+def _soak_rows(fig: dict) -> list[tuple]:
+    lifts, rss, err = fig['lifts'], fig['rss_mib'], fig['lifts']['error_percent']
+    fmt = (lambda v: '—' if v is None else round(float(v), 2))
+    return [('simulated cycles replayed [h] at [× real time]', f"{fig['hours']:g} h at {fig['rate']:g}×", '1 h at 10×'),
+            (f"payload_pipeline RSS growth after {rss['warmup_s']:g} s of bag [MiB]",
+             f"{rss['growth']:+.2f} ({rss['after_warmup']:.1f} → {rss['end']:.1f})", '< 10'),
+            ('lifts true / reported / matched', f"{lifts['true']} / {lifts['reported']} / {lifts['matched']}", '—'),
+            ('lifts missed / duplicated / phantom', f"{lifts['missed']} / {lifts['duplicates']} / {lifts['phantoms']}",
+             '0 / 0 / 0'),
+            ('lift weight error, mean / max abs. [%]', f"{fmt(err['mean_abs'])} / {fmt(err['max_abs'])}", '< 3 mean'),
+            ('truck total − sum of lifts published [kg]',
+             fmt(None if fig['truck_total_kg'] is None else fig['truck_total_kg'] - fig['sum_of_lifts_kg']), '0'),
+            ('sensor messages sent / lost', f"{sum(m['sent'] for m in fig['messages'].values())} / "
+             f"{fig['messages_lost']}", '— / 0'),
+            ('payload_pipeline CPU [% of one core]', fmt(fig['cpu_percent_of_one_core']['payload_pipeline']), '—'),
+            ('node errors, tracebacks, alive', f"{sum(int(e or 0) for e in fig['errors'].values())}, "
+             f"{fig['tracebacks']}, {fig['alive']}", '0, 0, True')]
 
 
 def _stat(values: list[float], f: Callable) -> float:
@@ -202,9 +239,10 @@ def _live_rows(live: dict) -> list[tuple]:
             ('messages lost at 5× replay', lost.get('lost_total'), '0')]
 
 
-def summarize(results: list[MachineResult], speed: dict[str, float], live: dict | None = None) -> tuple[str, dict]:
+def summarize(results: list[MachineResult], speed: dict[str, float], live: dict | None = None,
+              soak: dict | None = None) -> tuple[str, dict]:
     rows = []
-    figures: dict = {'machines': {}, 'speed': speed, 'live': live}
+    figures: dict = {'machines': {}, 'speed': speed, 'live': live, 'soak': soak}
     for r in results:
         fig = {}
         for m in METHODS:
@@ -237,6 +275,8 @@ def summarize(results: list[MachineResult], speed: dict[str, float], live: dict 
                             ('identify [s per 5 min of 200 Hz data]', round(speed['identify_s_per_5min'], 2), '< 10')]),
             '', '## Live, over DDS', '',
             markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live else '(not run: --no-live)',
+            '', '## Soak, over DDS', '',
+            markdown_table(('figure', 'value', 'target'), _soak_rows(soak)) if soak else '(not run: --no-live or --soak-hours 0)',
             '', '## Every bag', '',
             markdown_table(('machine', 'bag', 'true [kg]', 'method', 'estimate [kg]', 'error [%]'),
                            [row for r in results for row in r.rows]), '']
@@ -249,8 +289,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--out', default='out/bench')
     parser.add_argument('--seeds', type=int, default=2, help='seeds per loaded-bag condition')
     parser.add_argument('--quick', action='store_true', help='shorter bags, fewer cases')
-    parser.add_argument('--no-live', action='store_true', help='skip the DDS figures')
+    parser.add_argument('--no-live', action='store_true', help='skip the DDS figures (and the soak)')
+    parser.add_argument('--soak-hours', type=float, default=None, metavar='H',
+                        help=f'simulated hours of the soak at {SOAK_RATE:g}x (default 1, 0.1 with --quick; 0 skips it)')
     args = parser.parse_args(argv)
+    soak_hours = args.soak_hours if args.soak_hours is not None else (0.1 if args.quick else 1.0)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -258,8 +301,10 @@ def main(argv: list[str] | None = None) -> int:
         results = [bench_machine(m, args.seeds, Path(tmp), args.quick) for m in MACHINES]
         log('speed')
         speed = bench_speed(Path(tmp), args.quick)
-        live = None if args.no_live else bench_live(Path(tmp), args.quick)
-    text, figures = summarize(results, speed, live)
+        params = None if args.no_live else live_params(Path(tmp))
+        live = None if params is None else bench_live(params, args.quick)
+        soak = None if params is None or soak_hours <= 0 else bench_soak(params, soak_hours)
+    text, figures = summarize(results, speed, live, soak)
     figures['wall_s'] = time.perf_counter() - t0
     (out / 'bench.md').write_text(text)
     (out / 'bench.json').write_text(json.dumps(figures, indent=2, default=str))

@@ -31,7 +31,6 @@ import shutil
 import struct
 import subprocess
 import tempfile
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -40,10 +39,7 @@ from pathlib import Path
 import numpy as np
 import psutil
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
@@ -56,6 +52,7 @@ from excavator_payload.nodes.common import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS,
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain, ros_env
 from excavator_payload.nodes.replay import BagReplay
+from excavator_payload.nodes.session import Session
 from excavator_payload.samples import IMU_NAMES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -231,11 +228,11 @@ class Got:
     epoch: int = 0
 
 
-class Harness:
+class Harness(Session):
+    """Publishes the sensor topics and /clock; keeps what the nodes publish, with its DDS source stamps."""
+
     def __init__(self, domain: int) -> None:
-        self.context = Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain)
-        self.node = rclpy.create_node('fault_injector', context=self.context)
+        super().__init__(domain, 'fault_injector')
         qos = SENSOR_QOS
         self.pubs = {t: self.node.create_publisher(Imu, t, qos) for t in IMU_TOPIC.values()}
         self.pubs[PRESSURES] = self.node.create_publisher(Float64MultiArray, PRESSURES, qos)
@@ -261,11 +258,7 @@ class Harness:
         n.create_subscription(JointState, '/excavator/payload/joint_torques', self._torque,
                               QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
                                          reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self.start()
 
     def _got(self, where: list, value: object, info) -> None:
         where.append(Got(self.seq, int(info['source_timestamp']), value))
@@ -273,13 +266,6 @@ class Harness:
     def _torque(self, raw: bytes, info) -> None:
         sec, nsec = struct.unpack_from('<iI', raw, 4)
         self.torques.append((int(info['source_timestamp']), sec + nsec * 1e-9))
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown
-                return
 
     def wait_for_nodes(self, timeout: float = 45.0, alive: Callable[[], bool] = lambda: True) -> None:
         end = time.monotonic() + timeout
@@ -325,12 +311,6 @@ class Harness:
             elif time.monotonic() - since > quiet_s:
                 return
 
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=0.1)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 # --- the fault schedule of run A ---------------------------------------------------------------
@@ -567,27 +547,8 @@ def _schedule(data: bags.BagData) -> tuple[list[Ev], dict[str, Fault]]:
 
 
 @pytest.fixture(scope='session')
-def params_yaml(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """PARAMS.yaml identified from the shipped empty-bucket bags (as test_nodes_pipeline makes it)."""
-    out = tmp_path_factory.mktemp('faults_identify') / 'params.yaml'
-    subprocess.run([executable('excavator-payload'), 'identify', '--machine', str(MACHINE),
-                    '--static', str(BAGS / 'static_empty'), '--dynamic', str(BAGS / 'dynamic_empty'),
-                    '-o', str(out), '--quiet'], check=True, timeout=300)
-    return out
-
-
-@pytest.fixture(scope='session')
 def cycles_data() -> bags.BagData:
     return read_bag(CYCLES)
-
-
-@pytest.fixture(scope='session')
-def offline_lifts(params_yaml: Path) -> list[float]:
-    """`excavator-payload estimate --json` lifts of the cycles bag."""
-    r = subprocess.run([executable('excavator-payload'), 'estimate', '--machine', str(MACHINE), '--params',
-                        str(params_yaml), str(CYCLES), '--json', '--quiet'], capture_output=True, text=True,
-                       check=True, timeout=300)
-    return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
 
 
 @pytest.fixture(scope='module')

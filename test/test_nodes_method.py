@@ -14,7 +14,7 @@ from excavator_payload.bags import TYPESTORE
 from excavator_payload.nodes.diagnostics import key_values
 from excavator_payload.nodes.processes import executable, private_domain
 
-from test_nodes_pipeline import CYCLES, MACHINE, InProcess, params_yaml  # noqa: F401 (a fixture)
+from test_nodes_pipeline import CYCLES, MACHINE, InProcess
 
 
 

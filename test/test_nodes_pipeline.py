@@ -6,10 +6,8 @@ nodes on use_sim_time) and this process listens to what they publish.
 """
 from __future__ import annotations
 
-import json
 import os
 import subprocess
-import threading
 import time
 from pathlib import Path
 
@@ -18,7 +16,6 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
 from rosbags.highlevel import AnyReader
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, Float64MultiArray
@@ -33,6 +30,7 @@ from excavator_payload.nodes.payload_estimator import PayloadEstimator
 from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain, ros_env
 from excavator_payload.nodes.replay import BagReplay
 from excavator_payload.nodes.sensor_ingest import SensorIngest
+from excavator_payload.nodes.session import Session
 from excavator_payload.nodes.torque_computation import TorqueComputation
 from excavator_payload.simulation import load_truth
 
@@ -42,25 +40,6 @@ BAGS = REPO / 'bags'
 CYCLES = BAGS / 'cycles'
 NODE_NAMES = ('sensor_ingest', 'torque_computation', 'payload_estimator')
 RATE = 4.0
-
-
-@pytest.fixture(scope='session')
-def params_yaml(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """PARAMS.yaml identified from the shipped empty-bucket bags."""
-    out = tmp_path_factory.mktemp('nodes_identify') / 'params.yaml'
-    subprocess.run([executable('excavator-payload'), 'identify', '--machine', str(MACHINE),
-                    '--static', str(BAGS / 'static_empty'), '--dynamic', str(BAGS / 'dynamic_empty'),
-                    '-o', str(out), '--quiet'], check=True, timeout=300)
-    return out
-
-
-@pytest.fixture(scope='session')
-def offline_lifts(params_yaml: Path) -> list[float]:
-    """`excavator-payload estimate --json` lifts of the cycles bag."""
-    r = subprocess.run([executable('excavator-payload'), 'estimate', '--machine', str(MACHINE), '--params',
-                        str(params_yaml), str(CYCLES), '--json', '--quiet'], capture_output=True, text=True,
-                       check=True, timeout=300)
-    return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
 
 
 @pytest.fixture(scope='session')
@@ -185,17 +164,15 @@ def _imu_msg(quat):
 
 # --- over DDS: the installed executables as child processes --------------------------------------
 
-class Listener:
+class Listener(Session):
     """This test's own subscriptions to the suite's outputs, spun in a thread on a private domain."""
 
     def __init__(self, domain: int) -> None:
-        self.context = Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain)
-        self.node = rclpy.create_node('test_listener', context=self.context)
+        super().__init__(domain, 'test_listener')
         self.lifts: list[float] = []
         self.totals: list[float] = []
         self.masses = 0
-        self.diagnostics: dict[str, object] = {}
+        self.latest: dict[str, object] = {}
         self.node.create_subscription(Float64, '/excavator/payload/lift', lambda m: self.lifts.append(m.data),
                                       LIFT_QOS)
         self.node.create_subscription(Float64, '/excavator/payload/truck_total',
@@ -203,37 +180,26 @@ class Listener:
         self.node.create_subscription(Float64, '/excavator/payload/mass', self._mass, MASS_QOS)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._diag, DIAGNOSTICS_QOS)
         self.reset = self.node.create_client(Trigger, RESET_SERVICE)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
+        self.start()
 
     def _mass(self, _msg: Float64) -> None:
         self.masses += 1
 
     def _diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            self.diagnostics[status.name] = status
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown
-                return
+            self.latest[status.name] = status
 
     def wait_for_nodes(self, names, timeout: float = 60.0) -> bool:
         """Until every node in `names` has published its /diagnostics status (it runs and is discovered)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if all(f'excavator_payload/{n}' in self.diagnostics for n in names):
+            if all(f'excavator_payload/{n}' in self.latest for n in names):
                 return True
             time.sleep(0.1)
         return False
 
     def received(self, node: str, topic: str) -> int:
-        status = self.diagnostics.get(f'excavator_payload/{node}')
+        status = self.latest.get(f'excavator_payload/{node}')
         return int(key_values(status).get(f'received {topic}', -1)) if status is not None else -1
 
     def wait_settled(self, expect: int, timeout: float = 60.0) -> None:
@@ -260,12 +226,6 @@ class Listener:
         assert future.done()
         return future.result()
 
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=0.1)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _live(params_yaml: Path, pipeline: bool, salt: int, replay_cli: bool) -> dict:
@@ -290,7 +250,7 @@ def _live(params_yaml: Path, pipeline: bool, salt: int, replay_cli: bool) -> dic
         before_reset = list(listener.totals)
         response = listener.call_reset()
         time.sleep(1.0)
-        diagnostics = dict(listener.diagnostics)
+        diagnostics = dict(listener.latest)
         received = {t: listener.received('sensor_ingest', t) for t in sent}
         result = dict(lifts=list(listener.lifts), totals=before_reset, after_reset=list(listener.totals),
                       reset=response, diagnostics=diagnostics, sent=sent, received=received,
@@ -384,7 +344,7 @@ def test_bad_messages_over_dds_do_not_kill_the_pipeline(params_yaml: Path) -> No
             pressures.publish(Float64MultiArray(data=[float('nan')] * 6))
             time.sleep(0.05)
         time.sleep(2.5)
-        status = listener.diagnostics['excavator_payload/sensor_ingest']
+        status = listener.latest['excavator_payload/sensor_ingest']
         values = key_values(status)
         assert values['bad cabin.zero_quaternion'] == '3'
         assert values['bad pressures.length'] == '3' and values['bad pressures.nonfinite'] == '3'

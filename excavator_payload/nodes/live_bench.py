@@ -33,64 +33,19 @@ from typing import Any
 
 import numpy as np
 
-from excavator_payload.nodes.diagnostics import key_values, statuses
+from excavator_payload.nodes.diagnostics import key_values
 from excavator_payload.nodes.params import INPUT_TOPICS, OUR_TOPICS
 from excavator_payload.nodes.processes import NODE_EXECUTABLES, PIPELINE, NodeProcesses, private_domain
+from excavator_payload.nodes.session import Session
 
 START_TIMEOUT_S = 30.0
 WARMUP_S = 3.0
 
 
-class _Session:
-    """A private-domain rclpy context with a replay node and a listener node spun in a thread."""
-
-    def __init__(self, domain: int) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
-        self.context = Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain)
-        self.replay_node = rclpy.create_node('excavator_payload_bench_replay', context=self.context)
-        self.listener = rclpy.create_node('excavator_payload_bench_listener', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.listener)
-        self.diagnostics: list = []
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown races end the thread
-                return
-
-    def listen_diagnostics(self) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from excavator_payload.nodes.common import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
-        self.listener.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.diagnostics.append,
-                                          DIAGNOSTICS_QOS)
-
-    def start(self) -> _Session:
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        import rclpy
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=0.1)
-        self.listener.destroy_node()
-        self.replay_node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
-
-
-def _replay(session: _Session, bag: str | os.PathLike[str], rate: float, clock: bool,
+def _replay(session: Session, bag: str | os.PathLike[str], rate: float, clock: bool,
             on_sent: Callable[[str, int], None] | None = None, nodes: NodeProcesses | None = None):
     from excavator_payload.nodes.replay import BagReplay
-    replay = BagReplay(session.replay_node, bag, rate, clock=clock)
+    replay = BagReplay(session.nodes[1], bag, rate, clock=clock)
     if not replay.wait_for_subscribers(START_TIMEOUT_S) or (nodes is not None and not nodes.alive()):
         raise RuntimeError('the nodes did not come up' + ('' if nodes is None else f':\n{nodes.output()}'))
     return replay
@@ -109,16 +64,16 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     from excavator_payload.nodes.processes import executable, ros_env
 
     domain = private_domain(21) if domain is None else domain
-    session = _Session(domain)
+    session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     pressures: list[int] = []
     masses: list[int] = []
 
     def stamp(into: list[int]) -> Callable:
         return lambda _msg, info: into.append(int(info['received_timestamp']) or time.time_ns())
 
-    session.listener.create_subscription(Float64MultiArray, INPUT_TOPICS['topics.pressures'], stamp(pressures),
+    session.node.create_subscription(Float64MultiArray, INPUT_TOPICS['topics.pressures'], stamp(pressures),
                                          SENSOR_QOS, raw=True)
-    session.listener.create_subscription(Float64, OUR_TOPICS['topics.mass'], stamp(masses), MASS_QOS)
+    session.node.create_subscription(Float64, OUR_TOPICS['topics.mass'], stamp(masses), MASS_QOS)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=sim_time)
     replay = None
     load0 = os.getloadavg()[0]
@@ -178,7 +133,7 @@ def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str
     import psutil
 
     domain = private_domain(31 if pipeline else 41) if domain is None else domain
-    session = _Session(domain)
+    session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=False)
     figures: dict[str, Any] = {'setup': PIPELINE if pipeline else 'three nodes', 'rate': 1.0}
     try:
@@ -210,7 +165,7 @@ def loss(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
          rate: float = 5.0, pipeline: bool = True, domain: int | None = None) -> dict[str, Any]:
     """Messages sent by the replay at `rate` vs received by the nodes (their /diagnostics)."""
     domain = private_domain(51) if domain is None else domain
-    session = _Session(domain)
+    session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     session.listen_diagnostics()
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=True)
     try:
@@ -220,27 +175,11 @@ def loss(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
         started = time.monotonic()
         sent = dict(replay.play())
         played_s = time.monotonic() - started
-        latest = _settled(session.diagnostics)
+        latest = session.settled()
     finally:
         nodes.close()
         session.close()
     return _loss_figures(sent, latest, rate, played_s)
-
-
-def _settled(arrays: list, settle_s: float = 2.5, timeout_s: float = 60.0) -> dict:
-    """The latest statuses once the nodes' received counts stop changing."""
-    end = time.monotonic() + timeout_s
-    last, since = None, time.monotonic()
-    while time.monotonic() < end:
-        latest = statuses(list(arrays))
-        counts = {name: {k: v for k, v in key_values(s).items() if k.startswith('received ')}
-                  for name, s in latest.items()}
-        if counts != last:
-            last, since = counts, time.monotonic()
-        elif time.monotonic() - since > settle_s and latest:
-            return latest
-        time.sleep(0.1)
-    return statuses(list(arrays))
 
 
 def _loss_figures(sent: dict[str, int], latest: dict, rate: float, played_s: float) -> dict[str, Any]:

@@ -195,34 +195,33 @@ def declare_machine(node: Node) -> Machine:
         raise StartupError(str(exc)) from None
 
 
-def declare_model(node: Node, machine: Machine) -> PayloadModel:
-    """Declare `payload_model.*` and parse it; StartupError naming the key if it is missing or invalid."""
-    given = {k: p.value for k, p in _overrides(node).items() if k.startswith(f'{MODEL_ROOT}.')}
-    values = _declare(node, _template_model() | given)
+def _declare_section(node: Node, machine: Machine, root: str, template: dict[str, Any],
+                     parse: Callable[..., Any], required: bool) -> Any:
+    """Declare the `root.*` tree from its template and the files' values, parse it, check its machine name;
+    StartupError naming the key if it is missing or invalid; None if absent and not required."""
+    given = {k: p.value for k, p in _overrides(node).items() if k.startswith(f'{root}.')}
+    if not given and not required:
+        return None
+    values = _declare(node, template | given)
     try:
-        model = model_from_parameters(values, source='parameters')
+        section = parse(values, source='parameters')
     except ModelError as exc:
         raise StartupError(str(exc).removeprefix('parameters: ')) from None
-    if model.machine_name != machine.name:
-        raise StartupError(f'{MODEL_ROOT}.machine_name: identified on "{model.machine_name}", '
+    if section.machine_name != machine.name:
+        raise StartupError(f'{root}.machine_name: identified on "{section.machine_name}", '
                            f'not on this machine "{machine.name}" (machine.name)')
-    return model
+    return section
+
+
+def declare_model(node: Node, machine: Machine) -> PayloadModel:
+    """Declare `payload_model.*` (the least-squares model) and parse it."""
+    return _declare_section(node, machine, MODEL_ROOT, _template_model(), model_from_parameters, required=True)
 
 
 def declare_analytical(node: Node, machine: Machine) -> AnalyticalParameters | None:
     """Declare `analytical_model.*` when the parameter files hold it (the second seed's method); else None."""
-    given = {k: p.value for k, p in _overrides(node).items() if k.startswith(f'{ANALYTICAL_ROOT}.')}
-    if not given:
-        return None
-    values = _declare(node, analytical.parameter_template() | given)
-    try:
-        params = analytical.analytical_from_parameters(values, source='parameters')
-    except ModelError as exc:
-        raise StartupError(str(exc).removeprefix('parameters: ')) from None
-    if params.machine_name != machine.name:
-        raise StartupError(f'{ANALYTICAL_ROOT}.machine_name: identified on "{params.machine_name}", '
-                           f'not on this machine "{machine.name}" (machine.name)')
-    return params
+    return _declare_section(node, machine, ANALYTICAL_ROOT, analytical.parameter_template(),
+                            analytical.analytical_from_parameters, required=False)
 
 
 def check_method(value: Any, available: bool) -> str | None:

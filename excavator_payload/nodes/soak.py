@@ -17,8 +17,8 @@
 
     python -m excavator_payload.nodes.soak --out out/soak [--hours 1] [--rate 10] [--seed 31]
 
-writes OUT/soak.json (and OUT/params.yaml when --params is not given: identified from the shipped
-empty-bucket bags) and prints a summary.
+writes OUT/soak.json (and OUT/live_params.yaml when --params is not given: identified from the
+shipped empty-bucket bags) and prints a summary. `make bench` runs it (`bench.py --soak-hours`).
 """
 from __future__ import annotations
 
@@ -28,7 +28,6 @@ import os
 import re
 import struct
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,8 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from excavator_payload.nodes.diagnostics import key_values, level_name, statuses
+from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.processes import NodeProcesses, private_domain
+from excavator_payload.nodes.session import Session
 
 PAYLOAD_KG = 800.0
 _CLOCK = struct.Struct('<4siI')
@@ -47,10 +47,10 @@ WINDOW_S = 60.0
 RSS_EVERY_S = 2.0
 """Wall seconds between RSS samples."""
 START_TIMEOUT_S = 45.0
+MACHINE = Path(__file__).resolve().parents[2] / 'config' / 'machine.yaml'
 LIFT_SLACK_S = 4.0
 """A reported lift (the interval the estimator weighed it over, from its log line) matches the true lift it
 overlaps, allowing it to start up to this after the true end."""
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _log(msg: str) -> None:
@@ -58,26 +58,19 @@ def _log(msg: str) -> None:
     sys.stderr.flush()
 
 
-class _Session:
+class _Session(Session):
     """This process's rclpy side: publishers of the five topics and /clock; lifts, totals, diagnostics."""
 
     def __init__(self, domain: int) -> None:
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import Imu
         from std_msgs.msg import Float64, Float64MultiArray
 
         from excavator_payload.bags import Topics
-        from excavator_payload.nodes.common import DIAGNOSTICS_QOS, LIFT_QOS, TOTAL_QOS
+        from excavator_payload.nodes.common import LIFT_QOS, TOTAL_QOS
         from excavator_payload.nodes.replay import CLOCK_QOS, PUBLISH_QOS
 
-        self.Clock = Clock
-        self.context = Context()
-        rclpy.init(args=[], context=self.context, domain_id=domain)
-        self.node = rclpy.create_node('excavator_payload_soak', context=self.context)
+        super().__init__(domain, 'excavator_payload_soak')
         topics = Topics()
         self.topics = [topics.imu(n) for n in ('cabin', 'boom', 'stick', 'bucket')] + [topics.pressures]
         self.pubs = [self.node.create_publisher(Imu, t, PUBLISH_QOS) for t in self.topics[:4]]
@@ -86,35 +79,15 @@ class _Session:
         self.clock_ns = 0
         self.lifts: list[tuple[int, float]] = []
         self.totals: list[float] = []
-        self.diagnostics: list = []
         self.node.create_subscription(Float64, '/excavator/payload/lift',
                                       lambda m: self.lifts.append((self.clock_ns, m.data)), LIFT_QOS)
         self.node.create_subscription(Float64, '/excavator/payload/truck_total',
                                       lambda m: self.totals.append(m.data), TOTAL_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append, DIAGNOSTICS_QOS)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        while not self._stop.is_set():
-            try:
-                self.executor.spin_once(timeout_sec=0.05)
-            except Exception:  # noqa: BLE001 - shutdown
-                return
+        self.listen_diagnostics()
+        self.start()
 
     def matched(self) -> bool:
         return all(p.get_subscription_count() > 0 for p in self.pubs) and self.clock.get_subscription_count() > 0
-
-    def close(self) -> None:
-        import rclpy
-        self._stop.set()
-        self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=0.1)
-        self.node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def _window(result: Any, a_ns: int, b_ns: int) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
@@ -241,7 +214,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
                                                                              cpu1[1]))}
         load = os.getloadavg()[0]
         rss.append((duration, proc.memory_info().rss / 2**20))
-        latest = _settled(session.diagnostics)
+        latest = session.settled(settle_s=3.0)
         rss.append((duration, proc.memory_info().rss / 2**20))
         alive = nodes.alive()
         codes = nodes.stop()
@@ -250,22 +223,6 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
         nodes.close()
         session.close()
     return _figures(locals())
-
-
-def _settled(arrays: list, quiet_s: float = 3.0, timeout_s: float = 60.0) -> dict:
-    """The latest status per node once the estimator's received count stops changing."""
-    end = time.monotonic() + timeout_s
-    last, since = None, time.monotonic()
-    while time.monotonic() < end:
-        latest = statuses(list(arrays))
-        est = latest.get('excavator_payload/payload_estimator')
-        got = key_values(est).get('received /excavator/payload/joint_torques') if est is not None else None
-        if got != last:
-            last, since = got, time.monotonic()
-        elif got is not None and time.monotonic() - since > quiet_s:
-            return latest
-        time.sleep(0.2)
-    return statuses(list(arrays))
 
 
 def _figures(v: dict[str, Any]) -> dict[str, Any]:
@@ -327,23 +284,6 @@ def summary(fig: dict[str, Any]) -> str:
     ])
 
 
-def _identify_shipped(machine_yaml: str, out: Path) -> Path:
-    """PARAMS.yaml from the shipped empty-bucket bags (as `excavator-payload identify` makes it)."""
-    from excavator_payload.derivatives import SavitzkyGolay
-    from excavator_payload.identification import identify
-    from excavator_payload.machine import load_machine
-    from excavator_payload.records import load_record
-
-    machine = load_machine(machine_yaml)
-    filt = SavitzkyGolay()
-    static = [load_record(machine, ROOT / 'bags' / 'static_empty', filt)]
-    dynamic = [load_record(machine, ROOT / 'bags' / 'dynamic_empty', filt)]
-    model = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda _m: None).model
-    path = out / 'params.yaml'
-    model.save(path)
-    return path
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='python -m excavator_payload.nodes.soak',
                                      description='Soak: simulated hours of cycles through payload_pipeline over DDS; '
@@ -351,7 +291,7 @@ def main(argv: list[str] | None = None) -> int:
                                      epilog='example: python -m excavator_payload.nodes.soak --out out/soak --hours 1 '
                                      '--rate 10')
     parser.add_argument('--out', required=True, metavar='DIR')
-    parser.add_argument('--machine', default=str(ROOT / 'config' / 'machine.yaml'), metavar='M.yaml')
+    parser.add_argument('--machine', default=None, metavar='M.yaml', help='default: the shipped machine')
     parser.add_argument('--params', default=None, metavar='PARAMS.yaml',
                         help='identified model (default: identify from the shipped empty-bucket bags)')
     parser.add_argument('--hours', type=float, default=1.0)
@@ -361,8 +301,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    params = Path(args.params) if args.params else _identify_shipped(args.machine, out)
-    fig = soak(args.machine, params, args.hours, args.rate, args.seed, args.warmup)
+    if args.params:
+        params = Path(args.params)
+    else:
+        from excavator_payload.bench import live_params
+        params = live_params(out)
+    fig = soak(args.machine or MACHINE, params, args.hours, args.rate, args.seed, args.warmup)
     (out / 'soak.json').write_text(json.dumps(fig, indent=1) + '\n')
     print(summary(fig))
     return 0

@@ -1,0 +1,33 @@
+"""Fixtures shared by the node test modules: the model identified once per run, the offline lifts."""
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from excavator_payload.nodes.processes import executable
+
+REPO = Path(__file__).resolve().parents[1]
+MACHINE = REPO / 'config' / 'machine.yaml'
+BAGS = REPO / 'bags'
+
+
+@pytest.fixture(scope='session')
+def params_yaml(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """PARAMS.yaml (both models) identified by `excavator-payload identify` from the shipped empty-bucket bags."""
+    out = tmp_path_factory.mktemp('identify') / 'params.yaml'
+    subprocess.run([executable('excavator-payload'), 'identify', '--machine', str(MACHINE),
+                    '--static', str(BAGS / 'static_empty'), '--dynamic', str(BAGS / 'dynamic_empty'),
+                    '-o', str(out), '--quiet'], check=True, timeout=300)
+    return out
+
+
+@pytest.fixture(scope='session')
+def offline_lifts(params_yaml: Path) -> list[float]:
+    """`excavator-payload estimate --json` lifts of the shipped cycles bag."""
+    r = subprocess.run([executable('excavator-payload'), 'estimate', '--machine', str(MACHINE), '--params',
+                        str(params_yaml), str(BAGS / 'cycles'), '--json', '--quiet'], capture_output=True, text=True,
+                       check=True, timeout=300)
+    return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
