@@ -11,12 +11,13 @@ and p the base, ℓ = |q - p| and ∂ℓ/∂angle = (q - c) x (q - p) / ℓ. By 
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .kinematics import FloatArray, cross2, drocker_dbucket, rocker_angle_from_bucket, rotate
+from .kinematics import FloatArray, cross2, rocker_and_ratio, rocker_angle_from_bucket, rotate
 
 if TYPE_CHECKING:
     from .machine import Machine
@@ -47,8 +48,17 @@ def pin_geometry(machine: Machine, name: str) -> PinGeometry:
         pivot = machine.linkage.rocker_pivot
     else:
         pivot = (machine.a3, 0.0)
-    return PinGeometry(np.asarray(cyl.base, dtype=float), np.asarray(pivot, dtype=float),
-                       np.asarray(cyl.rod_end, dtype=float), name == 'bucket' and cyl.rod_link == 'rocker')
+    return _pins(cyl.base, tuple(pivot), cyl.rod_end, name == 'bucket' and cyl.rod_link == 'rocker')
+
+
+@lru_cache(maxsize=64)
+def _pins(base: tuple[float, float], pivot: tuple[float, float], rod_end: tuple[float, float],
+          on_rocker: bool) -> PinGeometry:
+    """PinGeometry of plain pins, built once (it is asked for at every sample), read-only."""
+    arrays = [np.array(v, dtype=float) for v in (base, pivot, rod_end)]
+    for a in arrays:
+        a.flags.writeable = False
+    return PinGeometry(*arrays, on_rocker)
 
 
 def _theta(theta: ArrayLike) -> FloatArray:
@@ -93,19 +103,20 @@ def length_jacobians(machine: Machine, theta: ArrayLike) -> FloatArray:
     The bucket cylinder on the rocker goes through the linkage: ∂ℓ/∂θr · dθr/dθ4.
     """
     t = _theta(theta)
-    angles = _driving_angles(machine, t, None)
-    out = []
-    for name, angle in zip(CYLINDERS, angles):
+    angles = [t[..., 0], t[..., 1], t[..., 2]]
+    ratio = None
+    if pin_geometry(machine, 'bucket').on_rocker:
+        assert machine.linkage is not None
+        angles[2], ratio = rocker_and_ratio(machine.linkage, machine.a3, t[..., 2])
+    out = np.empty(t.shape)
+    for k, (name, angle) in enumerate(zip(CYLINDERS, angles)):
         g = pin_geometry(machine, name)
         arm = rotate(angle, g.rod_end)
         q = g.pivot + arm
         with np.errstate(invalid='ignore', divide='ignore'):
             dl = cross2(arm, q - g.base) / np.hypot(q[..., 0] - g.base[0], q[..., 1] - g.base[1])
-        if g.on_rocker:
-            assert machine.linkage is not None
-            dl = dl * drocker_dbucket(machine.linkage, machine.a3, t[..., 2])
-        out.append(dl)
-    return np.stack(out, axis=-1)
+        out[..., k] = dl * ratio if g.on_rocker and ratio is not None else dl
+    return out
 
 
 def cylinder_areas(machine: Machine) -> tuple[FloatArray, FloatArray]:

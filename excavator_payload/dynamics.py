@@ -344,13 +344,18 @@ def regressor(motion: Motion, geom: ArmGeometry) -> np.ndarray:
 
 def _weighted(motion: Motion, geom: ArmGeometry, weights: np.ndarray) -> np.ndarray:
     """Y·w (N,3) without forming Y."""
-    out = np.zeros((len(motion), 3))
+    return weighted_sums(motion, geom, np.asarray(weights, dtype=float)[None, :])[0]
+
+
+def weighted_sums(motion: Motion, geom: ArmGeometry, weights: np.ndarray) -> np.ndarray:
+    """Y·w_k (K,N,3) for the rows w_k of weights (K,P), from one evaluation of the regressor's terms
+    (e.g. the no-load torques Y·π and the torque per kg Y·dπ of eq. 20 together)."""
+    weights = np.asarray(weights, dtype=float)
+    out = np.zeros((len(weights), len(motion), 3))
     for block, terms in _blocks(motion, geom):
-        acc = np.zeros((3, block.stop - block.start))
-        for (row, col), value in terms.items():
-            if weights[col] != 0.0:
-                acc[row] += weights[col] * value
-        out[block] = acc.T
+        for row in range(3):
+            cols = [c for r, c in terms if r == row]
+            out[:, block, row] = weights[:, cols] @ np.array([terms[row, c] for c in cols])
     return out
 
 

@@ -20,7 +20,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from excavator_payload import segmentation
-from excavator_payload.dynamics import ArmGeometry, decouple, point_load_regressor, regressor
+from excavator_payload.dynamics import (ArmGeometry, decouple, decoupled_torques, point_mass_delta,
+                                        weighted_sums)
 from excavator_payload.friction import friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
@@ -88,20 +89,25 @@ def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
                     directions: np.ndarray | None = None) -> np.ndarray:
     """(N,3) predicted empty-bucket decoupled torques: rigid body + friction (+ held friction)."""
     clean = _finite(sig)
-    tau = regressor(clean.motion, geometry(machine)) @ model.pi
-    tau += friction_regressor(clean.jac, clean.ldot, model.friction_shape) @ model.friction
+    return _friction(model, clean, directions, decoupled_torques(clean.motion, geometry(machine), model.pi))
+
+
+def _friction(model: PayloadModel, clean: ArmSignals, directions: np.ndarray | None, tau: np.ndarray) -> np.ndarray:
+    """The rigid-body torques tau (N,3) plus the identified friction and held friction."""
+    tau = tau + friction_regressor(clean.jac, clean.ldot, model.friction_shape) @ model.friction
     if directions is None:
         directions = motion_directions(clean.ldot, model.friction_shape.v_stribeck)
-    tau += rest_friction_regressor(clean.jac, clean.ldot, directions, model.friction_shape.v_eps) @ model.rest_friction
-    return tau
+    return tau + rest_friction_regressor(clean.jac, clean.ldot, directions,
+                                         model.friction_shape.v_eps) @ model.rest_friction
 
 
 def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
                directions: np.ndarray | None = None) -> LoadTerms:
     """Δτ = τ_L − τ_NL and y (torque per kg at the load point) for every sample (eq. 20)."""
     clean = _finite(sig)
-    y = point_load_regressor(clean.motion, geometry(machine), model.load_point)
-    dtau = clean.tau_dec - no_load_torques(machine, model, sig, directions)
+    geom = geometry(machine)
+    rigid, y = weighted_sums(clean.motion, geom, np.stack([model.pi, point_mass_delta(geom, model.load_point)]))
+    dtau = clean.tau_dec - _friction(model, clean, directions, rigid)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
     return LoadTerms(dtau=dtau, y=y, valid=valid, weight=sample_weights(clean.ldot, model.friction_shape.v_stribeck))
 

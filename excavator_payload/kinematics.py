@@ -37,7 +37,17 @@ def rotate(angle: ArrayLike, point: ArrayLike) -> FloatArray:
     a = np.asarray(angle, dtype=float)
     p = np.asarray(point, dtype=float)
     c, s = np.cos(a), np.sin(a)
-    return np.stack([c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1]], axis=-1)
+    return _pair(c * p[..., 0] - s * p[..., 1], s * p[..., 0] + c * p[..., 1])
+
+
+def _pair(x: FloatArray, z: FloatArray) -> FloatArray:
+    """(..., 2) from two equal-shaped or broadcastable arrays (np.stack's work without its overhead:
+    these run once per sample in the nodes)."""
+    x, z = np.broadcast_arrays(x, z)
+    out = np.empty(x.shape + (2,))
+    out[..., 0] = x
+    out[..., 1] = z
+    return out
 
 
 def cross2(a: ArrayLike, b: ArrayLike) -> FloatArray:
@@ -49,7 +59,7 @@ def cross2(a: ArrayLike, b: ArrayLike) -> FloatArray:
 
 def _perp(u: FloatArray) -> FloatArray:
     """u rotated by +90°: the velocity direction of a point at u turning counter-clockwise."""
-    return np.stack([-u[..., 1], u[..., 0]], axis=-1)
+    return _pair(-u[..., 1], u[..., 0])
 
 
 def _norm2(u: FloatArray) -> FloatArray:
@@ -169,6 +179,11 @@ def bucket_angle_from_rocker(linkage: Linkage, a3: float, theta_r: ArrayLike) ->
     a bucket dead point both can carry that sign; the one farther from the rocker
     toggle (larger branch·cross product) is then taken. NaN where no closure has it.
     """
+    return bucket_and_ratio(linkage, a3, theta_r)[0]
+
+
+def bucket_and_ratio(linkage: Linkage, a3: float, theta_r: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """(θ4, dθr/dθ4) at rocker angles θr from one closure of the four-bar (see drocker_dbucket)."""
     p = np.asarray(linkage.rocker_pivot, dtype=float)
     b = np.asarray(linkage.bucket_pin, dtype=float)
     j4 = np.array([a3, 0.0])
@@ -189,7 +204,9 @@ def bucket_angle_from_rocker(linkage: Linkage, a3: float, theta_r: ArrayLike) ->
         ok = best >= 0.0
     rel = l_pt - j4
     theta4 = wrap_angle(np.arctan2(rel[..., 1], rel[..., 0]) - np.arctan2(b[1], b[0]))
-    return np.where(ok, theta4, np.nan)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        ratio = cross2(rel, l_pt - m) / cross2(v, l_pt - m)
+    return np.where(ok, theta4, np.nan), np.where(ok, ratio, np.nan)
 
 
 def drocker_dbucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArray:
@@ -199,11 +216,16 @@ def drocker_dbucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArra
     dM = perp(M - P) dθr gives dθr/dθ4 = ((L - J4) x (L - M)) / ((M - P) x (L - M)).
     The denominator vanishes at the rocker toggle, the numerator at the bucket dead point.
     """
+    return rocker_and_ratio(linkage, a3, theta4)[1]
+
+
+def rocker_and_ratio(linkage: Linkage, a3: float, theta4: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """(θr, dθr/dθ4) at bucket angles θ4 from one closure of the four-bar (see the two functions above)."""
     p = np.asarray(linkage.rocker_pivot, dtype=float)
     j4 = np.array([a3, 0.0])
-    _, m, l_pt = _four_bar_from_bucket(linkage, a3, theta4)
+    theta_r, m, l_pt = _four_bar_from_bucket(linkage, a3, theta4)
     with np.errstate(invalid='ignore', divide='ignore'):
-        return cross2(l_pt - j4, l_pt - m) / cross2(m - p, l_pt - m)
+        return theta_r, cross2(l_pt - j4, l_pt - m) / cross2(m - p, l_pt - m)
 
 
 def four_bar_cross(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArray:
@@ -247,14 +269,13 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike], gyros: Mapping[s
     missing = [k for k in ARM_IMUS if k not in quats or k not in gyros]
     if missing:
         raise KeyError(f'arm_state needs quaternions and gyros for {", ".join(ARM_IMUS)}; missing {", ".join(missing)}')
-    elev: dict[str, FloatArray] = {}
-    rate: dict[str, FloatArray] = {}
-    for key in ARM_IMUS:
-        e, r = imu_elevation_roll(quats[key])
-        elev[key] = wrap_angle(e - machine.imus[key].mount_angle)
-        rate[key] = in_plane_rate(gyros[key])
-        if key == 'cabin':
-            roll = r
+    q = np.asarray(np.broadcast_arrays(*(np.asarray(quats[k], dtype=float) for k in ARM_IMUS)))
+    e, r = imu_elevation_roll(q)
+    mounts = np.array([machine.imus[k].mount_angle for k in ARM_IMUS]).reshape((4,) + (1,) * (e.ndim - 1))
+    e = wrap_angle(e - mounts)
+    elev = {key: e[i] for i, key in enumerate(ARM_IMUS)}
+    rate = {key: in_plane_rate(gyros[key]) for key in ARM_IMUS}
+    roll = r[0]
     phi = elev['cabin']
     omega_s = slew_rate(gyros['cabin'], machine.imus['cabin'].mount_angle)
     theta2 = wrap_angle(elev['boom'] - phi)
@@ -264,9 +285,9 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike], gyros: Mapping[s
         if linkage is None:
             raise ValueError('the bucket IMU is on the rocker but the machine has no linkage')
         theta_r = wrap_angle(elev['bucket'] - elev['stick'])
-        theta4 = bucket_angle_from_rocker(linkage, machine.a3, theta_r)
+        theta4, ratio = bucket_and_ratio(linkage, machine.a3, theta_r)
         with np.errstate(invalid='ignore', divide='ignore'):
-            dtheta4 = (rate['bucket'] - rate['stick']) / drocker_dbucket(linkage, machine.a3, theta4)
+            dtheta4 = (rate['bucket'] - rate['stick']) / ratio
     else:
         theta4 = wrap_angle(elev['bucket'] - elev['stick'])
         dtheta4 = rate['bucket'] - rate['stick']

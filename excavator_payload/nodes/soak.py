@@ -7,7 +7,7 @@
 2. starts `payload_pipeline` as a child process on a private ROS domain with `use_sim_time`;
 3. publishes the five contract topics from this process, in log-time order, at `rate` x their pace,
    with /clock before every pressure message (as `excavator-payload replay` does), the serialized
-   messages encoded one minute of bag at a time (the fastest path: no per-message Python encoding,
+   messages encoded one second of bag at a time (no per-message Python encoding,
    no bag file in between);
 4. samples the pipeline's resident memory (psutil RSS) as it goes;
 5. returns the figures: RSS after `warmup_s` of bag vs at the end (growth), the lifts reported
@@ -42,8 +42,12 @@ from excavator_payload.nodes.session import Session
 PAYLOAD_KG = 800.0
 _CLOCK = struct.Struct('<4siI')
 _CDR = b'\x00\x01\x00\x00'
-WINDOW_S = 60.0
-"""Bag seconds encoded at a time."""
+WINDOW_S = 1.0
+"""Bag seconds encoded at a time (a few ms of work: the pace barely stalls)."""
+SLIP_S = 0.005
+"""Behind the pace by more than this, the publisher slips (goes on at the pace from where it is) instead of
+sending what is late in a burst: as a sensor would, and a burst of hundreds of messages overflows any
+receiver's transport queues (~50 ms of traffic at 10x), which would measure this harness, not the nodes."""
 RSS_EVERY_S = 2.0
 """Wall seconds between RSS samples."""
 START_TIMEOUT_S = 45.0
@@ -167,7 +171,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True)
     sent = np.zeros(5, dtype=np.int64)
     rss: list[tuple[float, float]] = []
-    behind_max = 0.0
+    behind_max = slipped = 0.0
     try:
         nodes.start()
         end = time.monotonic() + START_TIMEOUT_S
@@ -193,8 +197,10 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
                 now = time.monotonic()
                 if target - now > 0.002:
                     time.sleep(target - now)
-                elif now - target > behind_max:
-                    behind_max = now - target
+                elif now - target > SLIP_S:
+                    behind_max = max(behind_max, now - target)
+                    slipped += now - target
+                    wall0 += now - target
                 if k == 4:
                     clock_pub.publish(_CLOCK.pack(_CDR, *divmod(t, 1_000_000_000)))
                     session.clock_ns = t
@@ -244,7 +250,7 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
     return {
         'hours': duration / 3600.0, 'rate': rate, 'seed': v['seed'], 'payload_kg': PAYLOAD_KG,
         'simulate_s': v['sim_s'], 'play_wall_s': v['played_s'], 'nominal_wall_s': duration / rate,
-        'publisher_behind_max_s': v['behind_max'],
+        'publisher_behind_max_s': v['behind_max'], 'publisher_slipped_s': v['slipped'],
         'cpu_percent_of_one_core': v['cpu'], 'load_average_1min': v['load'], 'cores': os.cpu_count(),
         'rss_mib': {'after_warmup': after[0], 'end': after[-1], 'growth': after[-1] - after[0],
                     'max': max(m for _, m in rss), 'warmup_s': warmup_s,
@@ -269,7 +275,7 @@ def summary(fig: dict[str, Any]) -> str:
     return '\n'.join([
         f"soak: {fig['hours']:g} h of cycles at {fig['rate']:g}x through payload_pipeline "
         f"({fig['play_wall_s']:.0f} s wall, nominal {fig['nominal_wall_s']:.0f} s; publisher at most "
-        f"{fig['publisher_behind_max_s']:.2f} s behind); CPU % of one core: "
+        f"{fig['publisher_behind_max_s']:.3f} s behind, slipped {fig['publisher_slipped_s']:.2f} s in all); CPU % of one core: "
         + ', '.join(f'{k} {c:.0f}' for k, c in fig['cpu_percent_of_one_core'].items())
         + f"; load average {fig['load_average_1min']:.1f} on {fig['cores']} cores",
         f"  RSS {rss['after_warmup']:.1f} MiB after {rss['warmup_s']:g} s of bag -> {rss['end']:.1f} MiB at the end: "
