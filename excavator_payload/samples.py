@@ -13,6 +13,7 @@ Pure numpy, SI units (s, rad, rad/s, m/s^2; pressures raw, times
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol
@@ -213,7 +214,7 @@ class LatestPairer:
 
     def __init__(self, names: Sequence[str] = IMU_NAMES) -> None:
         self.names: tuple[str, ...] = tuple(names)
-        self._latest: dict[str, tuple[float, FloatArray, FloatArray, FloatArray]] = {}
+        self._latest: dict[str, tuple[float, tuple[float, ...]]] = {}
         self.bad: dict[str, int] = {}
 
     def _count(self, key: str) -> None:
@@ -223,13 +224,11 @@ class LatestPairer:
         """Keep this IMU sample (receive time t [s]) as the latest of `name`; non-finite ones are skipped."""
         if name not in self.names:
             raise KeyError(f'unknown IMU {name!r}; expected one of {self.names}')
-        q = np.asarray(quat, dtype=np.float64).reshape(4)
-        g = np.asarray(gyro, dtype=np.float64).reshape(3)
-        a = np.asarray(accel, dtype=np.float64).reshape(3)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(g)) and np.all(np.isfinite(a))):
+        values = _floats(quat, 4) + _floats(gyro, 3) + _floats(accel, 3)
+        if not all(map(math.isfinite, values)):
             self._count(f'{name}.nonfinite')
             return
-        self._latest[name] = (float(t), q.copy(), g.copy(), a.copy())
+        self._latest[name] = (float(t), values)
 
     def on_pressure(self, t: float, data: ArrayLike) -> Samples | None:
         """One-row `Samples` for this pressure message (receive time t [s]), or None if it is bad."""
@@ -239,26 +238,21 @@ class LatestPairer:
             return None
         p = np.asarray(data, dtype=np.float64).reshape(1, PRESSURE_COUNT).copy()
         tt = float(t)
-        quats: dict[str, FloatArray] = {}
-        gyros: dict[str, FloatArray] = {}
-        accels: dict[str, FloatArray] = {}
-        ages: dict[str, FloatArray] = {}
-        valid = True
-        for name in self.names:
-            latest = self._latest.get(name)
-            if latest is None:
-                valid = False
-                quats[name] = np.full((1, 4), np.nan)
-                gyros[name] = np.full((1, 3), np.nan)
-                accels[name] = np.full((1, 3), np.nan)
-                ages[name] = np.full(1, np.nan)
-            else:
-                t_imu, q, g, a = latest
-                quats[name] = q.reshape(1, 4).copy()
-                gyros[name] = g.reshape(1, 3).copy()
-                accels[name] = a.reshape(1, 3).copy()
-                ages[name] = np.array([tt - t_imu])
+        nan = (math.nan,) * 11
+        rows = [self._latest.get(name) for name in self.names]
+        table = np.array([nan if r is None else (tt - r[0], *r[1]) for r in rows]).reshape(len(rows), 1, 11)
+        names = self.names
         return Samples(
-            t=np.array([tt]), quats=quats, gyros=gyros, accels=accels,
-            pressures=p, imu_age=ages, valid=np.array([valid]),
+            t=np.array([tt]), quats={n: table[i, :, 1:5] for i, n in enumerate(names)},
+            gyros={n: table[i, :, 5:8] for i, n in enumerate(names)},
+            accels={n: table[i, :, 8:11] for i, n in enumerate(names)},
+            pressures=p, imu_age={n: table[i, :, 0] for i, n in enumerate(names)},
+            valid=np.array([all(r is not None for r in rows)]),
         )
+
+
+def _floats(values: ArrayLike, n: int) -> tuple[float, ...]:
+    """n floats from a tuple of them (as the nodes decode messages) or any array-like of n values."""
+    if type(values) is tuple and len(values) == n:
+        return values
+    return tuple(np.asarray(values, dtype=np.float64).reshape(n).tolist())
