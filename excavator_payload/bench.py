@@ -221,8 +221,8 @@ def _soak_rows(fig: dict) -> list[tuple]:
             ('sensor messages sent / lost', f"{sum(m['sent'] for m in fig['messages'].values())} / "
              f"{fig['messages_lost']}", '— / 0'),
             ('payload_pipeline CPU [% of one core]', fmt(fig['cpu_percent_of_one_core']['payload_pipeline']), '—'),
-            ('publisher behind the pace, max / slipped in all [s]',
-             f"{fig['publisher_behind_max_s']:.3f} / {fig['publisher_slipped_s']:.2f}", '—'),
+            ('publisher: overall rate [× real time] / most behind the pace [s]',
+             f"{fig['effective_rate']:.2f} / {fig['publisher_behind_max_s']:.3f}", '10 / —'),
             ('node errors, tracebacks, alive', f"{sum(int(e or 0) for e in fig['errors'].values())}, "
              f"{fig['tracebacks']}, {fig['alive']}", '0, 0, True')]
 

@@ -44,10 +44,10 @@ _CLOCK = struct.Struct('<4siI')
 _CDR = b'\x00\x01\x00\x00'
 WINDOW_S = 1.0
 """Bag seconds encoded at a time (a few ms of work: the pace barely stalls)."""
-SLIP_S = 0.005
-"""Behind the pace by more than this, the publisher slips (goes on at the pace from where it is) instead of
-sending what is late in a burst: as a sensor would, and a burst of hundreds of messages overflows any
-receiver's transport queues (~50 ms of traffic at 10x), which would measure this harness, not the nodes."""
+CATCH_UP = 2.0
+"""Behind the pace (after encoding a window, a busy moment), the publisher catches up at most this many
+times the pace, never in a burst: hundreds of messages at once overflow any receiver's transport queues
+(~50 ms of traffic at 10x), which would measure this harness, not the nodes."""
 RSS_EVERY_S = 2.0
 """Wall seconds between RSS samples."""
 START_TIMEOUT_S = 45.0
@@ -171,7 +171,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True)
     sent = np.zeros(5, dtype=np.int64)
     rss: list[tuple[float, float]] = []
-    behind_max = slipped = 0.0
+    behind_max = 0.0
     try:
         nodes.start()
         end = time.monotonic() + START_TIMEOUT_S
@@ -185,7 +185,8 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
         me = psutil.Process()
         cpu0 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
         clock_pub = session.clock
-        wall0 = time.monotonic()
+        wall0 = last_wall = time.monotonic()
+        last_t = t_first
         next_rss = 0.0
         a = t_first
         while a <= t_last:
@@ -193,14 +194,14 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
             times, which, raws = _window(result, a, b)
             pubs = session.pubs
             for t, k, raw in zip(times.tolist(), which.tolist(), raws):
-                target = wall0 + (t - t_first) * 1e-9 / rate
+                due = wall0 + (t - t_first) * 1e-9 / rate
+                target = max(due, last_wall + (t - last_t) * 1e-9 / (rate * CATCH_UP))
                 now = time.monotonic()
                 if target - now > 0.002:
                     time.sleep(target - now)
-                elif now - target > SLIP_S:
-                    behind_max = max(behind_max, now - target)
-                    slipped += now - target
-                    wall0 += now - target
+                    now = target
+                behind_max = max(behind_max, now - due)
+                last_wall, last_t = max(target, now), t
                 if k == 4:
                     clock_pub.publish(_CLOCK.pack(_CDR, *divmod(t, 1_000_000_000)))
                     session.clock_ns = t
@@ -250,7 +251,7 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
     return {
         'hours': duration / 3600.0, 'rate': rate, 'seed': v['seed'], 'payload_kg': PAYLOAD_KG,
         'simulate_s': v['sim_s'], 'play_wall_s': v['played_s'], 'nominal_wall_s': duration / rate,
-        'publisher_behind_max_s': v['behind_max'], 'publisher_slipped_s': v['slipped'],
+        'publisher_behind_max_s': v['behind_max'], 'effective_rate': duration / v['played_s'],
         'cpu_percent_of_one_core': v['cpu'], 'load_average_1min': v['load'], 'cores': os.cpu_count(),
         'rss_mib': {'after_warmup': after[0], 'end': after[-1], 'growth': after[-1] - after[0],
                     'max': max(m for _, m in rss), 'warmup_s': warmup_s,
@@ -275,7 +276,7 @@ def summary(fig: dict[str, Any]) -> str:
     return '\n'.join([
         f"soak: {fig['hours']:g} h of cycles at {fig['rate']:g}x through payload_pipeline "
         f"({fig['play_wall_s']:.0f} s wall, nominal {fig['nominal_wall_s']:.0f} s; publisher at most "
-        f"{fig['publisher_behind_max_s']:.3f} s behind, slipped {fig['publisher_slipped_s']:.2f} s in all); CPU % of one core: "
+        f"{fig['publisher_behind_max_s']:.3f} s behind, {fig['effective_rate']:.2f}x overall); CPU % of one core: "
         + ', '.join(f'{k} {c:.0f}' for k, c in fig['cpu_percent_of_one_core'].items())
         + f"; load average {fig['load_average_1min']:.1f} on {fig['cores']} cores",
         f"  RSS {rss['after_warmup']:.1f} MiB after {rss['warmup_s']:g} s of bag -> {rss['end']:.1f} MiB at the end: "
