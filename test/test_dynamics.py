@@ -394,6 +394,24 @@ def test_parameters_are_minimal(slew_offset):
     assert np.linalg.matrix_rank(y_still[:, :dyn.W1]) == dyn.W1
 
 
+@pytest.mark.parametrize('n', [1, 7, 9000])
+def test_weighted_sums_are_the_regressor_times_each_weight_vector(n):
+    """Y·w_k from one evaluation of the terms equals the full regressor times w_k (one sample, a few, more
+    than one evaluation block), slewing and not."""
+    rng = np.random.default_rng(n)
+    geom = dyn.ArmGeometry(4.6, 2.5, 0.15)
+    phi = rng.uniform(-0.2, 0.2, n)
+    omega = np.where(rng.uniform(size=n) < 0.5, 0.0, rng.normal(0, 0.7, n))
+    motion = dyn.Motion(phi[:, None] + rng.uniform(-np.pi, np.pi, (n, 3)), rng.normal(0, 1, (n, 3)),
+                        rng.normal(0, 2, (n, 3)), phi, G * np.cos(rng.uniform(-0.2, 0.2, n)), omega)
+    weights = rng.normal(size=(3, len(dyn.PARAM_NAMES)))
+    got = dyn.weighted_sums(motion, geom, weights)
+    y = dyn.regressor(motion, geom)
+    assert got.shape == (3, n, 3)
+    for k in range(3):
+        np.testing.assert_allclose(got[k], y @ weights[k], rtol=1e-12, atol=1e-9)
+
+
 def test_param_names_and_static_regressor_eq_10():
     assert dyn.PARAM_NAMES == ('pi_d1', 'pi_d2', 'pi_d3', 'pi_s1', 'pi_s2', 'pi_s3', 'pi_s4', 'pi_s5',
                                'pi_s6', 'pi_w1', 'pi_w2', 'pi_w3', 'pi_w4', 'pi_w5', 'pi_w6')

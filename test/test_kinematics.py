@@ -182,6 +182,21 @@ def test_drocker_dbucket_vs_finite_differences(machine: Machine) -> None:
 
 
 @pytest.mark.parametrize('branch', [-1, 1])
+def test_one_closure_gives_the_angle_and_its_ratio(machine: Machine, branch: int) -> None:
+    """From either side of the four-bar, one closure's θ and dθr/dθ4 equal the separate functions'."""
+    m = _mounted(machine, 'rocker', branch=branch)
+    lk = m.linkage
+    assert lk is not None
+    t4 = np.linspace(*m.limits.bucket, 1001)
+    thr, ratio = kin.rocker_and_ratio(lk, m.a3, t4)
+    np.testing.assert_array_equal(thr, kin.rocker_angle_from_bucket(lk, m.a3, t4))
+    np.testing.assert_array_equal(ratio, kin.drocker_dbucket(lk, m.a3, t4))
+    back, ratio_r = kin.bucket_and_ratio(lk, m.a3, thr)
+    np.testing.assert_array_equal(back, kin.bucket_angle_from_rocker(lk, m.a3, thr))
+    np.testing.assert_allclose(ratio_r, ratio, rtol=1e-9)
+
+
+@pytest.mark.parametrize('branch', [-1, 1])
 def test_branch_rule(machine: Machine, branch: int) -> None:
     m = _mounted(machine, 'rocker', branch=branch)
     lk = m.linkage
