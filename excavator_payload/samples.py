@@ -236,6 +236,10 @@ class LatestPairer:
         if reason is not None:
             self._count(f'pressures.{reason}')
             return None
+        return self.pair(t, data)
+
+    def pair(self, t: float, data: ArrayLike) -> Samples:
+        """The one-row `Samples` of a pressure message already known good (see `on_pressure`)."""
         p = np.asarray(data, dtype=np.float64).reshape(1, PRESSURE_COUNT).copy()
         tt = float(t)
         nan = (math.nan,) * 11

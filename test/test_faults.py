@@ -40,7 +40,6 @@ import numpy as np
 import psutil
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
@@ -48,7 +47,7 @@ from std_msgs.msg import Float64, Float64MultiArray
 from excavator_payload import bags
 from excavator_payload.bags import ImuStream, PressureStream, Topics, read_bag, write_bag
 from excavator_payload.derivatives import SavitzkyGolay
-from excavator_payload.nodes.common import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS
+from excavator_payload.nodes.common import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS, qos
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain, ros_env
 from excavator_payload.nodes.replay import BagReplay
@@ -233,9 +232,8 @@ class Harness(Session):
 
     def __init__(self, domain: int) -> None:
         super().__init__(domain, 'fault_injector')
-        qos = SENSOR_QOS
-        self.pubs = {t: self.node.create_publisher(Imu, t, qos) for t in IMU_TOPIC.values()}
-        self.pubs[PRESSURES] = self.node.create_publisher(Float64MultiArray, PRESSURES, qos)
+        self.pubs = {t: self.node.create_publisher(Imu, t, SENSOR_QOS) for t in IMU_TOPIC.values()}
+        self.pubs[PRESSURES] = self.node.create_publisher(Float64MultiArray, PRESSURES, SENSOR_QOS)
         self.clock = self.node.create_publisher(ClockMsg, '/clock', CLOCK_QOS)
         self.seq = -1
         self.stalls = 0
@@ -244,9 +242,8 @@ class Harness(Session):
         self.lifts: list[Got] = []
         self.totals: list[Got] = []
         self.diagnostics: list[Got] = []
-        self.first_torque_after: dict[int, float] = {}
         n = self.node
-        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        deep = qos(5000, reliable=True)
         n.create_subscription(Float64, '/excavator/payload/mass', lambda m, i: self._got(self.masses, m.data, i),
                               deep)  # MASS_QOS, deeper: the estimator publishes a batch's masses at once
         n.create_subscription(Float64, '/excavator/payload/lift', lambda m, i: self._got(self.lifts, m.data, i),
@@ -256,8 +253,7 @@ class Harness(Session):
         n.create_subscription(DiagnosticArray, '/diagnostics',
                               lambda m, i: [self._got(self.diagnostics, s, i) for s in m.status], DIAGNOSTICS_QOS)
         n.create_subscription(JointState, '/excavator/payload/joint_torques', self._torque,
-                              QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000,
-                                         reliability=ReliabilityPolicy.BEST_EFFORT), raw=True)
+                              qos(5000, reliable=False), raw=True)
         self.start()
 
     def _got(self, where: list, value: object, info) -> None:
@@ -268,14 +264,8 @@ class Harness(Session):
         self.torques.append((int(info['source_timestamp']), sec + nsec * 1e-9))
 
     def wait_for_nodes(self, timeout: float = 45.0, alive: Callable[[], bool] = lambda: True) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and alive():
-            if all(p.get_subscription_count() > 0 for p in self.pubs.values()) and \
-                    self.clock.get_subscription_count() > 0:
-                time.sleep(0.5)
-                return
-            time.sleep(0.05)
-        raise AssertionError('the nodes did not come up')
+        if not self.wait_for_subscribers([*self.pubs.values(), self.clock], timeout, alive):
+            raise AssertionError('the nodes did not come up')
 
     def play(self, events: list[Ev], hooks: dict[int, Callable[[], None]] | None = None) -> None:
         """Publish the events at their wall times; hooks[k]() runs just before event k."""
@@ -569,9 +559,7 @@ def run_a(params_yaml: Path, cycles_data: bags.BagData) -> RunA:
         h.settle()
         sample()
         time.sleep(1.2)
-        alive = nodes.alive()
-        codes = nodes.stop()
-        output = nodes.output()
+        alive, codes, output = nodes.finish()
     finally:
         nodes.close()
         h.close()
@@ -805,9 +793,8 @@ def run_b(params_yaml: Path, cycles_data: bags.BagData, tmp_path_factory: pytest
         h.play(events, hooks={kill_seq: kill_and_restart})
         h.settle()
         time.sleep(1.2)
-        alive = nodes.alive()
-        codes = nodes.stop()
-        output = nodes.output() + ''.join(open(log.name).read() for log, _ in restarted)
+        alive, codes, output = nodes.finish()
+        output += ''.join(open(log.name).read() for log, _ in restarted)
     finally:
         nodes.close()
         h.close()
@@ -961,9 +948,7 @@ def run_c(params_yaml: Path, cycles_data: bags.BagData, files: dict[str, Path]) 
         sent = dict(replay.play())
         h.settle()
         time.sleep(1.2)
-        alive = nodes.alive()
-        codes = nodes.stop()
-        output = nodes.output()
+        alive, codes, output = nodes.finish()
     finally:
         nodes.close()
         h.close()

@@ -33,22 +33,22 @@ from excavator_payload.nodes.inputs import InputMux, ReceiveClock
 from excavator_payload.nodes.params import (StartupError, check_number, check_parameter_files, declare_machine,
                                             declare_number, guard_changes)
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=DurabilityPolicy.VOLATILE)
+def qos(depth: int, reliable: bool, latched: bool = False) -> QoSProfile:
+    """A keep-last profile: reliable or best effort, transient local (`latched`) or volatile."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+SENSOR_QOS = qos(2000, reliable=False)
 """High-rate inputs: the sensor-data profile (best effort, keep last), 2000 deep (2 s of a 5x replay) to ride out a busy moment."""
-STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.VOLATILE)
+STREAM_QOS = qos(2000, reliable=True)
 """Our per-sample outputs (joint states, joint torques)."""
-MASS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
-LIFT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-TOTAL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.VOLATILE)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
+MASS_QOS = qos(10, reliable=True)
+LIFT_QOS = qos(20, reliable=True, latched=True)
+TOTAL_QOS = qos(1, reliable=True, latched=True)
+DIAGNOSTICS_QOS = qos(10, reliable=True)
+CLOCK_QOS = qos(2000, reliable=False)
 DIAGNOSTICS_TOPIC = '/diagnostics'
 RESET_SERVICE = '/excavator/payload/reset_truck'
 

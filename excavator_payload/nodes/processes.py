@@ -113,6 +113,12 @@ class NodeProcesses:
                 p.wait(5)
         return [p.returncode for p in self.procs]
 
+    def finish(self) -> tuple[bool, list[int | None], str]:
+        """Whether every child was still running, their exit codes once stopped, and what they wrote."""
+        alive = self.alive()
+        codes = self.stop()
+        return alive, codes, self.output()
+
     def __enter__(self) -> NodeProcesses:
         return self.start()
 

@@ -3,7 +3,8 @@
 The five contract topics (section 2) are read with rosbags in log-time order
 and published as the recorded serialized messages, so header stamps are kept
 as recorded (the pressure message has none). The pace follows the log times:
-message k goes out at start + (log_k − log_0) / X on the wall clock. Unless
+message k goes out at start + (log_k − log_0) / X on the wall clock (`Pacer`; late
+messages go out at once, as `ros2 bag play` sends them). Unless
 `--no-clock`, `/clock` (rosgraph_msgs/Clock) carries the bag's log time: it
 is published just before every pressure message (the sample instants) and at
 least every `CLOCK_MAX_GAP_S` of bag time, so nodes started with
@@ -22,18 +23,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload.errors import UserError
+from excavator_payload.nodes.common import qos
 
-PUBLISH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT,
-                         durability=DurabilityPolicy.VOLATILE)
+PUBLISH_QOS = qos(1000, reliable=False)
 """As a sensor driver offers it (and `ros2 bag record` stores it): best effort, keep last."""
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = qos(100, reliable=False)
 MSG_TYPES = {'sensor_msgs/msg/Imu': Imu, 'std_msgs/msg/Float64MultiArray': Float64MultiArray}
 CLOCK_MAX_GAP_S = 0.05
 SETTLE_S = 1.0
@@ -43,6 +42,40 @@ EXAMPLE = """examples:
   excavator-payload replay bags/cycles
   excavator-payload replay bags/cycles --rate 5      # nodes started with use_sim_time:=true keep the bag's times
 """
+
+
+CATCH_UP = 2.0
+"""Behind the pace, late messages go out at no more than this many times the pace (see Pacer)."""
+
+
+class Pacer:
+    """Wall-clock pacing of recorded messages at `rate` × their pace: `wait(t_ns)` before each one.
+
+    Message k is due at start + (t_k − t_0) / rate. Behind the pace (a slow read, a busy moment) the
+    late messages go out at no more than `catch_up` × the pace, never in one burst: hundreds of
+    messages at once overflow a receiver's transport queues (~50 ms of traffic at 10×). Sleeps shorter
+    than `min_sleep_s` are skipped. `behind_max_s`: the most a message went out after it was due.
+    """
+
+    def __init__(self, rate: float, catch_up: float = CATCH_UP, min_sleep_s: float = 0.0) -> None:
+        self.rate, self.catch_up, self.min_sleep_s = rate, catch_up, min_sleep_s
+        self.behind_max_s = 0.0
+        self._t0: int | None = None
+        self._wall0 = self._last_wall = 0.0
+        self._last_t = 0
+
+    def wait(self, t_ns: int) -> None:
+        now = time.monotonic()
+        if self._t0 is None:
+            self._t0, self._last_t = t_ns, t_ns
+            self._wall0 = self._last_wall = now
+        due = self._wall0 + (t_ns - self._t0) * 1e-9 / self.rate
+        target = max(due, self._last_wall + (t_ns - self._last_t) * 1e-9 / (self.rate * self.catch_up))
+        if target - now > self.min_sleep_s:
+            time.sleep(target - now)
+            now = target
+        self.behind_max_s = max(self.behind_max_s, now - due)
+        self._last_wall, self._last_t = max(target, now), t_ns
 
 
 class BagReplay:
@@ -150,7 +183,7 @@ class BagReplay:
         t0_log = reader.start_time
         span = max(reader.end_time - t0_log, 1)
         self.start_log = t0_log * 1e-9
-        wall0 = time.monotonic_ns()
+        pacer = Pacer(self.rate, catch_up=math.inf)
         pressures = self.topics.pressures
         max_gap = int(CLOCK_MAX_GAP_S * 1e9)
         last_clock = t0_log - max_gap
@@ -158,10 +191,7 @@ class BagReplay:
         for conn, t_ns, raw in reader.messages(connections=conns):
             if self.stop.is_set():
                 break
-            target = wall0 + int((t_ns - t0_log) / self.rate)
-            now = time.monotonic_ns()
-            if target > now:
-                time.sleep((target - now) * 1e-9)
+            pacer.wait(t_ns)
             if self.clock_pub is not None and (conn.topic == pressures or t_ns - last_clock >= max_gap):
                 clock = Clock()
                 clock.clock.sec, clock.clock.nanosec = divmod(int(t_ns), 1_000_000_000)

@@ -26,7 +26,7 @@ from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import kinematics
 from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
-from excavator_payload.nodes.conversions import BadMessage, decode_imu, decode_pressures, encode_joint_state, joint_state_rows
+from excavator_payload.nodes.conversions import decode_imu, decode_pressures, encode_joint_state, joint_state_rows
 from excavator_payload.nodes.diagnostics import Extra
 from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
 from excavator_payload.nodes.params import declare_number, declare_topics
@@ -78,9 +78,7 @@ class SensorIngest(PayloadNode):
         back = self.pressure_guard.check(values, t)
         if back > 0.0:
             self.faults.note('time_backwards', f'receive time jumped back {back:.3f} s')
-        row = self.pairer.on_pressure(t, values)
-        if row is None:
-            raise BadMessage('rejected')
+        row = self.pairer.pair(t, values)  # the guard has checked the values as on_pressure would
         if not row.valid[0]:
             self.waiting += 1
         self._rows.append(row)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from excavator_payload.nodes.diagnostics import key_values, statuses
@@ -44,6 +45,19 @@ class Session:
     def start(self) -> Session:
         self._thread.start()
         return self
+
+    def wait_for_subscribers(self, publishers: Iterable[Any], timeout_s: float,
+                             alive: Callable[[], bool] = lambda: True) -> bool:
+        """Until every one of `publishers` has a subscriber (the nodes under test are up and discovered), and
+        half a second more for the matching to settle; False after timeout_s or once `alive()` is false."""
+        publishers = list(publishers)
+        end = time.monotonic() + timeout_s
+        while not all(p.get_subscription_count() > 0 for p in publishers):
+            if time.monotonic() > end or not alive():
+                return False
+            time.sleep(0.05)
+        time.sleep(0.5)
+        return True
 
     def listen_diagnostics(self) -> None:
         """Keep every DiagnosticArray published on /diagnostics in `self.diagnostics`."""

@@ -44,10 +44,6 @@ _CLOCK = struct.Struct('<4siI')
 _CDR = b'\x00\x01\x00\x00'
 WINDOW_S = 1.0
 """Bag seconds encoded at a time (a few ms of work: the pace barely stalls)."""
-CATCH_UP = 2.0
-"""Behind the pace (after encoding a window, a busy moment), the publisher catches up at most this many
-times the pace, never in a burst: hundreds of messages at once overflow any receiver's transport queues
-(~50 ms of traffic at 10x), which would measure this harness, not the nodes."""
 RSS_EVERY_S = 2.0
 """Wall seconds between RSS samples."""
 START_TIMEOUT_S = 45.0
@@ -72,6 +68,7 @@ class _Session(Session):
 
         from excavator_payload.bags import Topics
         from excavator_payload.nodes.common import LIFT_QOS, TOTAL_QOS
+        from excavator_payload.nodes.params import OUR_TOPICS
         from excavator_payload.nodes.replay import CLOCK_QOS, PUBLISH_QOS
 
         super().__init__(domain, 'excavator_payload_soak')
@@ -80,18 +77,14 @@ class _Session(Session):
         self.pubs = [self.node.create_publisher(Imu, t, PUBLISH_QOS) for t in self.topics[:4]]
         self.pubs.append(self.node.create_publisher(Float64MultiArray, self.topics[4], PUBLISH_QOS))
         self.clock = self.node.create_publisher(Clock, '/clock', CLOCK_QOS)
-        self.clock_ns = 0
-        self.lifts: list[tuple[int, float]] = []
+        self.lifts: list[float] = []
         self.totals: list[float] = []
-        self.node.create_subscription(Float64, '/excavator/payload/lift',
-                                      lambda m: self.lifts.append((self.clock_ns, m.data)), LIFT_QOS)
-        self.node.create_subscription(Float64, '/excavator/payload/truck_total',
+        self.node.create_subscription(Float64, OUR_TOPICS['topics.lift'],
+                                      lambda m: self.lifts.append(m.data), LIFT_QOS)
+        self.node.create_subscription(Float64, OUR_TOPICS['topics.truck_total'],
                                       lambda m: self.totals.append(m.data), TOTAL_QOS)
         self.listen_diagnostics()
         self.start()
-
-    def matched(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in self.pubs) and self.clock.get_subscription_count() > 0
 
 
 def _window(result: Any, a_ns: int, b_ns: int) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
@@ -171,22 +164,18 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True)
     sent = np.zeros(5, dtype=np.int64)
     rss: list[tuple[float, float]] = []
-    behind_max = 0.0
     try:
         nodes.start()
-        end = time.monotonic() + START_TIMEOUT_S
-        while not session.matched():
-            if time.monotonic() > end or not nodes.alive():
-                raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
-            time.sleep(0.05)
-        time.sleep(0.5)
+        if not session.wait_for_subscribers([*session.pubs, session.clock], START_TIMEOUT_S, nodes.alive):
+            raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
         proc = psutil.Process(nodes.pids[0])
         log(f'payload_pipeline up (pid {proc.pid}); playing at {rate:g}x')
         me = psutil.Process()
         cpu0 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
         clock_pub = session.clock
-        wall0 = last_wall = time.monotonic()
-        last_t = t_first
+        from excavator_payload.nodes.replay import Pacer
+        pacer = Pacer(rate, min_sleep_s=0.002)
+        wall0 = time.monotonic()
         next_rss = 0.0
         a = t_first
         while a <= t_last:
@@ -194,17 +183,9 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
             times, which, raws = _window(result, a, b)
             pubs = session.pubs
             for t, k, raw in zip(times.tolist(), which.tolist(), raws):
-                due = wall0 + (t - t_first) * 1e-9 / rate
-                target = max(due, last_wall + (t - last_t) * 1e-9 / (rate * CATCH_UP))
-                now = time.monotonic()
-                if target - now > 0.002:
-                    time.sleep(target - now)
-                    now = target
-                behind_max = max(behind_max, now - due)
-                last_wall, last_t = max(target, now), t
+                pacer.wait(t)
                 if k == 4:
                     clock_pub.publish(_CLOCK.pack(_CDR, *divmod(t, 1_000_000_000)))
-                    session.clock_ns = t
                 pubs[k].publish(raw)
                 sent[k] += 1
             now = time.monotonic()
@@ -215,6 +196,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
                 log(f'{(b - t_first) * 1e-9:5.0f} s of bag played, RSS {rss[-1][1]:.1f} MiB')
             a = b
         played_s = time.monotonic() - wall0
+        behind_max = pacer.behind_max_s
         cpu1 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
         cpu = {name: 100.0 * (b.user + b.system - a.user - a.system) / (cpu1[2] - cpu0[2])
                for name, a, b in (('payload_pipeline', cpu0[0], cpu1[0]), ('publisher (this process)', cpu0[1],
@@ -223,9 +205,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
         rss.append((duration, proc.memory_info().rss / 2**20))
         latest = session.settled(settle_s=3.0)
         rss.append((duration, proc.memory_info().rss / 2**20))
-        alive = nodes.alive()
-        codes = nodes.stop()
-        output = nodes.output()
+        alive, codes, output = nodes.finish()
     finally:
         nodes.close()
         session.close()
@@ -245,7 +225,7 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
     logged = [(float(a), float(b), float(kg)) for kg, a, b in LIFT_LINE.findall(v['output'])]
     lifts = _match_lifts(v['truth'], logged)
     lifts['published'] = len(session.lifts)
-    lifts['published_equal_logged'] = [round(kg, 1) for _, kg in session.lifts] == [round(kg, 1)
+    lifts['published_equal_logged'] = [round(kg, 1) for kg in session.lifts] == [round(kg, 1)
                                                                                      for _, _, kg in logged]
     total = session.totals[-1] if session.totals else None
     return {
@@ -257,7 +237,7 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
                     'max': max(m for _, m in rss), 'warmup_s': warmup_s,
                     'series': [(round(t), round(m, 2)) for t, m in rss[::max(len(rss) // 60, 1)]]},
         'lifts': lifts,
-        'truck_total_kg': total, 'sum_of_lifts_kg': float(sum(kg for _, kg in session.lifts)),
+        'truck_total_kg': total, 'sum_of_lifts_kg': float(sum(session.lifts)),
         'messages': messages, 'messages_lost': lost,
         'estimator': {k: est.get(k) for k in ('lifts', 'lifts_dropped', 'faults', 'invalid_samples_in',
                                               'errors', 'bad_messages')},
