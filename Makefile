@@ -9,6 +9,13 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= out
 PKG    := src/excavator_payload
+MSGS   := src/excavator_payload_msgs
+# The interface package, built with colcon into install/ against the venv's Jazzy wheels
+# (AMENT_PREFIX_PATH: the wheels install their ament index and CMake configs into the venv).
+MSGS_STAMP := install/excavator_payload_msgs/.built-stamp
+MSGS_ENV   := AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $(VENV))
+MSGS_CMAKE := -DPython3_EXECUTABLE=$(abspath $(BIN))/python -DCMAKE_BUILD_TYPE=Release \
+              -DBUILD_TESTING=OFF -DCMAKE_PROJECT_INCLUDE=$(abspath $(MSGS))/cmake/jazzy_wheels.cmake
 
 .PHONY: all venv test demo bench bags clean
 
@@ -20,15 +27,29 @@ $(STAMP): requirements.txt requirements-lock.txt $(PKG)/setup.py $(PKG)/setup.cf
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e $(PKG) 2>&1 | { grep -v 'is ignored: it is neither' || true; }
 	touch $(STAMP)
 
-venv: $(STAMP)
+# Build the messages, then make them importable from the venv with nothing sourced: a .pth
+# for the Python package and, for its typesupport libraries (rosidl_typesupport_c dlopens them
+# by name), a ros_*.libs link that the wheels' bootstrapper puts on LD_LIBRARY_PATH.
+$(MSGS_STAMP): $(STAMP) $(MSGS)/package.xml $(MSGS)/CMakeLists.txt $(MSGS)/cmake/jazzy_wheels.cmake $(wildcard $(MSGS)/msg/*.msg)
+	mkdir -p log
+	$(MSGS_ENV) $(BIN)/colcon --log-base log build --paths $(MSGS) --build-base build --install-base install \
+	    --cmake-args $(MSGS_CMAKE) > log/excavator_payload_msgs.log 2>&1 \
+	    || { cat log/excavator_payload_msgs.log; exit 1; }
+	site=$$($(BIN)/python -c 'import sysconfig; print(sysconfig.get_path("purelib"))') && \
+	    pkgs=$$(echo $(abspath install/excavator_payload_msgs)/lib/python3*/site-packages) && \
+	    test -d "$$pkgs" && echo "$$pkgs" > "$$site/excavator_payload_msgs.pth" && \
+	    ln -sfn $(abspath install/excavator_payload_msgs/lib) "$$site/ros_excavator_payload_msgs.libs"
+	touch $@
 
-test: $(STAMP)
+venv: $(STAMP) $(MSGS_STAMP)
+
+test: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(PKG)/test
 
-demo: $(STAMP)
+demo: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/excavator-payload demo --out $(OUT)/demo
 
-bench: $(STAMP)
+bench: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/python -m excavator_payload.bench --out $(OUT)/bench
 
 bags: $(STAMP)
