@@ -1,40 +1,65 @@
-"""The package builds the ament_python way with colcon and its executables run."""
+"""Both packages build with colcon in one workspace (excavator_payload the ament_python way, its
+interface package excavator_payload_msgs with ament_cmake against the venv's Jazzy wheels), the
+executables run and the messages work from that install."""
 from __future__ import annotations
 
 import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+MSGS_REPO = REPO.parent / 'excavator_payload_msgs'
 EXECUTABLES = ('excavator-payload', 'sensor_ingest', 'torque_computation',
                'payload_estimator', 'payload_pipeline')
 
 
-def _tracked_files() -> list[str]:
-    out = subprocess.run(['git', 'ls-files', '-z'], cwd=REPO, capture_output=True, check=True)
+def _tracked_files(package: Path) -> list[str]:
+    out = subprocess.run(['git', 'ls-files', '-z'], cwd=package, capture_output=True, check=True)
     files = [f for f in out.stdout.decode().split('\0') if f]
-    return [f for f in files if (REPO / f).is_file()]
+    return [f for f in files if (package / f).is_file()]
+
+
+def _build_env() -> dict[str, str]:
+    """The venv as the underlay, as the Makefile builds excavator_payload_msgs."""
+    env = dict(os.environ)
+    env['AMENT_PREFIX_PATH'] = sys.prefix
+    env['CMAKE_PREFIX_PATH'] = sys.prefix
+    return env
+
+
+def _msgs_cmake_args(ws: Path) -> list[str]:
+    """The Makefile's CMake variables for the msgs package (the venv's Python, the wheels' fix)."""
+    hook = ws / 'src' / 'excavator_payload_msgs' / 'cmake' / 'jazzy_wheels.cmake'
+    return [f'-DPython3_EXECUTABLE={sys.executable}', '-DCMAKE_BUILD_TYPE=Release',
+            '-DBUILD_TESTING=OFF', f'-DCMAKE_PROJECT_INCLUDE={hook}']
 
 
 @pytest.fixture(scope='module')
-def colcon_install(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def colcon_workspace(tmp_path_factory: pytest.TempPathFactory) -> Path:
     colcon = Path(sys.executable).with_name('colcon')
     if not colcon.exists():
         pytest.fail(f'colcon is not installed next to {sys.executable}')
     ws = tmp_path_factory.mktemp('ws')
-    src = ws / 'src' / 'excavator_payload'
-    for rel in _tracked_files():
-        dst = src / rel
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(REPO / rel, dst)
-    result = subprocess.run([str(colcon), 'build', '--base-paths', 'src'], cwd=ws,
-                            capture_output=True, text=True, timeout=300)
+    for package in (REPO, MSGS_REPO):
+        for rel in _tracked_files(package):
+            dst = ws / 'src' / package.name / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(package / rel, dst)
+    result = subprocess.run([str(colcon), 'build', '--base-paths', 'src',
+                             '--cmake-args', *_msgs_cmake_args(ws)],
+                            cwd=ws, env=_build_env(), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
-    return ws / 'install' / 'excavator_payload'
+    return ws / 'install'
+
+
+@pytest.fixture(scope='module')
+def colcon_install(colcon_workspace: Path) -> Path:
+    return colcon_workspace / 'excavator_payload'
 
 
 def _installed_env(install: Path) -> dict[str, str]:
@@ -66,3 +91,48 @@ def test_installed_cli_runs_from_install_space(colcon_install: Path) -> None:
     where = subprocess.run([sys.executable, '-c', 'import excavator_payload; print(excavator_payload.__file__)'],
                            env=env, cwd=colcon_install, capture_output=True, text=True, timeout=60)
     assert str(colcon_install) in where.stdout, 'the installed copy was not the one imported'
+
+
+def test_colcon_installs_the_interface_package(colcon_workspace: Path) -> None:
+    prefix = colcon_workspace / 'excavator_payload_msgs'
+    share = prefix / 'share' / 'excavator_payload_msgs'
+    for name in ('Lift', 'TruckStatus', 'PayloadState'):
+        assert (share / 'msg' / f'{name}.msg').read_text() == \
+            (MSGS_REPO / 'msg' / f'{name}.msg').read_text()
+        assert (share / 'msg' / f'{name}.idl').is_file()
+    for support in ('rosidl_typesupport_c', 'rosidl_typesupport_fastrtps_c',
+                    'rosidl_typesupport_introspection_c', 'rosidl_typesupport_cpp',
+                    'rosidl_generator_py'):
+        assert (prefix / 'lib' / f'libexcavator_payload_msgs__{support}.so').is_file(), support
+    index = prefix / 'share' / 'ament_index' / 'resource_index'
+    assert (index / 'rosidl_interfaces' / 'excavator_payload_msgs').read_text().split() == [
+        'msg/Lift.idl', 'msg/Lift.msg', 'msg/PayloadState.idl', 'msg/PayloadState.msg',
+        'msg/TruckStatus.idl', 'msg/TruckStatus.msg']
+
+
+def test_installed_messages_serialize_from_that_install(colcon_workspace: Path) -> None:
+    """With the workspace's install on the paths as `source install/setup.bash` puts it (and
+    the venv's own build of the package off them), the type support loads from there."""
+    prefix = colcon_workspace / 'excavator_payload_msgs'
+    venv_build = (Path(sysconfig.get_path('purelib')) / 'ros_excavator_payload_msgs.libs').resolve()
+    env = dict(os.environ)
+    env['PYTHONPATH'] = str(next(prefix.glob('lib/python3*/site-packages')))
+    kept = [p for p in env.get('LD_LIBRARY_PATH', '').split(os.pathsep)
+            if p and Path(p).resolve() != venv_build]
+    env['LD_LIBRARY_PATH'] = os.pathsep.join([str(prefix / 'lib'), *kept])
+    env['_ROS_WHEELS_BOOTSTRAP_COMPLETE'] = '1'
+    code = (
+        'import excavator_payload_msgs\n'
+        'from excavator_payload_msgs.msg import Lift\n'
+        'from rclpy.serialization import deserialize_message, serialize_message\n'
+        'msg = Lift(lift_number=3, mass_kg=1782.25, flags=["top_up"])\n'
+        'assert deserialize_message(serialize_message(msg), Lift) == msg\n'
+        'maps = open("/proc/self/maps").read()\n'
+        'print(excavator_payload_msgs.__file__)\n'
+        'print([line.split()[-1] for line in maps.splitlines()\n'
+        '       if "libexcavator_payload_msgs__rosidl_typesupport_fastrtps_c" in line][0])\n')
+    result = subprocess.run([sys.executable, '-c', code], env=env, cwd=colcon_workspace,
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    module, library = result.stdout.split()
+    assert module.startswith(str(prefix)) and library.startswith(str(prefix)), result.stdout
