@@ -178,18 +178,24 @@ def test_each_type_crosses_dds_from_another_process(monkeypatch: pytest.MonkeyPa
     child = subprocess.Popen([sys.executable, __file__, '--publish'], env=ros_env(domain),
                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
-    session = Session(domain, 'msgs_listener')
     received: dict[type, list[Any]] = {cls: [] for cls in TOPICS}
     try:
-        for cls, topic in TOPICS.items():
-            session.node.create_subscription(cls, topic, received[cls].append, LATCHED)
-        session.start()
-        end = time.monotonic() + 30.0
-        while not all(received.values()) and time.monotonic() < end and child.poll() is None:
-            time.sleep(0.05)
+        session = Session(domain, 'msgs_listener')
+        try:
+            for cls, topic in TOPICS.items():
+                session.node.create_subscription(cls, topic, received[cls].append, LATCHED)
+            session.start()
+            end = time.monotonic() + 30.0
+            while not all(received.values()) and time.monotonic() < end and child.poll() is None:
+                time.sleep(0.05)
+        finally:
+            session.close()
     finally:
-        session.close()
-        out, err = child.communicate(input='', timeout=30)
+        try:
+            out, err = child.communicate(input='', timeout=30)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            out, err = child.communicate()
     assert child.returncode == 0, err
     assert out.strip() == 'published'
     for msg in examples():
