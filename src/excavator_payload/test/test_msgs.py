@@ -171,11 +171,20 @@ def publish_examples() -> None:
     rclpy.shutdown()
 
 
+def _bare_env(domain: int) -> dict[str, str]:
+    """Nothing sourced: the domain, localhost discovery, HOME (for ROS logs) and this test's
+    PYTHONPATH; no LD_LIBRARY_PATH nor AMENT_PREFIX_PATH: the venv alone finds the messages."""
+    env = {k: v for k, v in ros_env(domain).items()
+           if k.startswith('ROS_') or k in ('HOME', 'PYTHONPATH', 'PYTHONUNBUFFERED')}
+    assert 'LD_LIBRARY_PATH' not in env and 'AMENT_PREFIX_PATH' not in env
+    return env
+
+
 @pytest.mark.dds
 def test_each_type_crosses_dds_from_another_process(monkeypatch: pytest.MonkeyPatch) -> None:
     domain = private_domain(171)
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    child = subprocess.Popen([sys.executable, __file__, '--publish'], env=ros_env(domain),
+    child = subprocess.Popen([sys.executable, __file__, '--publish'], env=_bare_env(domain),
                              stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
     received: dict[type, list[Any]] = {cls: [] for cls in TOPICS}
