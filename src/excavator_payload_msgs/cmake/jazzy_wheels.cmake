@@ -5,9 +5,12 @@
 # include folders of the host that built them (/opt/python/cp311-cp311/...), and CMake refuses
 # to generate against an imported target whose include folder does not exist. Once the
 # project's top directory is configured, each such missing folder is replaced by the one of
-# the interpreter the build runs (Python3_EXECUTABLE): the venv's own.
+# the interpreter the build runs (Python3_EXECUTABLE, the venv's): its base Python's headers
+# (a venv has none of its own) and the venv's numpy.
 include_guard(GLOBAL)
-cmake_minimum_required(VERSION 3.19)
+if(CMAKE_VERSION VERSION_LESS 3.19)
+  message(FATAL_ERROR "jazzy_wheels.cmake needs CMake 3.19 or newer (cmake_language DEFER)")
+endif()
 
 function(jazzy_wheels_use_local_python_includes)
   find_package(Python3 REQUIRED COMPONENTS Interpreter Development.Module NumPy)
