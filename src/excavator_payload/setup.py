@@ -29,6 +29,8 @@ setup(
         (os.path.join(share, 'config'), sorted(glob('config/*.yaml'))),
         (os.path.join(share, 'launch'), sorted(glob('launch/*.launch.py'))),
         *tree('bags', os.path.join(share, 'bags')),
+        *tree('security', os.path.join(share, 'security')),
+        (os.path.join('lib', package_name), ['tools/make_keystore']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -562,6 +562,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('-o', '--output', metavar='FILE', help='write here instead of stdout')
     p = sub.add_parser('governance', help='write the governance.xml for a domain')
     p.add_argument('--domain', type=int, metavar='N', help=domain_help)
+    p.add_argument('--template', metavar='FILE',
+                   help='governance template (default: the package\'s security/governance.xml)')
     p.add_argument('-o', '--output', metavar='FILE', help='write here instead of stdout')
     return parser
 
@@ -584,7 +586,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 0
         domain = args.domain if args.domain is not None else _env_domain()
         if args.command == 'governance':
-            _write(governance_xml(domain), args.output)
+            _write(governance_xml(domain, args.template), args.output)
             return 0
         check_namespace(args.namespace)
         _write(permissions_xml(load_policy(args.policy), args.enclave, args.namespace, domain,
