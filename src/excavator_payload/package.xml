@@ -22,11 +22,13 @@
   <exec_depend>python3-rosbags-pip</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>openssl</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>pinocchio</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-psutil</test_depend>
+  <test_depend>python3-xmlschema</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
