@@ -71,11 +71,14 @@ def _check_tokens(name: str, what: str) -> None:
                           'and _, not starting with a digit, separated by single /)', 2)
 
 
-def check_namespace(namespace: str, what: str = 'namespace') -> str:
+def check_namespace(namespace: str, what: str = 'namespace', exit_code: int = 2) -> str:
     """`namespace` if it is an absolute ROS namespace ('/' or '/a/b'), else PolicyError."""
     if not namespace.startswith('/'):
-        raise PolicyError(f'{what}: {namespace!r} must be absolute (start with /)', 2)
-    _check_tokens(namespace, what)
+        raise PolicyError(f'{what}: {namespace!r} must be absolute (start with /)', exit_code)
+    try:
+        _check_tokens(namespace, what)
+    except PolicyError as exc:
+        raise PolicyError(str(exc), exit_code) from None
     return namespace
 
 
@@ -159,7 +162,7 @@ def load_policy(path: str | os.PathLike[str] | None = None) -> Policy:
     policy: Policy = {}
     for enclave in root.iterfind('enclaves/enclave'):
         where = f'{path}: enclave {enclave.get("path")!r}'
-        enclave_path = check_namespace(enclave.get('path') or '', f'{where}: path')
+        enclave_path = check_namespace(enclave.get('path') or '', f'{where}: path', 1)
         if enclave_path in policy:
             raise PolicyError(f'{where}: listed twice')
         _only(enclave, {'profiles'}, where)
@@ -189,7 +192,7 @@ def _profile(element: ET.Element, where: str) -> Profile:
     where = f'{where}, profile node={node!r}'
     if not _TOKEN.fullmatch(node):
         raise PolicyError(f'{where}: node must be a ROS node name')
-    ns = check_namespace(element.get('ns') or '', f'{where}: ns')
+    ns = check_namespace(element.get('ns') or '', f'{where}: ns', 1)
     entries: list[Entry] = []
     for child in element:
         if child.tag not in _LISTS:
@@ -214,7 +217,10 @@ def _profile(element: ET.Element, where: str) -> Profile:
             name = (name_element.text or '').strip()
             if not name:
                 raise PolicyError(f'{where}: empty <{item}>')
-            resolve(name, ns, node)
+            try:
+                resolve(name, ns, node)
+            except PolicyError as exc:
+                raise PolicyError(f'{where}: {exc}') from None
             entries.extend(Entry(child.tag[:-1], a, q, name) for a, q in given)
     return Profile(ns, node, tuple(entries))
 
