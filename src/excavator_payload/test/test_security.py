@@ -418,14 +418,35 @@ def test_services_and_topics_map_to_rmw_dds_names(policy: Policy) -> None:
     assert client.needs() == [('publish', 'rq/sRequest'), ('subscribe', 'rr/sReply')]
 
 
-def test_policy_is_a_valid_sros2_policy() -> None:
-    xmlschema.XMLSchema(SECURITY / 'schemas' / 'policy.xsd').validate(SECURITY / 'policy.xml')
+SROS2 = Path(os.environ.get('EXCAVATOR_PAYLOAD_SROS2', '/work/.mirror/ros2+sros2/repo'))
+"""A git snapshot of github:ros2/sros2 (the search tool's `fetch`): its schemas are read from it,
+not committed here; the schema checks skip where no snapshot is at hand."""
+SCHEMAS = {'policy': 'sros2/sros2/policy/schemas/policy.xsd',
+           'permissions': 'sros2/sros2/policy/schemas/dds/permissions.xsd',
+           'governance': 'sros2/sros2/policy/schemas/dds/governance.xsd'}
+
+
+@pytest.fixture(scope='module')
+def schemas(tmp_path_factory: pytest.TempPathFactory) -> dict[str, xmlschema.XMLSchema]:
+    out = {}
+    folder = tmp_path_factory.mktemp('sros2')
+    for name, path in SCHEMAS.items():
+        shown = subprocess.run(['git', '-C', str(SROS2), 'show', f'HEAD:{path}'], capture_output=True)
+        if shown.returncode != 0:
+            pytest.skip(f'no sros2 snapshot at {SROS2} (EXCAVATOR_PAYLOAD_SROS2) for the DDS-Security schemas')
+        (folder / Path(path).name).write_bytes(shown.stdout)
+        out[name] = xmlschema.XMLSchema(folder / Path(path).name)
+    return out
+
+
+def test_policy_is_a_valid_sros2_policy(schemas: dict[str, xmlschema.XMLSchema]) -> None:
+    schemas['policy'].validate(SECURITY / 'policy.xml')
 
 
 @pytest.mark.parametrize('namespace', ['/', NAMESPACE])
-def test_generated_documents_are_valid_dds_security_documents(policy: Policy,
-                                                              namespace: str) -> None:
-    permissions = xmlschema.XMLSchema(SECURITY / 'schemas' / 'permissions.xsd')
+def test_generated_documents_are_valid_dds_security_documents(
+        policy: Policy, namespace: str, schemas: dict[str, xmlschema.XMLSchema]) -> None:
+    permissions = schemas['permissions']
     for enclave in policy:
         document = security.permissions_xml(policy, enclave, namespace, 42)
         permissions.validate(document.decode())
@@ -434,7 +455,7 @@ def test_generated_documents_are_valid_dds_security_documents(policy: Policy,
         assert grant.decide(42, 'publish', 'ros_discovery_info') == 'ALLOW'
         assert grant.decide(41, 'publish', 'rt/rosout') == 'DENY'
     governance = security.governance_xml(42)
-    xmlschema.XMLSchema(SECURITY / 'schemas' / 'governance.xsd').validate(governance.decode())
+    schemas['governance'].validate(governance.decode())
     assert b'<id>42</id>' in governance
     assert b'<allow_unauthenticated_participants>false' in governance
     assert governance.count(b'<data_protection_kind>ENCRYPT<') == 1
