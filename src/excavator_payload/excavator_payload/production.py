@@ -195,9 +195,9 @@ class Verification:
 
 @dataclass(frozen=True)
 class Salvage:
-    """What `salvage` copied: the records written to the new file, the numbers it could not read
-    among them, and whether records after the last one copied were unreadable too (how many
-    is unknown: at most a page's worth, a few tens)."""
+    """What `salvage` copied: the records written to the new file, the numbers of those it could
+    not read, and whether more past those may be lost (the file's index damaged as well: how
+    many is unknown, at most a page's worth, a few tens)."""
 
     copied: int
     lost: tuple[int, ...]
@@ -783,18 +783,26 @@ SALVAGE_PROBE = 512
 
 
 def _readable_rows(db: sqlite3.Connection, src: Path) -> tuple[list[sqlite3.Row], list[int], bool]:
-    """The rows of `record` that can be read one by one, the numbers below the last readable
-    one that cannot, and whether some past it could not be read either (a damaged last page)."""
+    """The rows of `record` that can be read one by one; the numbers of those that cannot (known
+    from the truck index, which holds every record's number on pages of its own, or lying below
+    the last readable one); and whether some past the last known one may be lost as well (the
+    index unreadable too)."""
     try:
         app_id = db.execute('PRAGMA application_id').fetchone()[0]
     except sqlite3.DatabaseError as exc:
         raise ProductionLogError(f'{src}: nothing can be salvaged ({_reason(exc)})') from None
     if app_id != APPLICATION_ID:
         raise ProductionLogError(f'{src}: not a production log')
+    try:
+        indexed = {r[0] for r in db.execute(
+            'SELECT seq FROM record INDEXED BY record_truck WHERE truck IS NOT NULL')}
+    except sqlite3.DatabaseError:
+        indexed = set()
+    top = max(indexed, default=0)
     rows: list[sqlite3.Row] = []
     errors: list[int] = []
     seq = misses = 0
-    while misses < SALVAGE_PROBE:
+    while seq < top or misses < SALVAGE_PROBE:
         seq += 1
         try:
             row = db.execute(f'{_SELECT} WHERE seq = ?', (seq,)).fetchone()
@@ -807,8 +815,10 @@ def _readable_rows(db: sqlite3.Connection, src: Path) -> tuple[list[sqlite3.Row]
         else:
             rows.append(row)
             misses = 0
-    last = rows[-1]['seq'] if rows else 0
-    return rows, [s for s in errors if s < last], any(s > last for s in errors)
+    last = max(top, rows[-1]['seq'] if rows else 0)
+    read = {r['seq'] for r in rows}
+    lost = sorted((indexed - read) | {s for s in errors if s <= last})
+    return rows, lost, not indexed and any(s > last for s in errors)
 
 
 def iter_lifts(trucks: Iterable[TruckRecord]) -> Iterator[tuple[TruckRecord, LiftRecord]]:
