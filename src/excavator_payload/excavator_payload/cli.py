@@ -20,6 +20,7 @@ VERBS: tuple[tuple[str, str], ...] = (
     ('replay', 'excavator_payload.nodes.replay'),
     ('monitor', 'excavator_payload.nodes.monitor'),
     ('demo', 'excavator_payload.commands.demo'),
+    ('records', 'excavator_payload.commands.records'),
 )
 
 

@@ -129,6 +129,7 @@ class LiftRecord:
     version: str
     params_sha256: str
     seq: int
+    hash: str
 
 
 @dataclass(frozen=True)
@@ -275,7 +276,7 @@ def _lift_from_row(row: sqlite3.Row) -> LiftRecord:
         sigma_kg=_opt_float(row['sigma_kg']), method=str(row['method']),
         partial=bool(row['partial']), flags=tuple(json.loads(row['flags'] or '[]')),
         written_at=float(row['wall_time']), version=str(row['version']),
-        params_sha256=str(row['params_sha256']), seq=int(row['seq']))
+        params_sha256=str(row['params_sha256']), seq=int(row['seq']), hash=str(row['hash']))
 
 
 def _opt_float(value: object) -> float | None:
@@ -383,6 +384,11 @@ class ProductionReader:
             raise ProductionLogError(f'{self.path}: holds no truck')
         (truck,) = self.trucks([row[0]])
         return truck
+
+    def find_hash(self, digest: str) -> int | None:
+        """The number of the record whose hash is `digest` (a head noted earlier), or None."""
+        row = self._db.execute('SELECT seq FROM record WHERE hash = ?', (digest,)).fetchone()
+        return None if row is None else int(row[0])
 
     def verify(self) -> Verification:
         """Walk the chain from the first record; the first one edited, removed or moved."""
