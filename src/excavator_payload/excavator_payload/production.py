@@ -44,9 +44,10 @@ import os
 import sqlite3
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TypeVar
 from urllib.parse import quote
 
 from excavator_payload import __version__
@@ -58,7 +59,7 @@ GENESIS = '0' * 64
 """The `prev_hash` of the first record."""
 BUSY_TIMEOUT_S = 5.0
 
-KINDS = ('truck_open', 'truck_target', 'truck_close', 'lift')
+T = TypeVar('T')
 
 _COLUMNS: tuple[tuple[str, str], ...] = (
     ('kind', 'TEXT NOT NULL'),
@@ -178,7 +179,7 @@ class Problem:
     reason: str
 
     def __str__(self) -> str:
-        return f'record {self.seq} ({self.what}): {self.reason}'
+        return f'record {self.seq}{f" ({self.what})" if self.what else ""}: {self.reason}'
 
 
 @dataclass(frozen=True)
@@ -327,13 +328,15 @@ class ProductionReader:
         except sqlite3.DatabaseError as exc:
             if _is_damage(exc):
                 raise self._damaged(exc) from None
-            raise ProductionLogError(f'{self.path}: not a production log ({_reason(exc)})') from None
+            raise ProductionLogError(
+                f'{self.path}: not a production log ({_reason(exc)})') from None
         if app_id == 0 and objects == 0:
             if empty_ok:
                 return True
             raise ProductionLogError(f'{self.path}: not a production log (an empty file)')
         if app_id != APPLICATION_ID:
-            raise ProductionLogError(f'{self.path}: not a production log (another sqlite database)')
+            raise ProductionLogError(
+                f'{self.path}: not a production log (another sqlite database)')
         if version > SCHEMA_VERSION:
             raise ProductionLogError(f'{self.path}: written by a newer excavator_payload '
                                      f'(log format {version}, this one reads {SCHEMA_VERSION})')
@@ -379,7 +382,8 @@ class ProductionReader:
 
     def current_truck(self) -> TruckRecord:
         """The truck in progress (the last one opened)."""
-        row = self._db.execute("SELECT max(truck) FROM record WHERE kind = 'truck_open'").fetchone()
+        row = self._db.execute(
+            "SELECT max(truck) FROM record WHERE kind = 'truck_open'").fetchone()
         if row[0] is None:
             raise ProductionLogError(f'{self.path}: holds no truck')
         (truck,) = self.trucks([row[0]])
@@ -407,11 +411,11 @@ class ProductionReader:
                     return Verification(count, prev_hash, Problem(
                         seq, what, 'its content does not match its hash: edited'))
                 if seq != prev_seq + 1:
-                    missing = (f'record {prev_seq + 1} is' if seq == prev_seq + 2
-                               else f'records {prev_seq + 1}-{seq - 1} are')
+                    also = f', and so are records up to {seq - 1}' if seq > prev_seq + 2 else ''
                     return Verification(count, prev_hash, Problem(
-                        prev_seq + 1, 'missing', f'{missing} missing: removed '
-                        f'(record {seq} follows record {prev_seq})'))
+                        prev_seq + 1, '', f'removed{also} (record {seq} follows record '
+                        f'{prev_seq})' if prev_seq else f'removed{also} (the log starts at '
+                        f'record {seq})'))
                 if row['prev_hash'] != prev_hash:
                     before = f'record {prev_seq}' if prev_seq else 'the start of the log'
                     return Verification(count, prev_hash, Problem(
@@ -421,7 +425,8 @@ class ProductionReader:
         except sqlite3.DatabaseError as exc:
             if _is_damage(exc):
                 return Verification(count, prev_hash, Problem(
-                    prev_seq + 1, 'unreadable', f'the file is damaged ({_reason(exc)}): salvage it'))
+                    prev_seq + 1, 'unreadable',
+                    f'the file is damaged ({_reason(exc)}): salvage it'))
             raise ProductionLogError(f'{self.path}: cannot read ({_reason(exc)})') from None
         return Verification(count, prev_hash)
 
@@ -564,8 +569,9 @@ class ProductionLog(ProductionReader):
 
     def restore(self) -> TruckRecord:
         """The truck in progress as the log holds it: number, lifts, target, total."""
-        self._truck = self.current_truck()
-        return self._truck
+        with self._mutex:
+            self._truck = self.current_truck()
+            return self._truck
 
     def add_lift(self, start_s: float, end_s: float, mass_kg: float, *,
                  gross_kg: float | None = None, tare_kg: float | None = None,
@@ -580,7 +586,8 @@ class ProductionLog(ProductionReader):
         if end < start:
             raise ValueError(f'end_s {end!r} is before start_s {start!r}')
         values = {'kind': 'lift', 'truck': self._truck.number, 'start_s': start, 'end_s': end,
-                  'mass_kg': _finite('mass_kg', mass_kg), 'gross_kg': _opt_finite('gross_kg', gross_kg),
+                  'mass_kg': _finite('mass_kg', mass_kg),
+                  'gross_kg': _opt_finite('gross_kg', gross_kg),
                   'tare_kg': _opt_finite('tare_kg', tare_kg),
                   'sigma_kg': _opt_finite('sigma_kg', sigma_kg), 'method': _text('method', method),
                   'partial': 1 if partial else 0, 'flags': _flags(flags)}
@@ -606,8 +613,8 @@ class ProductionLog(ProductionReader):
     def set_target(self, target_kg: float) -> TruckRecord:
         """Change the target of the truck in progress (0 = none); returns once on disk."""
         target = _check_target(target_kg)
-        self._transaction(lambda: self._insert({'kind': 'truck_target', 'truck': self._truck.number,
-                                                'target_kg': target}))
+        self._transaction(lambda: self._insert(
+            {'kind': 'truck_target', 'truck': self._truck.number, 'target_kg': target}))
         self._truck = _replace_target(self._truck, target)
         return self._truck
 
@@ -626,12 +633,12 @@ class ProductionLog(ProductionReader):
                                   self.machine)
         return self._truck
 
-    def _transaction(self, work: Callable[[], object]):  # noqa: ANN202 - returns work's value
+    def _transaction(self, work: Callable[[], T]) -> T:
         """Run `work` in one write transaction; durable on return (WAL, synchronous=FULL)."""
         with self._mutex:
             return self._transaction_locked(work)
 
-    def _transaction_locked(self, work: Callable[[], object]):  # noqa: ANN202
+    def _transaction_locked(self, work: Callable[[], T]) -> T:
         seq, head = self._seq, self._head
         try:
             self._db.execute('BEGIN IMMEDIATE')
@@ -734,7 +741,7 @@ def _check_target(target_kg: object) -> float:
 
 
 def _check_sha256(text: object) -> str:
-    if not isinstance(text, str) or len(text) != 64 or any(c not in '0123456789abcdef' for c in text):
+    if not isinstance(text, str) or len(text) != 64 or text.strip('0123456789abcdef'):
         raise ValueError(f'params_sha256: must be 64 lower-case hex digits, not {text!r}')
     return text
 
@@ -825,10 +832,3 @@ def _readable_rows(db: sqlite3.Connection, src: Path) -> tuple[list[sqlite3.Row]
     read = {r['seq'] for r in rows}
     lost = sorted((indexed - read) | {s for s in errors if s <= last})
     return rows, lost, not indexed and any(s > last for s in errors)
-
-
-def iter_lifts(trucks: Iterable[TruckRecord]) -> Iterator[tuple[TruckRecord, LiftRecord]]:
-    """(truck, lift) pairs in order."""
-    for truck in trucks:
-        for lift in truck.lifts:
-            yield truck, lift

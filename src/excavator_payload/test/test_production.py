@@ -264,7 +264,8 @@ def test_torn_wal_tail_loses_only_the_last_record(tmp_path: Path) -> None:
     log.close()
     assert masses(snapshot)[-1] == 777.0 and len(masses(snapshot)) == 21
     rng = random.Random(7)
-    cases = [('cut', before + 1, before + 2), ('cut', before + 24, after), ('cut', after - 1, after),
+    cases = [('cut', before + 1, before + 2), ('cut', before + 24, after),
+             ('cut', after - 1, after),
              ('garble', before + 32, after), ('garble', after - 200, after),
              ('zero', before, before + 24)]
     for k, (how, a, b) in enumerate(cases):
@@ -437,7 +438,8 @@ def test_deleted_and_renumbered_rows_are_named(sample_log: Path) -> None:
         'UPDATE record SET seq = seq - 1 WHERE seq > 5')
     with ProductionReader(sample_log) as r:
         problem = r.verify().problem
-    assert problem is not None and problem.seq == 5 and 'not written after record 4' in problem.reason
+    assert problem is not None and problem.seq == 5
+    assert 'not written after record 4' in problem.reason
 
 
 def test_swapped_rows_are_named(sample_log: Path) -> None:
@@ -578,8 +580,13 @@ def test_open_errors_are_one_line(tmp_path: Path) -> None:
         ProductionReader(empty)
     blocker = tmp_path / 'file'
     blocker.write_text('x')
-    with pytest.raises(ProductionLogError, match='cannot write here'):
-        ProductionLog(blocker / 'sub' / 'production.db', machine=MACHINE, params_sha256=SHA)
+    unwritable = [blocker / 'sub' / 'production.db']
+    if Path('/sys/kernel').is_dir():
+        unwritable.append(Path('/sys/production.db'))
+    for path in unwritable:
+        with pytest.raises(ProductionLogError, match='cannot write here') as err:
+            ProductionLog(path, machine=MACHINE, params_sha256=SHA)
+        assert '\n' not in str(err.value)
 
 
 def test_read_only_file_is_refused_at_open(tmp_path: Path) -> None:

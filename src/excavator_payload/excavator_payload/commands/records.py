@@ -63,12 +63,12 @@ CSV_COLUMNS = ('truck', 'lift', 'written_at', 'start_s', 'end_s', 'mass_kg', 'gr
 
 EXAMPLES = {
     'list': 'excavator-payload records list --day 2026-05-09\n'
-            '  excavator-payload records list --log ~/.ros/excavator_payload/production.db --truck 12',
+            '  excavator-payload records list --log /data/production.db --truck 12',
     'export': 'excavator-payload records export --csv lifts.csv --day 2026-05-09\n'
               '  excavator-payload records export --csv - | head',
     'summary': 'excavator-payload records summary --day 2026-05-09',
     'verify': 'excavator-payload records verify --log production.db\n'
-              '  excavator-payload records verify --head 3f9c...e1 (a head noted on an earlier day)',
+              '  excavator-payload records verify --head HASH  (a head noted on an earlier day)',
     'salvage': 'excavator-payload records salvage --log production.db -o salvaged.db\n'
                '  (then stop the weigher, keep production.db aside, put salvaged.db in its place)',
 }
@@ -352,8 +352,8 @@ def run_verify(args: argparse.Namespace) -> int:
             seq = log.find_hash(args.head)
             if seq is None:
                 raise UserError(f'{log.path}: no record has the head hash {args.head[:12]}… '
-                                'noted earlier: records removed from the end, or the log rewritten',
-                                exit_code=1)
+                                'noted earlier: records removed from the end, or the log '
+                                'rewritten', exit_code=1)
         path = log.path
     anchor = f', passes through {args.head[:12]}… (record {seq})' if args.head else ''
     print(f'OK: {path}: {result.records} records, chain intact{anchor}; head {result.head}')
