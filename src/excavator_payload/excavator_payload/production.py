@@ -111,7 +111,7 @@ class ProductionLogDamaged(ProductionLogError):
     """The file is a production log whose pages sqlite cannot read: salvage it."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class LiftRecord:
     """One weighed bucketful as the log holds it; times of the weighed interval in s."""
 
@@ -133,7 +133,7 @@ class LiftRecord:
     hash: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class TruckRecord:
     """One truck: opened and closed wall times [s since the epoch], its target and lifts."""
 
@@ -357,25 +357,29 @@ class ProductionReader:
     def __exit__(self, *_: object) -> None:
         self.close()
 
-    def _rows(self, where: str = '', args: Sequence[object] = ()) -> list[sqlite3.Row]:
+    def trucks(self, numbers: Iterable[int] | None = None,
+               between: tuple[float, float] | None = None) -> list[TruckRecord]:
+        """Every truck, in order, each with all its lifts; only those numbered, and only those
+        opened or loaded between two wall times [s since the epoch, end excluded], if given."""
+        where: list[str] = []
+        args: list[object] = []
+        if numbers is not None:
+            wanted = sorted(set(int(n) for n in numbers))
+            if not wanted:
+                return []
+            where.append(f'truck IN ({",".join("?" * len(wanted))})')
+            args += wanted
+        if between is not None:
+            where.append("truck IN (SELECT truck FROM record WHERE kind IN ('lift', 'truck_open') "
+                         'AND wall_time >= ? AND wall_time < ?)')
+            args += [float(between[0]), float(between[1])]
+        query = f'{_SELECT} {"WHERE " + " AND ".join(where) if where else ""} ORDER BY seq'
         try:
-            return self._db.execute(f'{_SELECT} {where} ORDER BY seq', args).fetchall()
+            return _trucks_from_rows(self._db.execute(query, args))
         except sqlite3.DatabaseError as exc:
             if _is_damage(exc):
                 raise self._damaged(exc) from None
             raise ProductionLogError(f'{self.path}: cannot read ({_reason(exc)})') from None
-
-    def trucks(self, numbers: Iterable[int] | None = None) -> list[TruckRecord]:
-        """Every truck (or those numbered), in order, each with its lifts."""
-        if numbers is None:
-            rows = self._rows()
-        else:
-            wanted = sorted(set(int(n) for n in numbers))
-            if not wanted:
-                return []
-            rows = self._rows(f'WHERE truck IN ({",".join("?" * len(wanted))})', wanted)
-        try:
-            return _trucks_from_rows(rows)
         except (TypeError, ValueError) as exc:
             raise ProductionLogError(f'{self.path}: a record holds a foreign value ({exc}); '
                                      'see `excavator-payload records verify`') from None

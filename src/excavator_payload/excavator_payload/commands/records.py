@@ -186,23 +186,26 @@ def _reader(args: argparse.Namespace) -> ProductionReader:
         raise UserError(f'{exc}{hint}') from None
 
 
-def _trucks(args: argparse.Namespace) -> list[TruckRecord]:
-    """The trucks the filters keep, each with only the lifts they keep."""
+def _trucks(args: argparse.Namespace) -> tuple[list[TruckRecord], dict[int, float]]:
+    """The trucks the filters keep, each with only the lifts they keep, and each truck's total
+    over all its lifts (what overloads it, whatever the day)."""
+    day = getattr(args, 'day', None)
+    lo, hi = _day_bounds(day) if day is not None else (0.0, 0.0)
     with _reader(args) as log:
         try:
-            trucks = log.trucks([args.truck] if getattr(args, 'truck', None) else None)
+            trucks = log.trucks([args.truck] if getattr(args, 'truck', None) else None,
+                                (lo, hi) if day is not None else None)
         except ProductionLogError as exc:
             raise UserError(str(exc)) from None
-    day = getattr(args, 'day', None)
+    totals = {t.number: t.total_kg for t in trucks}
     if day is None:
-        return trucks
-    lo, hi = _day_bounds(day)
+        return trucks, totals
     out = []
     for t in trucks:
         lifts = tuple(lift for lift in t.lifts if lo <= lift.written_at < hi)
         if lifts or lo <= t.opened_at < hi:
             out.append(_with_lifts(t, lifts))
-    return out
+    return out, totals
 
 
 def _with_lifts(t: TruckRecord, lifts: tuple[LiftRecord, ...]) -> TruckRecord:
@@ -230,11 +233,10 @@ def _kg(x: float | None, digits: int = 1) -> str:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    trucks = _trucks(args)
+    trucks, totals = _trucks(args)
     if not trucks:
         sys.stdout.write('no trucks\n')
         return 0
-    totals = _full_totals(args, trucks)
     for t in trucks:
         closed = f'closed {_clock(t.closed_at)}' if t.closed_at is not None else 'in progress'
         target = f'target {t.target_kg:.0f} kg' if t.target_kg > 0 else 'no target'
@@ -259,22 +261,10 @@ def run_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _full_totals(args: argparse.Namespace, trucks: list[TruckRecord]) -> dict[int, float]:
-    """Each truck's total over all its lifts, whatever the day filter kept."""
-    if getattr(args, 'day', None) is None:
-        return {t.number: t.total_kg for t in trucks}
-    with _reader(args) as log:
-        try:
-            return {t.number: t.total_kg for t in log.trucks([t.number for t in trucks])}
-        except ProductionLogError as exc:
-            raise UserError(str(exc)) from None
-
-
 def run_export(args: argparse.Namespace) -> int:
     if args.csv != '-':
         writable_file(args.csv)
-    trucks = _trucks(args)
-    totals = _full_totals(args, trucks)
+    trucks, totals = _trucks(args)
     if args.csv == '-':
         n = _write_csv(sys.stdout, trucks, totals)
     else:
@@ -309,11 +299,12 @@ def _num(x: float | None) -> str:
 
 
 def run_summary(args: argparse.Namespace) -> int:
-    trucks = [t for t in _trucks(args) if t.lifts]
-    totals = _full_totals(args, trucks)
+    kept, totals = _trucks(args)
+    trucks = [t for t in kept if t.lifts]
     lifts = [lift for t in trucks for lift in t.lifts]
     tonnes = sum(lift.mass_kg for lift in lifts) / 1000.0
-    over = [t for t in trucks if t.target_kg > 0 and totals[t.number] > t.target_kg]
+    over = [t.number for t in trucks if t.target_kg > 0 and totals[t.number] > t.target_kg]
+    overloaded = set(over)
     when = args.day.isoformat() if args.day else 'whole log'
     tz = dt.datetime.now().astimezone().strftime('%Z, UTC%z')
     tz = tz.split(',')[0] if tz.startswith('UTC,') else tz
@@ -326,7 +317,7 @@ def run_summary(args: argparse.Namespace) -> int:
     mean = f'{1000.0 * tonnes / len(lifts):.0f} kg' if lifts else '—'
     print(f'  mean lift         {mean}')
     print(f'  overloaded trucks {len(over)}'
-          + (f' ({", ".join(str(t.number) for t in over)})' if over else ''))
+          + (f' ({", ".join(str(n) for n in over)})' if over else ''))
     if lifts:
         first = min(lift.written_at for lift in lifts)
         last = max(lift.written_at for lift in lifts)
@@ -336,7 +327,7 @@ def run_summary(args: argparse.Namespace) -> int:
         for t in trucks:
             target = f'{t.target_kg / 1000.0:.2f}' if t.target_kg > 0 else '—'
             status = ['in progress' if t.in_progress else 'closed']
-            if t in over:
+            if t.number in overloaded:
                 status.append(f'OVERLOADED by {(totals[t.number] - t.target_kg):.0f} kg')
             print(f'  {t.number:>5}  {len(t.lifts):>5}  {t.total_kg / 1000.0:>8.2f}  '
                   f'{target:>8}  {", ".join(status)}')
