@@ -172,13 +172,16 @@ class Added:
 
 @dataclass(frozen=True)
 class Problem:
-    """The first bad record of a log: its number, what it is, what is wrong."""
+    """The first bad record of a log: its number, what it is, what is wrong (number 0: the
+    file itself, damaged)."""
 
     seq: int
     what: str
     reason: str
 
     def __str__(self) -> str:
+        if self.seq == 0:
+            return f'{self.what}: {self.reason}'
         return f'record {self.seq}{f" ({self.what})" if self.what else ""}: {self.reason}'
 
 
@@ -399,8 +402,16 @@ class ProductionReader:
         return None if row is None else int(row[0])
 
     def verify(self) -> Verification:
-        """Walk the chain from the first record; the first one edited, removed or moved."""
+        """Check the file's pages (sqlite's quick_check), then walk the chain from the first
+        record: the first one edited, removed or moved, or the damage found."""
         prev_hash, prev_seq, count = GENESIS, 0, 0
+        try:
+            check = self._db.execute('PRAGMA quick_check(1)').fetchone()[0]
+        except sqlite3.DatabaseError as exc:
+            check = _reason(exc)
+        if check != 'ok':
+            return Verification(0, GENESIS, Problem(0, 'the file', f'damaged '
+                                f'({check.splitlines()[-1].strip()}): salvage it'))
         try:
             cursor = self._db.execute(f'{_SELECT} ORDER BY seq')
             for row in cursor:

@@ -331,6 +331,9 @@ def test_damaged_main_file_is_refused_then_salvaged(tmp_path: Path) -> None:
             ProductionLog(path, machine=MACHINE, params_sha256=SHA)
         message = str(err.value)
         assert '\n' not in message and 'damaged' in message and 'records salvage' in message
+        with ProductionReader(path) as r:
+            problem = r.verify().problem
+        assert problem is not None and 'damaged' in str(problem), (how, problem)
         out = path.with_name('salvaged.db')
         result = salvage(path, out)
         assert result.out == out and result.copied >= total - 16, (how, result)
