@@ -115,11 +115,12 @@ def resume_at(truck_number: int, lifts_done: int, target_kg: float) -> int:
 
 
 def writer(path: Path, fd: int) -> None:
-    """The child: open, restore, carry on with the plan; 'B k' before and 'E k' after event k,
-    'D k' when a lift offered again was refused as already recorded."""
+    """The child: open, restore, say 'R', carry on with the plan; 'B k' before and 'E k' after
+    event k, 'D k' when a lift offered again was refused as already recorded."""
     log = ProductionLog(path, machine=MACHINE, params_sha256=SHA, target_kg=FIRST_TARGET_KG)
     truck = log.restore()
     start = resume_at(truck.number, len(truck.lifts), truck.target_kg)
+    os.write(fd, b'R\n')
     for k in range(start, len(PLAN)):
         e = PLAN[k]
         os.write(fd, f'B {k}\n'.encode())
@@ -165,9 +166,11 @@ def test_kill_9_loses_nothing_acknowledged_and_duplicates_nothing(tmp_path: Path
     path = tmp_path / 'production.db'
     rng = random.Random(20260509)
     t0 = time.perf_counter()
-    in_flight = in_flight_on_disk = refused = 0
+    in_flight = in_flight_on_disk = refused = before_writing = 0
     n_before = 1
     for run in range(KILLS):
+        # one kill in five counts from the fork, so that some land while the log is opened
+        # and recovered; the others from the moment the child is ready to write
         read_fd, write_fd = os.pipe()
         pid = os.fork()
         if pid == 0:
@@ -177,15 +180,20 @@ def test_kill_9_loses_nothing_acknowledged_and_duplicates_nothing(tmp_path: Path
             finally:
                 os._exit(4)
         os.close(write_fd)
+        head = b''
+        if run % 5:
+            head = os.read(read_fd, 2)
         time.sleep(rng.uniform(0.003, 0.08))
         os.kill(pid, signal.SIGKILL)
         _, status = os.waitpid(pid, 0)
         with os.fdopen(read_fd) as pipe:
-            markers = [line.split() for line in pipe.read().splitlines()]
+            text = head.decode() + pipe.read()
+        markers = [line.split() for line in text.splitlines() if line != 'R']
         assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGKILL, \
             f'run {run}: the writer ended by itself ({status}) before the kill: {markers[-3:]}'
         refused += sum(1 for m in markers if m[0] == 'D')
         begun = [int(m[1]) for m in markers if m[0] == 'B']
+        before_writing += not begun
         ended = [int(m[1]) for m in markers if m[0] == 'E']
         with ProductionLog(path, machine=MACHINE, params_sha256=SHA,
                            target_kg=FIRST_TARGET_KG) as log:
@@ -210,7 +218,8 @@ def test_kill_9_loses_nothing_acknowledged_and_duplicates_nothing(tmp_path: Path
     lifts = sum(1 for r in log_rows(path) if r[0] == 'lift')
     print(f'\n{KILLS} kills in {elapsed:.1f} s: {lifts} lifts recorded, {in_flight} kills landed '
           f'inside a write ({in_flight_on_disk} of those after the commit reached the file, '
-          f'before it returned), {refused} lifts offered again refused')
+          f'before it returned), {before_writing} before the first write (opening, recovering), '
+          f'{refused} lifts offered again refused')
     assert lifts > KILLS
     assert in_flight >= KILLS // 5, 'too few kills landed inside a write to test anything'
     assert refused > 0
