@@ -29,6 +29,7 @@
   <test_depend>pinocchio</test_depend>
   <test_depend>python3-sympy</test_depend>
   <test_depend>python3-psutil</test_depend>
+  <test_depend>python3-pandas</test_depend>
   <test_depend>python3-xmlschema</test_depend>
 
   <export>
