@@ -40,6 +40,7 @@ import argparse
 import csv
 import datetime as dt
 import os
+import re
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -74,18 +75,15 @@ EXAMPLES = {
 }
 
 
-class _Formatter(argparse.RawDescriptionHelpFormatter):
-    pass
+_Formatter = argparse.RawDescriptionHelpFormatter
 
 
 def _day(text: str) -> dt.date:
     try:
-        return dt.date.fromisoformat(text) if len(text) == 10 else _bad_day(text)
+        if re.fullmatch(r'\d{4}-\d{2}-\d{2}', text):
+            return dt.date.fromisoformat(text)
     except ValueError:
-        return _bad_day(text)
-
-
-def _bad_day(text: str) -> dt.date:
+        pass
     raise argparse.ArgumentTypeError(f'not a date YYYY-MM-DD: {text!r}')
 
 
@@ -177,8 +175,18 @@ def _default() -> str:
         return '$ROS_HOME/excavator_payload/production.db'
 
 
+def _log_path(args: argparse.Namespace) -> Path:
+    if args.log:
+        return Path(args.log).expanduser()
+    try:
+        return default_log_path()
+    except RuntimeError:
+        raise UserError('no home folder to find the default log in: name it with --log',
+                        exit_code=2) from None
+
+
 def _reader(args: argparse.Namespace) -> ProductionReader:
-    path = Path(args.log).expanduser() if args.log else default_log_path()
+    path = _log_path(args)
     try:
         return ProductionReader(path)
     except ProductionLogError as exc:
@@ -352,9 +360,8 @@ def run_verify(args: argparse.Namespace) -> int:
 
 
 def run_salvage(args: argparse.Namespace) -> int:
-    path = Path(args.log).expanduser() if args.log else default_log_path()
     try:
-        result = salvage(path, args.out)
+        result = salvage(_log_path(args), args.out)
     except ProductionLogError as exc:
         raise UserError(str(exc)) from None
     lost = _ranges(result.lost)
