@@ -1003,7 +1003,7 @@ def _cases(files: dict[str, Path], params: Path) -> dict[str, tuple[str, list[st
         'estimate: missing bag': (cli, est('/no/such/bag'), 1, ['no such bag']),
         'estimate: truncated mcap': (cli, est(files['truncated']), 1, ['cannot read bag']),
         'estimate: corrupt chunk': (cli, est(files['corrupt chunk']), 1, ['corrupt_chunk']),
-        'estimate: corrupt message index': (cli, est(files['corrupt message index']), 1, ['MCAP message index']),
+        'estimate: corrupt message index': (cli, est(files['corrupt message index']), 0, []),  # data intact
         'estimate: corrupt summary': (cli, est(files['corrupt summary']), 1, ['cannot read bag']),
         'estimate: no contract topics': (cli, est(files['foreign']), 1, ['missing topic']),
         'estimate: machine with a wrong type': (cli, est(files['plain'], files['wrong type']), 1,
@@ -1023,7 +1023,7 @@ def _cases(files: dict[str, Path], params: Path) -> dict[str, tuple[str, list[st
         'replay: missing bag': (cli, replay('/no/such/bag'), 1, ['no such bag']),
         'replay: truncated mcap': (cli, replay(files['truncated']), 1, ['cannot read bag']),
         'replay: corrupt chunk': (cli, replay(files['corrupt chunk']), 1, ['corrupt_chunk']),
-        'replay: corrupt message index': (cli, replay(files['corrupt message index']), 1, ['MCAP message index']),
+        'replay: corrupt message index': (cli, replay(files['corrupt message index']), 0, []),
         'replay: corrupt summary': (cli, replay(files['corrupt summary']), 1, ['cannot read bag']),
         'replay: no contract topics': (cli, replay(files['foreign']), 1, ['missing topic']),
         'replay: usage, bad --rate': (cli, replay(files['plain'], '--rate', 'fast'), 2, ['--rate']),
@@ -1088,10 +1088,11 @@ def test_files_exit_codes_and_one_line(offline: dict[str, subprocess.CompletedPr
 
 def test_bags_in_any_form_weigh_the_same(offline: dict[str, subprocess.CompletedProcess],
                                          offline_lifts: list[float]) -> None:
-    """mcap, sqlite3, with extra topics, in bar on a machine in bar: the same lift as the full cycles bag."""
+    """mcap, sqlite3, with extra topics, in bar on a machine in bar, with a damaged message index (rosbags reads
+    the chunks, not that index, and every message is there): the same lift as the full cycles bag."""
     lifts = {case: [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
              for case, r in offline.items() if case.startswith('estimate:') and r.returncode == 0}
-    assert len(lifts) == 5
+    assert len(lifts) == 6
     for case, masses in lifts.items():
         assert masses == [pytest.approx(offline_lifts[0], abs=0.05)], (case, masses)
 

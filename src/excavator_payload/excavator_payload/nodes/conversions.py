@@ -1,11 +1,13 @@
 """Messages to arrays and back: the only place where the nodes touch message layouts.
 
 - Sensor messages arrive serialized (`raw=True` subscriptions) and are decoded
-  here with `struct` at the fixed CDR offsets of Jazzy's `sensor_msgs/msg/Imu`,
-  `std_msgs/msg/Float64MultiArray` (empty layout) and `rosgraph_msgs/msg/Clock`:
-  rclpy's generic deserializer builds nested Python objects and costs about
-  70 µs per IMU message, four of them per sample. Anything else (big-endian
-  CDR, a filled layout) goes through `rclpy.serialization.deserialize_message`.
+  by the suite's one codec (`bags.codec`: struct at the fixed CDR offsets of
+  Jazzy's `sensor_msgs/msg/Imu`, `std_msgs/msg/Float64MultiArray` and
+  `rosgraph_msgs/msg/Clock`, the very rules the bag reader applies): rclpy's
+  generic deserializer builds nested Python objects and costs about 70 µs per
+  IMU message, four of them per sample. Anything else (big-endian CDR, a
+  filled layout the codec leaves alone) goes through
+  `rclpy.serialization.deserialize_message`.
 - `sensor_ingest` publishes the arm state as a JointState (`joint_state_rows`),
   `payload_estimator` turns the joint torques back into the raw channels of
   `signals.raw_channels` (`raw_channels_from_joint_rows`), the same numbers
@@ -26,6 +28,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import kinematics, signals
+from excavator_payload.bags import codec
+from excavator_payload.bags.streams import stamp_seconds as _stamp_float
 from excavator_payload.kinematics import ArmState
 
 JOINT_NAMES: tuple[str, ...] = ('boom', 'stick', 'bucket', 'cabin_pitch', 'cabin_roll', 'slew')
@@ -33,12 +37,8 @@ JOINT_NAMES: tuple[str, ...] = ('boom', 'stick', 'bucket', 'cabin_pitch', 'cabin
 N_JOINTS = len(JOINT_NAMES)
 MIN_QUATERNION_NORM = 1e-6
 
-_DOUBLES = struct.Struct('<4d')
-_VEC3 = struct.Struct('<3d')
-_HEAD = struct.Struct('<iII')
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
-_SIX = struct.Struct('<6d')
 
 
 class BadMessage(ValueError):
@@ -59,13 +59,9 @@ class ImuSample:
     accel: tuple[float, float, float]
 
 
-def _little_endian(raw: bytes) -> bool:
-    return len(raw) >= 4 and raw[0] == 0 and raw[1] == 1
-
-
 def stamp_seconds(stamp: Time) -> float:
-    """A header stamp in float seconds, as `bags.ns_to_s` turns bag times into seconds."""
-    return float(stamp.sec) + float(stamp.nanosec) * 1e-9
+    """A header stamp in float seconds, the float the bag reader makes of the same stamp."""
+    return _stamp_float(stamp.sec, stamp.nanosec)
 
 
 def seconds_to_stamp(t: float, out: Time | None = None) -> Time:
@@ -80,58 +76,42 @@ def seconds_to_stamp(t: float, out: Time | None = None) -> Time:
     return stamp
 
 
+def _rclpy(msgtype: type) -> codec.Deserialize:
+    return lambda raw: deserialize_message(raw, msgtype)
+
+
+_IMU = _rclpy(Imu)
+_PRESSURES = _rclpy(Float64MultiArray)
+_CLOCK = _rclpy(Clock)
+
+
 def decode_imu(raw: bytes) -> ImuSample:
     """An Imu message from its CDR bytes; BadMessage('undecodable'|'nonfinite'|'zero_quaternion')."""
-    if _little_endian(raw) and len(raw) >= 16:
-        sec, nsec, slen = _HEAD.unpack_from(raw, 4)
-        body = 4 + (12 + slen + 7) // 8 * 8
-        if slen < 1 or len(raw) < body + 37 * 8:
-            raise BadMessage('undecodable')
-        quat = _DOUBLES.unpack_from(raw, body)
-        gyro = _VEC3.unpack_from(raw, body + 13 * 8)
-        accel = _VEC3.unpack_from(raw, body + 25 * 8)
-        stamp = sec + nsec * 1e-9
-    else:
-        try:
-            msg = deserialize_message(raw, Imu)
-        except Exception:  # noqa: BLE001 - any decoding failure is one bad message
-            raise BadMessage('undecodable') from None
-        o, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
-        quat, gyro, accel = (o.x, o.y, o.z, o.w), (w.x, w.y, w.z), (a.x, a.y, a.z)
-        stamp = stamp_seconds(msg.header.stamp)
-    if not (_finite(quat) and _finite(gyro) and _finite(accel)):
+    try:
+        sec, nsec, v = codec.decode_imu(raw, _IMU)
+    except codec.Undecodable:
+        raise BadMessage('undecodable') from None
+    if not _finite(v):
         raise BadMessage('nonfinite')
-    if math.sqrt(sum(q * q for q in quat)) < MIN_QUATERNION_NORM:
+    quat = (v[0], v[1], v[2], v[3])
+    if math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2] + v[3] * v[3]) < MIN_QUATERNION_NORM:
         raise BadMessage('zero_quaternion')
-    return ImuSample(stamp, quat, gyro, accel)  # type: ignore[arg-type]
+    return ImuSample(_stamp_float(sec, nsec), quat, (v[4], v[5], v[6]), (v[7], v[8], v[9]))
 
 
 def decode_pressures(raw: bytes) -> tuple[float, ...]:
     """The `data` of a Float64MultiArray from its CDR bytes (any length); BadMessage('undecodable')."""
-    if _little_endian(raw) and len(raw) >= 16 and _U32.unpack_from(raw, 4)[0] == 0:
-        (count,) = _U32.unpack_from(raw, 12)
-        if count == 6 and len(raw) >= 20 + 48:
-            return _SIX.unpack_from(raw, 20)
-        if count == 0:
-            return ()
-        if len(raw) >= 20 + 8 * count:
-            return struct.unpack_from(f'<{count}d', raw, 20)
-        raise BadMessage('undecodable')
     try:
-        msg = deserialize_message(raw, Float64MultiArray)
-    except Exception:  # noqa: BLE001 - any decoding failure is one bad message
+        return codec.decode_pressure(raw, _PRESSURES)
+    except codec.Undecodable:
         raise BadMessage('undecodable') from None
-    return tuple(float(v) for v in msg.data)
 
 
 def decode_clock(raw: bytes) -> float:
     """The time of a rosgraph_msgs/Clock message [s] from its CDR bytes."""
-    if _little_endian(raw) and len(raw) >= 12:
-        sec, nsec = _STAMP.unpack_from(raw, 4)
-        return sec + nsec * 1e-9
     try:
-        return stamp_seconds(deserialize_message(raw, Clock).clock)
-    except Exception:  # noqa: BLE001
+        return _stamp_float(*codec.decode_clock(raw, _CLOCK))
+    except codec.Undecodable:
         raise BadMessage('undecodable') from None
 
 
@@ -254,7 +234,7 @@ def decode_joint_state(raw: bytes) -> JointRows:
             for _ in range(3):
                 values, pos = _read_double_seq(raw, pos)
                 seqs.append(values)
-            return JointRows(sec + nsec * 1e-9, *seqs)
+            return JointRows(_stamp_float(sec, nsec), *seqs)
         msg = deserialize_message(raw, JointState)
     except (struct.error, ValueError, TypeError):
         raise BadMessage('undecodable') from None

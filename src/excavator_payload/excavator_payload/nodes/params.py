@@ -28,7 +28,6 @@ from rclpy.parameter import Parameter
 
 from excavator_payload import analytical
 from excavator_payload.analytical import AnalyticalParameters
-from excavator_payload.bags import Topics
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
 from excavator_payload.friction import FRICTION_NAMES
@@ -36,6 +35,7 @@ from excavator_payload.machine import Machine, MachineError, load_machine, machi
 from excavator_payload.model import ROOT as MODEL_ROOT
 from excavator_payload.model import STATIC_NAMES, ModelError, PayloadModel, model_from_parameters
 from excavator_payload.nodes.conversions import plain
+from excavator_payload.topics import Topics
 from excavator_payload.yamlio import ParameterFileError, flatten, load_parameter_file
 
 PACKAGE = 'excavator_payload'

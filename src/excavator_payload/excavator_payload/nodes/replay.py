@@ -29,6 +29,7 @@ from std_msgs.msg import Float64MultiArray
 
 from excavator_payload.errors import UserError
 from excavator_payload.nodes.common import qos
+from excavator_payload.topics import Topics
 
 PUBLISH_QOS = qos(1000, reliable=False)
 """As a sensor driver offers it (and `ros2 bag record` stores it): best effort, keep last."""
@@ -83,8 +84,6 @@ class BagReplay:
 
     def __init__(self, node: Node, bag: str | Path, rate: float = 1.0, clock: bool = True,
                  topics: object | None = None) -> None:
-        from excavator_payload.bags import TYPESTORE, Topics
-
         if not (math.isfinite(rate) and rate > 0):
             raise UserError(f'--rate must be a positive number, got {rate}', 2)
         self.node = node
@@ -93,7 +92,6 @@ class BagReplay:
             raise UserError(f'{bag}: no such bag')
         self.rate = rate
         self.topics = topics if topics is not None else Topics()
-        self.typestore = TYPESTORE
         self.sent: Counter[str] = Counter()
         self.stop = threading.Event()
         self.publishers: dict[str, object] = {}
@@ -156,10 +154,10 @@ class BagReplay:
         progress(fraction) is called every tenth of the bag; on_sent(topic, wall_ns) after each
         message, with the system time just before it was published.
         """
-        from rosbags.highlevel import AnyReader
+        from rosbags.rosbag2 import Reader  # rosbags once a bag is played: the nodes never need it
 
         try:
-            reader = AnyReader([self.path], default_typestore=self.typestore)
+            reader = Reader(self.path)
             reader.open()
         except Exception as exc:  # noqa: BLE001 - any storage failure is one line for the user
             raise UserError(f'{self.path}: cannot read bag: {" ".join(str(exc).split())}') from None

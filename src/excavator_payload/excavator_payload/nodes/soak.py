@@ -26,7 +26,6 @@ import argparse
 import json
 import os
 import re
-import struct
 import sys
 import time
 from collections.abc import Callable
@@ -35,13 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from excavator_payload.bags import encode_clock, encode_imus, encode_pressures, s_to_ns
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.processes import NodeProcesses, private_domain
 from excavator_payload.nodes.session import Session
 
 PAYLOAD_KG = 800.0
-_CLOCK = struct.Struct('<4siI')
-_CDR = b'\x00\x01\x00\x00'
 WINDOW_S = 1.0
 """Bag seconds encoded at a time (a few ms of work: the pace barely stalls)."""
 RSS_EVERY_S = 2.0
@@ -66,10 +64,10 @@ class _Session(Session):
         from sensor_msgs.msg import Imu
         from std_msgs.msg import Float64, Float64MultiArray
 
-        from excavator_payload.bags import Topics
         from excavator_payload.nodes.common import LIFT_QOS, TOTAL_QOS
         from excavator_payload.nodes.params import OUR_TOPICS
         from excavator_payload.nodes.replay import CLOCK_QOS, PUBLISH_QOS
+        from excavator_payload.topics import Topics
 
         super().__init__(domain, 'excavator_payload_soak')
         topics = Topics()
@@ -90,21 +88,19 @@ class _Session(Session):
 def _window(result: Any, a_ns: int, b_ns: int) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
     """The messages with log time in [a, b): times [ns], topic index (0-3 IMUs, 4 pressures), CDR bytes;
     in log-time order, IMUs before pressures at equal times (as bags.write_bag orders them)."""
-    from excavator_payload import bags
-
     times, which, raws = [], [], []
     for k, name in enumerate(('cabin', 'boom', 'stick', 'bucket')):
         s = result.imus[name]
-        t = bags.s_to_ns(s.t_log)
+        t = s_to_ns(s.t_log)
         i = slice(*np.searchsorted(t, [a_ns, b_ns]))
         times.append(t[i])
         which.append(np.full(t[i].shape, k))
-        raws += bags.encode_imus(s.t_stamp[i], s.quat[i], s.gyro[i], s.accel[i], f'imu_{name}')
-    t = bags.s_to_ns(result.pressures.t_log)
+        raws += encode_imus(s.t_stamp[i], s.quat[i], s.gyro[i], s.accel[i], f'imu_{name}')
+    t = s_to_ns(result.pressures.t_log)
     i = slice(*np.searchsorted(t, [a_ns, b_ns]))
     times.append(t[i])
     which.append(np.full(t[i].shape, 4))
-    raws += bags.encode_pressures(result.pressures.data[i])
+    raws += encode_pressures(result.pressures.data[i])
     times_a, which_a = np.concatenate(times), np.concatenate(which)
     order = np.lexsort((which_a, times_a))
     return times_a[order], which_a[order], [raws[k] for k in order]
@@ -156,9 +152,8 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     truth = result.record['lifts']
     sim_s = time.monotonic() - started
     log(f'{len(truth)} true lifts; simulated in {sim_s:.0f} s')
-    from excavator_payload import bags
-    t_first = int(min(bags.s_to_ns(s.t_log[:1])[0] for s in [*result.imus.values(), result.pressures]))
-    t_last = int(max(bags.s_to_ns(s.t_log[-1:])[0] for s in [*result.imus.values(), result.pressures]))
+    t_first = int(min(s_to_ns(s.t_log[:1])[0] for s in [*result.imus.values(), result.pressures]))
+    t_last = int(max(s_to_ns(s.t_log[-1:])[0] for s in [*result.imus.values(), result.pressures]))
     domain = private_domain(161) if domain is None else domain
     session = _Session(domain)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True)
@@ -185,7 +180,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
             for t, k, raw in zip(times.tolist(), which.tolist(), raws):
                 pacer.wait(t)
                 if k == 4:
-                    clock_pub.publish(_CLOCK.pack(_CDR, *divmod(t, 1_000_000_000)))
+                    clock_pub.publish(encode_clock(t))
                 pubs[k].publish(raw)
                 sent[k] += 1
             now = time.monotonic()

@@ -1,0 +1,266 @@
+"""Reading contract bags: the five sensor streams of a rosbag2 bag, through rosbags.
+
+rosbags' rosbag2 Reader opens the bag (a directory with metadata.yaml, split
+over any number of storage files, compressed by file or by message, mcap or
+sqlite3; or a bare .mcap/.db3) and yields the raw messages of the contract
+topics' connections. Only those connections are looked at: other topics
+(services' events among them) are never decoded, nor are their definitions
+parsed. The codec decodes each connection's messages in batches with numpy,
+message by message only what is outside its layout (`engine='rosbags'`
+deserializes every message with rosbags instead: the tests' reference).
+
+MCAP storage (not compressed by message) is read with rosbags' record-by-record
+scan of each file, `McapReader.messages_scan`: about twice as fast as its
+indexed reader (0.15 s against 0.30 s for the 88 000 messages of the shipped
+cycles bag), and it also reads chunks without message index, which the indexed
+reader skips. Every message a connection lists
+must be read: a storage that yields fewer is a BagError, never a silently
+shorter stream.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from rosbags.interfaces import Connection
+from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.reader import DirectoryReader
+from rosbags.rosbag2.storage_mcap import McapReader
+
+from excavator_payload.bags import codec
+from excavator_payload.bags.codec import ImuColumns, PressureColumns, Serialized
+from excavator_payload.bags.streams import (BagData, BagError, ImuStream, PressureStream, ns_to_s,
+                                            stamp_to_s)
+from excavator_payload.bags.typestore import definition_hash, jazzy, own_typestore
+from excavator_payload.samples import IMU_NAMES, PRESSURE_COUNT
+from excavator_payload.topics import IMU_TYPE, Topics
+
+Progress = Callable[[float], None]
+Engine = Literal['auto', 'rosbags']
+BATCH = 1 << 14
+"""Messages of one connection decoded at a time: only decoded columns stay in memory."""
+_PROGRESS_EVERY = 8192
+_LISTED = 6
+"""Topics named in the 'no contract topics' error."""
+
+RawMessage = tuple[Connection, int, bytes]
+
+
+class _Decoder:
+    """One contract connection: its messages gathered and decoded batch by batch."""
+
+    def __init__(self, stream: str, connection: Connection, where: str, vectorised: bool) -> None:
+        self.stream = stream
+        self.connection = connection
+        msgtype = connection.msgtype
+        digest = definition_hash(connection, where)
+        if digest and digest != codec.JAZZY_HASHES[msgtype]:
+            own = own_typestore(connection, where)
+            self.deserialize: codec.Deserialize = lambda raw: own.deserialize_cdr(raw, msgtype)
+            vectorised = False
+        else:
+            self.deserialize = lambda raw: jazzy().deserialize_cdr(raw, msgtype)
+        self.vectorised = vectorised
+        self.decode = codec.decode_imus if msgtype == IMU_TYPE else codec.decode_pressures
+        self.parts: list[ImuColumns | PressureColumns] = []
+        self.read = 0
+        self.log_ns: list[int] = []
+        self.raws: list[bytes] = []
+
+    def flush(self) -> None:
+        if self.raws:
+            batch = Serialized.of(self.log_ns, self.raws)
+            self.parts.append(self.decode(batch, self.deserialize, self.vectorised))
+            self.read += len(batch)
+            self.log_ns, self.raws = [], []
+
+
+def read_bag(path: str | Path, topics: Topics = Topics(), progress: Progress | None = None, *,
+             engine: Engine = 'auto') -> BagData:
+    """Read the five contract streams of a rosbag2 bag (directory with metadata.yaml, or a bare
+    .mcap/.db3).
+
+    Streams come back in log-time order. Bad messages (pressures not of 6 values,
+    non-finite values, undecodable) are skipped and counted in `BagData.bad`;
+    other topics are ignored. `progress(fraction)` is called as the read goes on.
+    Raises BagError (one line: path and reason) for a missing path, something
+    that is not a bag, damaged storage, or a contract topic missing, empty or of
+    the wrong type.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise BagError(f'{p}: no such file or directory')
+    try:
+        reader = Reader(p)
+        reader.open()
+    except Exception as exc:  # noqa: BLE001 - every failure of a bag's storage becomes one line
+        raise BagError(f'{p}: cannot read bag: {_one_line(exc)}') from None
+    try:
+        return _read(p, reader, topics, progress, engine == 'auto')
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - damage found while reading is one line too
+        raise BagError(f'{p}: cannot read bag: {_one_line(exc)}') from None
+    finally:
+        try:
+            reader.close()
+        except Exception:  # noqa: BLE001, S110 - closing a damaged bag must not hide the reason
+            pass
+
+
+def _one_line(exc: BaseException) -> str:
+    return ' '.join(str(exc).split()) or type(exc).__name__
+
+
+def _read(p: Path, reader: Reader, topics: Topics, progress: Progress | None,
+          vectorised: bool) -> BagData:
+    bad: dict[str, int] = {}
+    decoders = _decoders(p, reader.connections, topics, vectorised, bad)
+    conns = [d.connection for d in decoders.values()]
+    total = sum(c.msgcount for c in conns)
+    if progress is not None:
+        progress(0.0)
+    messages = _mcap_scan(reader, conns)
+    _collect(reader.messages(connections=conns) if messages is None else messages, decoders,
+             progress, total)
+    for d in decoders.values():
+        c = d.connection
+        if d.read < c.msgcount:
+            raise BagError(f'{p}: topic {c.topic}: read {d.read} of the {c.msgcount} messages '
+                           'the bag lists')
+    parts: dict[str, list[Any]] = {name: [] for name, _, _ in topics.streams()}
+    for d in decoders.values():
+        parts[d.stream].extend(d.parts)
+    imus = {name: _imu_stream(name, parts[name], bad) for name in IMU_NAMES}
+    pressures = _pressure_stream(parts['pressures'], bad)
+    if progress is not None:
+        progress(1.0)
+    start = float(ns_to_s(reader.start_time))
+    end = float(ns_to_s(reader.end_time - 1))  # rosbags reports one past the last message
+    return BagData(path=p, imus=imus, pressures=pressures, bad=bad, start=start, end=end)
+
+
+def _decoders(p: Path, connections: Sequence[Connection], topics: Topics, vectorised: bool,
+              bad: dict[str, int]) -> dict[int, _Decoder]:
+    """A decoder per contract connection of the right type (by connection id); BagError when a
+    contract topic is missing, of another type only, or without messages."""
+    by_topic: dict[str, list[Connection]] = {}
+    for c in connections:
+        by_topic.setdefault(c.topic, []).append(c)
+    streams = topics.streams()
+    missing = [(topic, msgtype) for _, topic, msgtype in streams if topic not in by_topic]
+    if len(missing) == len(streams):
+        held = sorted(by_topic)
+        listed = ', '.join(held[:_LISTED])
+        if len(held) > _LISTED:
+            listed += f' and {len(held) - _LISTED} more'
+        topic, msgtype = missing[0]
+        raise BagError(f'{p}: no contract topics: missing topic {topic} ({msgtype}) and the other '
+                       f'{len(missing) - 1}; the bag holds {listed or "no topics"}')
+    if missing:
+        more = ''
+        if len(missing) > 1:
+            more = f' and {len(missing) - 1} more ({", ".join(t for t, _ in missing[1:])})'
+        raise BagError(f'{p}: missing topic {missing[0][0]} ({missing[0][1]}){more}')
+    decoders: dict[int, _Decoder] = {}
+    for name, topic, msgtype in streams:
+        right = [c for c in by_topic[topic] if c.msgtype == msgtype]
+        if not right:
+            have = ', '.join(sorted({c.msgtype for c in by_topic[topic]}))
+            raise BagError(f'{p}: topic {topic} has type {have}, expected {msgtype}')
+        if sum(c.msgcount for c in right) == 0:
+            raise BagError(f'{p}: topic {topic} has no messages')
+        wrong = sum(c.msgcount for c in by_topic[topic] if c.msgtype != msgtype)
+        if wrong:
+            bad[f'{name}.wrong_type'] = wrong
+        for c in right:
+            decoders[c.id] = _Decoder(name, c, str(p), vectorised)
+    return decoders
+
+
+def _collect(messages: Iterable[RawMessage], decoders: dict[int, _Decoder],
+             progress: Progress | None, total: int) -> None:
+    """Pass every raw message to its connection's decoder, batch by batch."""
+    scale = 0.9 / max(total, 1)
+    for k, (conn, log_ns, raw) in enumerate(messages):
+        d = decoders[conn.id]
+        d.log_ns.append(log_ns)
+        d.raws.append(raw)
+        if len(d.raws) >= BATCH:
+            d.flush()
+        if progress is not None and k % _PROGRESS_EVERY == 0:
+            progress(min(k * scale, 0.9))
+    for d in decoders.values():
+        d.flush()
+
+
+def _mcap_scan(reader: Reader, conns: Sequence[Connection]) -> Iterator[RawMessage] | None:
+    """The contract messages by rosbags' record-by-record scan of each MCAP file; None unless
+    the bag's storage is MCAP, not compressed by message (the scan yields messages as stored)."""
+    storage = reader.storage
+    if isinstance(storage, McapReader):
+        storages: list[McapReader] = [storage]
+    elif (isinstance(storage, DirectoryReader) and reader.compression_mode != 'message'
+          and all(isinstance(s, McapReader) for s in storage.storages)):
+        storages = [s for s in storage.storages if isinstance(s, McapReader)]
+    else:
+        return None
+    wanted = {(c.topic, c.msgtype): c for c in conns}
+
+    def scan() -> Iterator[RawMessage]:
+        for s in storages:
+            mine = {x.id: wanted[(x.topic, x.msgtype)] for x in s.connections
+                    if (x.topic, x.msgtype) in wanted}
+            for x, log_ns, raw in s.messages_scan([x for x in s.connections if x.id in mine]):
+                yield mine[x.id], log_ns, raw
+
+    return scan()
+
+
+def _counted(bad: dict[str, int], key: str, n: int) -> None:
+    if n:
+        bad[key] = bad.get(key, 0) + n
+
+
+def _imu_stream(name: str, parts: list[ImuColumns], bad: dict[str, int]) -> ImuStream:
+    """One IMU's decoded batches, sorted by log time (stable), non-finite samples dropped."""
+    if not parts:
+        parts = [codec.decode_imus(Serialized.of([], []), _nothing)]
+    _counted(bad, f'{name}.undecodable', sum(d.undecodable for d in parts))
+    log_ns = np.concatenate([d.log_ns for d in parts])
+    order = np.argsort(log_ns, kind='stable')
+    log_ns = log_ns[order]
+    sec = np.concatenate([d.sec for d in parts])[order]
+    nsec = np.concatenate([d.nsec for d in parts])[order]
+    vals = np.concatenate([d.values for d in parts])[order]
+    ok = np.all(np.isfinite(vals), axis=1)
+    _counted(bad, f'{name}.nonfinite', int((~ok).sum()))
+    return ImuStream(t_log=ns_to_s(log_ns[ok]), t_stamp=stamp_to_s(sec[ok], nsec[ok]),
+                     quat=vals[ok, 0:4], gyro=vals[ok, 4:7], accel=vals[ok, 7:10])
+
+
+def _pressure_stream(parts: list[PressureColumns], bad: dict[str, int]) -> PressureStream:
+    """The decoded pressure batches, sorted by log time (stable), bad messages (not 6 values,
+    non-finite) dropped."""
+    if not parts:
+        parts = [codec.decode_pressures(Serialized.of([], []), _nothing)]
+    _counted(bad, 'pressures.undecodable', sum(d.undecodable for d in parts))
+    log_ns = np.concatenate([d.log_ns for d in parts])
+    order = np.argsort(log_ns, kind='stable')
+    log_ns = log_ns[order]
+    cnt = np.concatenate([d.count for d in parts])[order]
+    vals = np.concatenate([d.values for d in parts])[order]
+    six = cnt == PRESSURE_COUNT
+    ok = six & np.all(np.isfinite(vals), axis=1)
+    _counted(bad, 'pressures.length', int((~six).sum()))
+    _counted(bad, 'pressures.nonfinite', int((six & ~ok).sum()))
+    return PressureStream(t_log=ns_to_s(log_ns[ok]), data=vals[ok])
+
+
+def _nothing(raw: bytes) -> object:
+    raise AssertionError('an empty batch deserializes nothing')
+
+
+__all__ = ['Engine', 'Progress', 'read_bag']
