@@ -63,6 +63,7 @@ from excavator_payload.errors import UserError
 from excavator_payload.estimation import LoadTerms, geometry
 from excavator_payload.machine import Machine
 from excavator_payload.model import ModelError, Section
+from excavator_payload.noise import correlation_time
 from excavator_payload.signals import ArmSignals
 from excavator_payload.yamlio import flatten, load_parameter_file, write_parameter_file
 
@@ -72,7 +73,7 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 ROOT = 'analytical_model'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 JOINTS = ('boom', 'stick', 'bucket')
 """Joint order of every per-joint array: θ2, θ3, θ4 (the rows of ArmSignals.tau)."""
 LOAD_REFERENCES = ('bucket_cog', 'bucket_joint')
@@ -123,7 +124,10 @@ class AnalyticalParameters:
     outer pin (π_d3, π_d2, π_d1; step 3). link_masses (3,) [kg]: the point
     masses of the slew terms (boom and stick from the geometric-centre
     assumption, bucket from the machine description). load_reference: where
-    the load is taken to sit, 'bucket_cog' or 'bucket_joint'.
+    the load is taken to sit, 'bucket_cog' or 'bucket_joint'. noise_rms (3,)
+    [N·m] and noise_correlation_s [s]: the residual of the empty-bucket model
+    per row [τ4, τ34, τ23] on the identification bags and the τ23 row's
+    correlation time, for the lifts' 1σ.
     """
 
     machine_name: str
@@ -132,11 +136,13 @@ class AnalyticalParameters:
     inertia: Array
     link_masses: Array
     load_reference: str = 'bucket_cog'
+    noise_rms: Array = field(default_factory=lambda: np.full(3, 300.0))
+    noise_correlation_s: float = 0.0
     quality: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        shapes = {'weight_moments': (3, 2), 'damping': (3,), 'inertia': (3,), 'link_masses': (3,)}
+        shapes = {'weight_moments': (3, 2), 'damping': (3,), 'inertia': (3,), 'link_masses': (3,), 'noise_rms': (3,)}
         for name, shape in shapes.items():
             arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != shape:
@@ -177,6 +183,7 @@ class AnalyticalParameters:
                               'mass': float(self.link_masses[k])}
                        for k, name in enumerate(JOINTS)},
             'bucket_cog': {'r4': r4, 'alpha4': alpha4},
+            'noise': {'rms': [float(v) for v in self.noise_rms], 'correlation_s': float(self.noise_correlation_s)},
             'quality': _ros_safe(self.quality),
             'provenance': _ros_safe(dict(self.provenance) | {'software_version': __version__}),
         }}
@@ -258,7 +265,8 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
 
     version = get('format_version', int)
     if version != FORMAT_VERSION:
-        raise ModelError(f'{source}: {ROOT}.format_version: {version} is not supported (expected {FORMAT_VERSION})')
+        raise ModelError(f'{source}: {ROOT}.format_version: {version} is not supported '
+                         f'(expected {FORMAT_VERSION}: run identify again)')
     reference = get('load_reference', str)
     if reference not in LOAD_REFERENCES:
         raise ModelError(f'{source}: {ROOT}.load_reference: must be one of {", ".join(LOAD_REFERENCES)}, '
@@ -272,9 +280,21 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
         link_masses=np.array([number(f'joints.{name}.mass', positive=name == 'bucket', nonnegative=True)
                               for name in JOINTS]),
         load_reference=reference,
+        noise_rms=_positive_list(get('noise.rms', (list, tuple)), f'{source}: {ROOT}.noise.rms', 3),
+        noise_correlation_s=number('noise.correlation_s', nonnegative=True),
         quality=section.mapping('quality'),
         provenance=section.mapping('provenance'),
     )
+
+
+def _positive_list(raw: Sequence[Any], key: str, n: int) -> Array:
+    try:
+        arr = np.asarray(raw, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f'{key}: must be a list of numbers') from None
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ModelError(f'{key}: must hold {n} positive numbers')
+    return arr
 
 
 def parameter_template() -> dict[str, Any]:
@@ -330,7 +350,8 @@ def analytical_load_terms(machine: Machine, params: AnalyticalParameters, sig: A
     y = point_load_regressor(clean.motion, geometry(machine), params.load_point)
     dtau = clean.tau_dec - no_load_torques(machine, params, sig)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
-    return LoadTerms(dtau=dtau, y=y, valid=valid)
+    var = np.broadcast_to(params.noise_rms ** 2, dtau.shape)
+    return LoadTerms(dtau=dtau, y=y, valid=valid, var=var, noise=var[:, 2])
 
 
 # --- identification -------------------------------------------------------------------------------
@@ -541,7 +562,22 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record], dyna
         machine_name=machine.name, weight_moments=moments, damping=damping, inertia=inertia,
         link_masses=masses, load_reference=load_reference, quality=quality,
         provenance={'static_bags': names[:n_static], 'dynamic_bags': names[n_static:]})
-    return params, warnings
+    rms, corr = _residual_noise(machine, params, records)
+    return replace(params, noise_rms=rms, noise_correlation_s=corr), warnings
+
+
+def _residual_noise(machine: Machine, params: AnalyticalParameters, records: Sequence[Record]) -> tuple[Array, float]:
+    """RMS (3,) [N·m] of the empty-bucket residuals per row and the τ23 row's correlation time [s]."""
+    parts, corr = [], []
+    for rec in records:
+        sig = rec.signals
+        resid = (sig.tau_dec - no_load_torques(machine, params, sig))[sig.valid]
+        if len(resid) > 10:
+            parts.append(resid)
+            dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else 0.005
+            corr.append(correlation_time(resid[:, 2] / max(float(np.std(resid[:, 2])), 1e-9)) * dt)
+    resid = np.concatenate(parts) if parts else np.full((1, 3), 300.0)
+    return np.maximum(np.sqrt(np.mean(resid ** 2, axis=0)), 1.0), float(np.mean(corr)) if corr else 0.0
 
 
 def _warn_counts(warn: Callable[[str], None], names: Sequence[str], counts: Sequence[int], minimum: int,

@@ -9,6 +9,14 @@ identified cylinder friction (friction.py) and, at rest, the friction held
 by the last direction of motion, which the paper's static method (eq. 13)
 leaves in as its main error.
 
+Every sample also carries the variance of its no-load prediction: the
+residual noise the identification found (noise.py: larger where a cylinder
+holds friction at rest) plus the parameters' posterior covariance propagated
+through the sample's regressor row (large in a fast swing when the slew terms
+came from the priors alone). The lifts are weighed with the inverse of that
+variance as each sample's weight, and a lift's uncertainty adds the same
+parts up (lifts.py).
+
 The methods are the paper's scenarios (contract section 6): `static` (rest
 poses, eq. 13, Table 3), `windowed` (5 s moving windows, Table 7), `moving`
 (Table 8) and `all` (Table 9).
@@ -20,8 +28,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from excavator_payload import segmentation
-from excavator_payload.dynamics import (ArmGeometry, decouple, decoupled_torques, point_mass_delta,
-                                        weighted_sums)
+from excavator_payload.dynamics import (D1, N_PARAMS, S1, S2, W1, W2, ArmGeometry, decouple, decoupled_torques,
+                                        point_mass_delta, regressor)
 from excavator_payload.friction import friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
@@ -62,27 +70,33 @@ def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.nd
     return out
 
 
-HELD_WEIGHT = 0.1
-"""Weight of a sample in which the boom or stick cylinder holds friction at rest.
-
-The held force is known only on average (it lies anywhere within the static
-friction); moving, the friction follows the identified curve."""
-
-
 @dataclass(frozen=True)
 class LoadTerms:
-    """Per-sample parts of the load least squares (all rows [τ4, τ34, τ23]) and each sample's weight."""
+    """Per-sample parts of the load least squares (eq. 20), rows [τ4, τ34, τ23], and their uncertainty.
+
+    dtau, y: (N,3) Δτ = τ_L − τ_NL and the torque per kg of load; valid (N,).
+    var: (N,3) variance of each row's no-load prediction [N²·m²] (noise + parameters);
+    noise: (N,) the τ23 row's residual-noise part of var (varies from sample to sample);
+    g: (N,P) ∂τ23_NL/∂θ over model.ALL_NAMES (what a parameter error does to the row);
+    h: (N,2) ∂y23/∂(x, z) of the load point [N·m/(kg·m)] (what a load CoG offset does).
+    Without var (None) every sample weighs the same and no uncertainty is known.
+    """
 
     dtau: np.ndarray
     y: np.ndarray
     valid: np.ndarray
-    weight: np.ndarray | None = None
+    var: np.ndarray | None = None
+    noise: np.ndarray | None = None
+    g: np.ndarray | None = None
+    h: np.ndarray | None = None
 
+    @property
+    def weight(self) -> np.ndarray | None:
+        """1/var of the τ23 row (the weighing row), or None."""
+        return None if self.var is None else 1.0 / self.var[:, TAU23]
 
-def sample_weights(ldot: np.ndarray, v_move: float) -> np.ndarray:
-    """1 where the boom and stick cylinders slide, HELD_WEIGHT where either holds at rest (τ23's friction)."""
-    held = np.any(np.abs(np.nan_to_num(ldot[:, :2])) < v_move, axis=1)
-    return np.where(held, HELD_WEIGHT, 1.0)
+    def __len__(self) -> int:
+        return int(self.valid.shape[0])
 
 
 def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
@@ -103,13 +117,33 @@ def _friction(model: PayloadModel, clean: ArmSignals, directions: np.ndarray | N
 
 def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
                directions: np.ndarray | None = None) -> LoadTerms:
-    """Δτ = τ_L − τ_NL and y (torque per kg at the load point) for every sample (eq. 20)."""
+    """Δτ = τ_L − τ_NL and y (torque per kg at the load point) for every sample (eq. 20), with the
+    variance of each sample's no-load prediction and its sensitivities (LoadTerms)."""
     clean = _finite(sig)
     geom = geometry(machine)
-    rigid, y = weighted_sums(clean.motion, geom, np.stack([model.pi, point_mass_delta(geom, model.load_point)]))
-    dtau = clean.tau_dec - _friction(model, clean, directions, rigid)
+    shape = model.friction_shape
+    if directions is None:
+        directions = motion_directions(clean.ldot, shape.v_stribeck)
+    rows = np.concatenate([regressor(clean.motion, geom), friction_regressor(clean.jac, clean.ldot, shape),
+                           rest_friction_regressor(clean.jac, clean.ldot, directions, shape.v_eps)], axis=2)
+    dtau = clean.tau_dec - rows @ model.theta
+    point = rows[:, :, :N_PARAMS] @ np.stack([point_mass_delta(geom, model.load_point),
+                                              *load_point_derivatives(model.load_point)], axis=1)
+    y = point[:, :, 0]
+    noise = model.noise.variance(clean.jac, clean.ldot)
+    var = noise + np.einsum('nrp,pq,nrq->nr', rows, model.covariance, rows)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
-    return LoadTerms(dtau=dtau, y=y, valid=valid, weight=sample_weights(clean.ldot, model.friction_shape.v_stribeck))
+    return LoadTerms(dtau=dtau, y=y, valid=valid, var=var, noise=noise[:, TAU23], g=rows[:, TAU23, :],
+                     h=point[:, TAU23, 1:])
+
+
+def load_point_derivatives(point: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """∂(dπ/dM̂)/∂x and ∂/∂z (P,) of a point load at (x, z) in the bucket frame (dynamics.point_mass_delta)."""
+    x, z = point
+    dx, dz = np.zeros(N_PARAMS), np.zeros(N_PARAMS)
+    dx[D1], dx[S1], dx[W1], dx[W2] = 2.0 * x, 1.0, 2.0 * x, z
+    dz[D1], dz[S2], dz[W1], dz[W2] = 2.0 * z, 1.0, -2.0 * z, x
+    return dx, dz
 
 
 def _finite(sig: ArmSignals) -> ArmSignals:

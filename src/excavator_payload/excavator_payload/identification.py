@@ -5,12 +5,18 @@
 - τ23 (section 5.1, eq. 17–18, Table 5): the paper's seven parameters on
   moving samples, for comparison.
 - Full decoupled model (eq. 14) extended with slew terms and cylinder
-  friction: weighted least squares on all three rows of the moving samples
-  (each row weighted by the inverse of its residual variance, two passes).
-  Parameters a bag does not excite (no slew, for example) are held at zero
-  and reported.
-- Friction held at rest by the last direction of motion (history-dependent
-  stiction), fitted jointly with the rest on every sample of every bag.
+  friction, and friction held at rest by the last direction of motion
+  (history-dependent stiction): one Bayesian least-squares fit over every
+  sample of every bag and all three rows, with the physics priors of
+  `priors.py` as extra rows. Each sample is weighted by the inverse of its
+  residual variance (`noise.py`: what the model leaves unexplained, larger
+  where a cylinder holds friction at rest) times the residuals' correlation
+  time, so a long rest is not counted a thousand times. The data decide the
+  parameters they excite, the priors the others (the slew terms π_w of a
+  calibration without swing); each parameter's provenance (data, prior,
+  both) and the posterior covariance, priors included, go to the model file,
+  and so does what the slew terms' uncertainty costs a lift at 20, 40 and
+  60 deg/s of swing.
 - Bucket CoG polar coordinates r4, α4 from π_s1, π_s2 and the known empty
   bucket mass (eq. 22–23).
 """
@@ -22,13 +28,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from excavator_payload import noise as noise_model
 from excavator_payload import segmentation
-from excavator_payload.dynamics import PARAM_NAMES, regressor, static_regressor
+from excavator_payload.derivatives import SavitzkyGolay, smoothing_spline
+from excavator_payload.dynamics import PARAM_NAMES, Motion, point_load_regressor, regressor, static_regressor
 from excavator_payload.errors import UserError
 from excavator_payload.estimation import geometry, motion_directions, rest_friction_regressor
 from excavator_payload.friction import FRICTION_NAMES, FrictionShape, friction_regressor
 from excavator_payload.machine import Machine
-from excavator_payload.model import STATIC_NAMES, PayloadModel
+from excavator_payload.model import ALL_NAMES, HELD_NAMES, STATIC_NAMES, PayloadModel
+from excavator_payload.noise import NoiseModel
+from excavator_payload.priors import Prior, arm_prior
 from excavator_payload.records import Record
 
 MIN_POSES = 8
@@ -36,7 +46,11 @@ TAU23_NAMES = ('pi_d3',) + STATIC_NAMES
 SLEW_NAMES = tuple(n for n in PARAM_NAMES if n.startswith('pi_w'))
 MIN_SLEW_RATE = np.deg2rad(5.0)
 MAX_FIT_SAMPLES = 40000
-HELD_NAMES = ('f_boom_held', 'f_stick_held', 'f_bucket_held')
+SWING_RATES_DEG = (20.0, 40.0, 60.0)
+"""Swing rates at which identify states what the slew terms' uncertainty costs a lift."""
+DATA_SHARE = (0.2, 0.8)
+"""Provenance of a parameter from the share of its posterior variance that stays when the priors are
+relaxed tenfold: below the first bound it came from the prior, above the second from the data."""
 
 
 @dataclass(frozen=True)
@@ -49,7 +63,8 @@ class Fit:
     residual_rms: np.ndarray
     condition: float
     samples: int
-    fixed: tuple[str, ...] = ()
+    covariance: np.ndarray | None = None
+    provenance: dict[str, str] = field(default_factory=dict)
 
     def value(self, name: str) -> float:
         return float(self.values[self.names.index(name)])
@@ -67,6 +82,7 @@ class Identification:
     tau23_test_mape: list[tuple[str, float]]
     velocity_rmse: dict[str, np.ndarray]
     warnings: list[str] = field(default_factory=list)
+    slew_lift_error_kg: dict[float, float] = field(default_factory=dict)
 
 
 def weighted_lstsq(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
@@ -152,11 +168,13 @@ class DynamicData:
     omega_s: np.ndarray
     bag_index: np.ndarray
     moving: np.ndarray
+    jac: np.ndarray
+    ldot: np.ndarray
 
 
 def collect_dynamic(machine: Machine, records: Sequence[Record], shape: FrictionShape,
                     moving_only: bool = True) -> DynamicData:
-    ys, fs, taus, oms, idx, mov = [], [], [], [], [], []
+    ys, fs, taus, oms, idx, mov, jacs, ldots = [], [], [], [], [], [], [], []
     for k, rec in enumerate(records):
         s = rec.signals
         moving = segmentation.moving_mask(s.motion.deps, s.valid)
@@ -170,8 +188,10 @@ def collect_dynamic(machine: Machine, records: Sequence[Record], shape: Friction
         oms.append(sub.motion.omega_s)
         idx.append(np.full(len(sub), k))
         mov.append(moving[keep])
+        jacs.append(sub.jac)
+        ldots.append(sub.ldot)
     return DynamicData(np.concatenate(ys), np.concatenate(fs), np.concatenate(taus), np.concatenate(oms),
-                       np.concatenate(idx), np.concatenate(mov))
+                       np.concatenate(idx), np.concatenate(mov), np.concatenate(jacs), np.concatenate(ldots))
 
 
 def _thin(n: int, limit: int) -> np.ndarray:
@@ -196,77 +216,89 @@ def tau23_mape(fit: Fit, data: DynamicData, mask: np.ndarray) -> float:
     return float(100.0 * np.mean(np.abs(pred - meas) / np.maximum(np.abs(meas), 1e-9)))
 
 
-def correlation_time(r: np.ndarray, max_lag: int = 2000) -> float:
-    """Integrated autocorrelation time of a residual series, in samples (≥ 1).
+correlation_time = noise_model.correlation_time
 
-    Friction held at rest and model errors make residuals correlated over many
-    samples; weighting by 1/(σ²·τ) counts each independent stretch once, so
-    priors keep their weight and the standard errors are not inflated by
-    counting one rest a thousand times. They still hold no model error: on the
-    reference bags small π_s terms lie several standard errors from the truth.
+
+def posterior(a: np.ndarray, b: np.ndarray, w: np.ndarray, prior: Prior,
+              relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """The Gaussian posterior of θ: data rows a (M,3,P)·θ = b (M,3) with weights w (M,3), and the prior.
+
+    Returns the mean, the covariance (P,P) and the condition number of the column-scaled
+    information matrix. `relax` widens every prior σ by that factor.
     """
-    r = np.asarray(r, dtype=float) - np.mean(r)
-    n = len(r)
-    if n < 10 or not np.any(r):
-        return 1.0
-    f = np.fft.rfft(r, 2 * n)
-    acf = np.fft.irfft(f * np.conj(f))[:min(n, max_lag)]
-    acf /= acf[0]
-    below = np.flatnonzero(acf < 0.05)
-    cut = int(below[0]) if below.size else len(acf)
-    return float(max(1.0, 1.0 + 2.0 * np.sum(acf[1:cut])))
+    p = a.shape[-1]
+    sw = np.sqrt(w)
+    aw = (a * sw[:, :, None]).reshape(-1, p)
+    bw = (b * sw).reshape(-1)
+    pa, pb = prior.weighted(relax)
+    info = aw.T @ aw + pa.T @ pa
+    rhs = aw.T @ bw + pa.T @ pb
+    scale = np.sqrt(np.diag(info))
+    values, vectors = np.linalg.eigh(info / np.outer(scale, scale))
+    values = np.maximum(values, values.max() * 1e-15)
+    cov = (vectors / values) @ vectors.T / np.outer(scale, scale)
+    return cov @ rhs, cov, float(values.max() / values.min())
 
 
-def fit_full(data: DynamicData, warn: Callable[[str], None]) -> Fit:
-    """All rows, all rigid-body and friction parameters, weighted by row noise (eq. 14 extended)."""
-    names = PARAM_NAMES + FRICTION_NAMES + HELD_NAMES
-    rows = _thin(len(data.tau), MAX_FIT_SAMPLES // 3 * 3)
-    a = np.concatenate([data.y[rows], data.f[rows]], axis=2)
-    fixed = []
-    if np.max(np.abs(data.omega_s), initial=0.0) < MIN_SLEW_RATE:
-        fixed += list(SLEW_NAMES)
-        warn('the dynamic bags hold no slew motion (|ω_s| < 5 deg/s): slew terms π_w not identified, held at 0')
-    free = [i for i, n in enumerate(names) if n not in fixed]
-    b = data.tau[rows]
-    a_free = a[:, :, free].reshape(-1, len(free))
-    weights = np.ones(3)
-    prior = np.zeros((0, len(free)))
+def fit_full(machine: Machine, data: DynamicData, static_pi_s: np.ndarray, rate_hz: float,
+             v_hold: float, warn: Callable[[str], None]) -> tuple[Fit, NoiseModel]:
+    """Every rigid-body and friction parameter from all rows and samples, and the priors (eq. 14 extended)."""
+    names = ALL_NAMES
+    n = len(data.tau)
+    rows = _thin(n, MAX_FIT_SAMPLES)
+    thinning = n / len(rows)
+    a_all = np.concatenate([data.y, data.f], axis=2)
+    a, b = a_all[rows], data.tau[rows]
+    x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
+    estimate = dict(zip(STATIC_NAMES, static_pi_s))
+    noise = noise_model.fit(data.tau - a_all @ x0, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
+    prior = arm_prior(machine, names, estimate)
     for _ in range(3):
-        w = np.concatenate([np.broadcast_to(weights, b.shape).reshape(-1), np.ones(len(prior))])
-        x_free, std_free, cond, resid = weighted_lstsq(np.vstack([a_free, prior]),
-                                                       np.concatenate([b.reshape(-1), np.zeros(len(prior))]), w)
-        r3 = resid[:b.size].reshape(-1, 3)
-        rms = np.sqrt(np.mean(r3 ** 2, axis=0))
-        corr = np.array([correlation_time(r3[:, k]) for k in range(3)])
-        weights = 1.0 / (np.maximum(rms, 1e-6) ** 2 * corr)
-        prior = _slenderness_prior([names[i] for i in free], x_free)
-    x = np.zeros(len(names))
-    std = np.zeros(len(names))
-    x[free] = x_free
-    std[free] = std_free
-    for i in free:
-        scale = np.sqrt(np.mean(a[:, :, i] ** 2))
-        if scale * abs(x[i]) > 0 and std[i] > abs(x[i]) and scale * std[i] > 0.05 * float(np.min(rms)):
-            warn(f'{names[i]} is poorly excited by the dynamic bags (±{std[i]:.3g} on {x[i]:.3g})')
-    return Fit(names, x, std, rms, cond, len(rows), tuple(fixed))
+        spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
+        w = 1.0 / (noise.variance(data.jac[rows], data.ldot[rows]) * spacing)
+        prior = arm_prior(machine, names, estimate)
+        x, cov, cond = posterior(a, b, w, prior)
+        estimate = dict(zip(names, x))
+        noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
+    _, relaxed, _ = posterior(a, b, w, prior, relax=10.0)
+    share = np.diag(cov) / np.diag(relaxed)
+    provenance = {name: ('prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1] else 'both')
+                  for name, f in zip(names, share)}
+    resid = b - np.einsum('mrp,p->mr', a, x)
+    rms = np.sqrt(np.mean(resid ** 2, axis=0))
+    std = np.sqrt(np.diag(cov))
+    from_prior = [n for n in PARAM_NAMES if provenance[n] == 'prior']
+    if from_prior:
+        warn('the bags do not excite ' + ', '.join(from_prior) + ': taken from the physics priors '
+             '(priors.py); empty-bucket swings at two reaches would identify them')
+    return Fit(names, x, std, rms, cond, len(rows), cov, provenance), noise
 
 
-SLENDERNESS = (('pi_d1', 'pi_w1', 0.5), ('pi_d2', 'pi_w3', 0.03), ('pi_d3', 'pi_w5', 0.03))
-"""π_d − π_w = 2∫ζ² dm of a link (ζ across the link in the arm plane): small for the slender
-boom and stick, less so for the bucket. A Gaussian prior of that relative width keeps the
-slew terms, which the bags excite only during a few swings, physical."""
+CARRY_POSE = (0.75, 0.4, 0.25)
+"""A loaded swing's pose, as fractions of each joint's working range (boom, stick, bucket)."""
 
 
-def _slenderness_prior(free: list[str], x: np.ndarray) -> np.ndarray:
-    """Prior rows (π_d − π_w)/σ = 0 with σ = fraction·|π_d|, over the free parameters."""
-    rows = []
-    for d, w, fraction in SLENDERNESS:
-        if d in free and w in free:
-            row = np.zeros(len(free))
-            sigma = max(fraction * abs(x[free.index(d)]), 1.0)
-            row[free.index(d)], row[free.index(w)] = 1.0 / sigma, -1.0 / sigma
-            rows.append(row)
-    return np.array(rows).reshape(-1, len(free))
+def slew_lift_error(machine: Machine, pi: np.ndarray, covariance: np.ndarray,
+                    load_point: tuple[float, float], rates_deg: tuple[float, ...] = SWING_RATES_DEG
+                    ) -> dict[float, float]:
+    """1σ [kg] of a lift weighed while swinging at each rate, from the slew terms' uncertainty alone.
+
+    At the carry pose (CARRY_POSE, level machine), the τ23 row's slew part ω_s²·∂τ23/∂π
+    through the posterior covariance of π, over the torque per kg of load (eq. 20).
+    """
+    lim = np.array([machine.limits.boom, machine.limits.stick, machine.limits.bucket], dtype=float)
+    theta = lim[:, 0] + np.array(CARRY_POSE) * (lim[:, 1] - lim[:, 0])
+    q = np.cumsum(theta)
+    geom = geometry(machine)
+    p = len(PARAM_NAMES)
+    out = {}
+    for rate in rates_deg:
+        motion = Motion(q, np.zeros(3), np.zeros(3), 0.0, machine.gravity, np.deg2rad(rate))
+        still = Motion(q, np.zeros(3), np.zeros(3), 0.0, machine.gravity, 0.0)
+        g = regressor(motion, geom)[0, 2] - regressor(still, geom)[0, 2]
+        y = float(point_load_regressor(motion, geom, load_point)[0, 2])
+        out[rate] = float(np.sqrt(g @ covariance[:p, :p] @ g) / abs(y))
+    return out
 
 
 # --- the whole job ----------------------------------------------------------------------------
@@ -277,7 +309,6 @@ def velocity_rmse(records: Sequence[Record], max_s: float = 4.0) -> dict[str, np
 
     Over the first max_s seconds of each bag: the spline's GCV costs O(N) Python work.
     """
-    from excavator_payload.derivatives import smoothing_spline
     out: dict[str, list[np.ndarray]] = {'savitzky_golay': [], 'smoothing_spline': []}
     for rec in records:
         s = rec.signals
@@ -329,27 +360,29 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     if not tau23_test:
         tau23_test = [(str(dynamic[0].path) + ' (training bag)', tau23_mape(tau23, data, first))]
     everything = collect_dynamic(machine, list(dynamic) + list(static), shape, moving_only=False)
-    full = fit_full(everything, warn)
-    if full.condition > 1e6:
-        warn(f'the dynamic bags excite the model poorly (condition number {full.condition:.3g})')
+    filt = SavitzkyGolay(window_s=filt_window, order=filt_order)
+    full, noise = fit_full(machine, everything, static_fit.values, filt.rate_hz, shape.v_stribeck, warn)
     p = len(PARAM_NAMES)
     q = p + len(FRICTION_NAMES)
-    rest = full.values[q:]
     pi_s1, pi_s2 = full.value('pi_s1'), full.value('pi_s2')
     alpha4 = float(np.arctan2(pi_s2, pi_s1))
     r4 = float(np.hypot(pi_s1, pi_s2) / machine.bucket_mass_empty)
-    from excavator_payload.derivatives import SavitzkyGolay
-    from excavator_payload.model import PayloadModel
+    load_point = (r4 * np.cos(alpha4), r4 * np.sin(alpha4))
+    slew_error = slew_lift_error(machine, full.values[:p], full.covariance, load_point)
+    for rate, kg in slew_error.items():
+        log(f'slew terms: a lift swung at {rate:g} deg/s is uncertain by ±{kg:.1f} kg (1σ) from them')
     model = PayloadModel(
         machine_name=machine.name, pi=full.values[:p], pi_std=full.std[:p], friction=full.values[p:q],
-        friction_std=full.std[p:q], rest_friction=rest, static_pi_s=static_fit.values, r4=r4, alpha4=alpha4,
-        friction_shape=shape, filter=SavitzkyGolay(window_s=filt_window, order=filt_order),
+        friction_std=full.std[p:q], rest_friction=full.values[q:], static_pi_s=static_fit.values, r4=r4,
+        alpha4=alpha4, friction_shape=shape, filter=filt, covariance=full.covariance, noise=noise,
         quality={'residual_rms_tau4': float(full.residual_rms[0]), 'residual_rms_tau34': float(full.residual_rms[1]),
                  'residual_rms_tau23': float(full.residual_rms[2]), 'condition_number': float(full.condition),
                  'fit_samples': int(full.samples), 'static_poses': int(len(poses.g_plane)),
-                 'fixed_parameters': list(full.fixed), 'warnings': list(warnings)},
+                 'provenance': dict(full.provenance),
+                 'slew_lift_error_kg': {f'{rate:g}_deg_s': kg for rate, kg in slew_error.items()},
+                 'warnings': list(warnings)},
         provenance={'static_bags': [str(r.path) for r in static], 'dynamic_bags': [str(r.path) for r in dynamic]},
     )
     return Identification(model=model, static=static_fit, tau23=tau23, full=full,
                           static_test_mape=static_mape(static_fit, poses, test), tau23_test_mape=tau23_test,
-                          velocity_rmse=velocity_rmse(dynamic), warnings=warnings)
+                          velocity_rmse=velocity_rmse(dynamic), warnings=warnings, slew_lift_error_kg=slew_error)

@@ -1,192 +1,450 @@
-"""Dig → lift and swing → dump: one weight per bucketful, and the truck's total.
+"""Dig → lift → swing → dump → tare: one weight per bucketful, its uncertainty, and the truck's total.
 
 A streaming state machine over blocks of samples (BLOCK samples, 50 ms at
-200 Hz), fed the per-sample load terms Δτ and y (estimation.py). It runs the
-same way over a whole bag offline and block by block in the payload
-estimator node.
+200 Hz), fed the per-sample load terms Δτ, y and their variances
+(estimation.LoadTerms). It runs the same way over a whole bag offline and
+block by block in the payload estimator node.
+
+Phases (PayloadState's): `empty`, `digging`, `loaded`, `dumping`.
 
 - Contact (digging, the bucket on the ground): the τ23 and τ34 rows, each
   solved for the load over a short window, disagree — a force at the tip
-  loads the two joints in different proportions than a mass in the bucket.
-- Lift: free space, with the short-window mass above `on_kg` for `confirm_s`.
-  Its samples accumulate from the start of that run. When the lift is closed, its ends are trimmed to where the
-  short-window mass has settled within `settle_fraction` of the lift's
-  median (the tail of the dig and the start of the dump are not weighed),
-  and weighed with the samples' weights (estimation.sample_weights: a
-  cylinder holding friction at rest makes a sample less trustworthy).
-- Top-up: contact during a lift (digging again) starts its weighing afresh:
-  the load that is dumped is the one weighed.
+  loads the two joints in different proportions than a mass in the bucket —
+  by more than `contact_kg` and by more than `contact_sigmas` times what the
+  two rows' predicted uncertainty allows (a fast swing on slew terms known
+  only from the priors widens it).
+- A lift begins only after a dig: free space within `arm_s` of the contact,
+  with the short-window mass above `on_kg` (and above 3σ) for `confirm_s`.
+  A bag that carries one load throughout, and an empty bucket swinging back,
+  never start one, whatever the model's bias. A dig during a lift (a top-up)
+  starts its weighing afresh: the load that is dumped is the one weighed.
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
-  estimate. The lift is weighed by least squares over
-  its samples up to `guard_s` before the fall began, and reported once.
+  estimate. The lift is weighed over its samples up to `guard_s` before the
+  fall, its ends trimmed to where the short-window mass has settled within
+  `settle_fraction` of the lift's median (not the tail of the dig nor the
+  start of the dump), each sample weighted by the inverse variance of its
+  no-load prediction.
+- Carry-back tare (`tare`): material stuck in the bucket is not in the
+  truck. After the dump, once the load has had `tare_wait_s` to leave, the
+  empty bucket is weighed on its way back until the next dig begins (or for
+  `tare_max_s`), each sample by its inverse variance, as the lift was. The
+  tare is subtracted (net = gross − tare, flagged `tared`) when it shows
+  carry-back, i.e. exceeds `tare_sigmas` times its own 1σ: carry-back is
+  never negative, and an empty bucket swinging back with its boom holding
+  friction reads ± tens of kg of noise that subtracting would only add to
+  the lift. Below that the lift is reported gross, its tare reading beside
+  it. With fewer than `tare_min_s` of empty samples before the next dig, the
+  lift is reported gross and flagged `no_tare`. The lift itself is complete at
+  the dump: invalid input while its tare is weighed ends the tare, not the lift.
+
+Every kg threshold scales with the machine: `LiftConfig.for_machine` takes
+them as fractions of the empty bucket's mass (a 750 kg bucket gives 120 kg
+on, 500 kg contact, 25 kg settle).
+
+A lift's 1σ (`sigma_kg`) adds three parts: the residual noise of its
+samples, correlated in time (noise.NoiseModel.correlation_s), through the
+weights; the posterior covariance of the identified parameters, priors
+included, through the lift's weighted mean sensitivity G = Σ w y g / Σ w y²
+(common to the gross and the tare, so the net sees G_gross − G_tare); and
+the load's CoG offset from the empty bucket's (1σ `load_offset_sigma_m` per
+axis) through Σ w y h / Σ w y².
 """
 from __future__ import annotations
 
+import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numpy.typing import NDArray
 
+from excavator_payload.estimation import TAU23, LoadTerms
+
+Array = NDArray[np.float64]
 BLOCK = 10
+PHASES = ('empty', 'digging', 'loaded', 'dumping')
 
 
 @dataclass(frozen=True)
 class LiftConfig:
-    """Thresholds of the detector (SI units)."""
+    """Thresholds of the detector (SI units; kg thresholds as fractions of `load_scale_kg`)."""
 
-    on_kg: float = 120.0
+    load_scale_kg: float = 750.0
+    on_fraction: float = 0.16
+    contact_fraction: float = 2.0 / 3.0
+    settle_abs_fraction: float = 1.0 / 30.0
+    contact_sigmas: float = 4.0
     confirm_s: float = 1.0
+    arm_s: float = 6.0
     dump_fraction: float = 0.5
-    contact_kg: float = 500.0
     short_s: float = 0.5
     start_guard_s: float = 0.25
     settle_fraction: float = 0.03
-    settle_kg: float = 25.0
     guard_s: float = 0.4
     min_lift_s: float = 1.0
+    tare: bool = True
+    tare_wait_s: float = 1.0
+    tare_min_s: float = 1.0
+    tare_max_s: float = 6.0
+    tare_sigmas: float = 0.0
+    load_offset_sigma_m: float = 0.08
     block_s: float = BLOCK / 200.0
+
+    @staticmethod
+    def for_machine(bucket_mass_empty: float, **changes: object) -> LiftConfig:
+        """The default thresholds scaled to a machine's empty bucket mass [kg]."""
+        return replace(LiftConfig(load_scale_kg=float(bucket_mass_empty)), **changes)  # type: ignore[arg-type]
+
+    @property
+    def on_kg(self) -> float:
+        return self.on_fraction * self.load_scale_kg
+
+    @property
+    def contact_kg(self) -> float:
+        return self.contact_fraction * self.load_scale_kg
+
+    @property
+    def settle_kg(self) -> float:
+        return self.settle_abs_fraction * self.load_scale_kg
+
+    def blocks_for(self, seconds: float) -> int:
+        return int(round(seconds / self.block_s))
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """What a lift's 1σ needs beyond its samples: the parameters' covariance (over the columns of
+    LoadTerms.g) and the residuals' correlation time of the τ23 row [s]."""
+
+    covariance: Array | None = None
+    correlation_s: float = 0.0
 
 
 @dataclass(frozen=True)
 class Lift:
-    """One weighed bucketful: start and end log times [s] and its mass [kg]."""
+    """One weighed bucketful: start and end log times [s] of the weighed interval, net and gross mass,
+    the carry-back tare, and the net mass's 1σ, split into a random and a systematic part [kg]."""
 
     start: float
     end: float
     mass_kg: float
+    gross_kg: float
+    tare_kg: float = 0.0
+    sigma_kg: float = 0.0
+    sigma_random_kg: float = 0.0
+    sigma_systematic_kg: float = 0.0
+    tared: bool = False
+    partial: bool = False
+    flags: tuple[str, ...] = ()
 
     def as_json(self) -> dict:
-        return {'start': round(self.start, 3), 'end': round(self.end, 3), 'mass_kg': round(self.mass_kg, 2)}
+        return {'start': round(self.start, 3), 'end': round(self.end, 3), 'mass_kg': round(self.mass_kg, 2),
+                'sigma_kg': round(self.sigma_kg, 2), 'gross_kg': round(self.gross_kg, 2),
+                'tare_kg': round(self.tare_kg, 2), 'tared': self.tared, 'partial': self.partial,
+                'flags': list(self.flags)}
 
 
 @dataclass(frozen=True)
 class Block:
     """Sums over one block of samples, all valid or not.
 
-    yd, yy: Σy·Δτ and Σy² for rows τ34 and τ23 (detection); wyd, wyy: the same
-    for τ23 with the samples' weights (weighing).
+    yd, yy: Σ y·Δτ and Σ y² for rows τ34 and τ23 (detection); sd: Σ |y|·σ for the same rows
+    (σ² the predicted variance: a conservative σ of the short-window mass is sd / yy).
+    For the weighing row τ23 with the weights w = 1/σ²: wyd = Σ w y Δτ, wyy = Σ w y²,
+    wr = Σ w y σ_noise (random part), wg = Σ w y g (P,), wh = Σ w y h (2,).
     """
 
     t0: float
     t1: float
-    yd: np.ndarray
-    yy: np.ndarray
+    yd: Array
+    yy: Array
     valid: bool
+    sd: Array = field(default_factory=lambda: np.zeros(2))
     wyd: float = 0.0
     wyy: float = 0.0
+    wr: float = 0.0
+    wg: Array | None = None
+    wh: Array = field(default_factory=lambda: np.zeros(2))
 
 
-def blocks(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray,
-           weight: np.ndarray | None = None) -> list[Block]:
+def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     """Cut per-sample terms into whole blocks (a trailing part block is left for later)."""
     n = (len(t) // BLOCK) * BLOCK
     if n == 0:
         return []
-    ok = valid[:n].reshape(-1, BLOCK)
-    d = np.where(valid[:n, None], dtau[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
-    yy = np.where(valid[:n, None], y[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
-    w = (np.ones(n) if weight is None else np.where(valid[:n], weight[:n], 0.0)).reshape(-1, BLOCK)
-    yd_s = np.sum(d * yy, axis=1)
-    yy_s = np.sum(yy * yy, axis=1)
-    wyd = np.sum(w * d[:, :, 1] * yy[:, :, 1], axis=1)
-    wyy = np.sum(w * yy[:, :, 1] ** 2, axis=1)
+    valid = terms.valid[:n]
+    ok = valid.reshape(-1, BLOCK)
+    mask = valid[:, None]
+    d = np.where(mask, terms.dtau[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
+    y = np.where(mask, terms.y[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
+    yd = np.sum(d * y, axis=1)
+    yy = np.sum(y * y, axis=1)
+    if terms.var is None:
+        sd = np.zeros_like(yd)
+        w = np.where(valid, 1.0, 0.0)
+        noise = np.zeros(n)
+    else:
+        sigma = np.sqrt(np.where(mask, terms.var[:n, 1:], 0.0)).reshape(-1, BLOCK, 2)
+        sd = np.sum(np.abs(y) * sigma, axis=1)
+        w = np.where(valid, 1.0 / terms.var[:n, TAU23], 0.0)
+        noise = np.where(valid, terms.noise[:n], 0.0) if terms.noise is not None else np.zeros(n)
+    y23 = y[:, :, 1].reshape(-1)
+    wy = (w * y23).reshape(-1, BLOCK)
+    wyd = np.sum(wy * d[:, :, 1], axis=1)
+    wyy = np.sum(wy * y[:, :, 1], axis=1)
+    wr = np.sum(wy * np.sqrt(noise).reshape(-1, BLOCK), axis=1)
+    wg = None if terms.g is None else np.einsum('bk,bkp->bp', wy, np.where(mask, terms.g[:n], 0.0)
+                                                .reshape(-1, BLOCK, terms.g.shape[1]))
+    wh = np.zeros((len(wy), 2)) if terms.h is None else np.einsum(
+        'bk,bkp->bp', wy, np.where(mask, terms.h[:n], 0.0).reshape(-1, BLOCK, 2))
     tt = t[:n].reshape(-1, BLOCK)
     allok = ok.all(axis=1)
-    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd_s[k], yy_s[k], bool(allok[k]), float(wyd[k]), float(wyy[k]))
-            for k in range(len(tt))]
+    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k], float(wyd[k]),
+                  float(wyy[k]), float(wr[k]), None if wg is None else wg[k], wh[k]) for k in range(len(tt))]
+
+
+@dataclass(frozen=True)
+class Weighing:
+    """A least-squares mass over blocks and what its uncertainty needs."""
+
+    mass_kg: float
+    random_var: float
+    sensitivity: Array | None
+    load_moment: Array
+    start: float
+    end: float
+
+
+def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
+    """M̂ = Σ w y Δτ / Σ w y² over the blocks, the variance of its random part (block sums of
+    w y σ_noise, correlated as exp(−Δt / T) with T half the correlation time), G and H per kg."""
+    den = sum(b.wyy for b in body)
+    if den <= 0.0:
+        return None
+    num = sum(b.wyd for b in body)
+    a = np.array([b.wr for b in body])
+    if unc.correlation_s > 0.0 and len(body) > 1:
+        centre = np.array([0.5 * (b.t0 + b.t1) for b in body])
+        rho = np.exp(-np.abs(centre[:, None] - centre[None, :]) / (0.5 * unc.correlation_s))
+        random_var = float(a @ rho @ a) / den**2
+    else:
+        random_var = float(a @ a) / den**2
+    wg = [b.wg for b in body if b.wg is not None]
+    sensitivity = np.sum(wg, axis=0) / den if wg else None
+    load_moment = np.sum([b.wh for b in body], axis=0) / den
+    return Weighing(num / den, random_var, sensitivity, load_moment, body[0].t0, body[-1].t1)
+
+
+def _systematic_var(sensitivity: Array | None, unc: Uncertainty) -> float:
+    if sensitivity is None or unc.covariance is None:
+        return 0.0
+    return float(sensitivity @ unc.covariance @ sensitivity)
+
+
+def lift_from(gross: Weighing, tare: Weighing | None, config: LiftConfig, unc: Uncertainty,
+              flags: tuple[str, ...] = ()) -> Lift:
+    """The lift's net mass and 1σ from its gross weighing and, if any, its tare (module docstring)."""
+    sens = gross.sensitivity
+    random_var = gross.random_var
+    tare_kg = 0.0 if tare is None else tare.mass_kg
+    tared = False
+    if tare is not None:
+        tare_sigma = math.sqrt(tare.random_var + _systematic_var(tare.sensitivity, unc))
+        tared = config.tare_sigmas <= 0.0 or tare.mass_kg > config.tare_sigmas * tare_sigma
+    if tared and tare is not None:
+        random_var += tare.random_var
+        if sens is not None and tare.sensitivity is not None:
+            sens = sens - tare.sensitivity
+    elif tare is None and config.tare:
+        flags = flags + ('no_tare',)
+    load_var = (gross.mass_kg * config.load_offset_sigma_m) ** 2 * float(gross.load_moment @ gross.load_moment)
+    systematic = math.sqrt(_systematic_var(sens, unc) + load_var)
+    sigma_r = math.sqrt(random_var)
+    return Lift(start=gross.start, end=gross.end, mass_kg=gross.mass_kg - (tare_kg if tared else 0.0),
+                gross_kg=gross.mass_kg, tare_kg=tare_kg, sigma_kg=math.hypot(sigma_r, systematic),
+                sigma_random_kg=sigma_r, sigma_systematic_kg=systematic, tared=tared, flags=flags)
 
 
 @dataclass
 class LiftDetector:
-    """The streaming detector; `step(block)` returns a Lift when one completes."""
+    """The streaming detector; `step(block)` returns a Lift when one completes (module docstring)."""
 
     config: LiftConfig = field(default_factory=LiftConfig)
-    state: str = 'empty'
+    uncertainty: Uncertainty = field(default_factory=Uncertainty)
+    phase: str = 'empty'
     mass_kg: float | None = None
+    sigma_kg: float | None = None
     contact: bool = False
     _short: deque = field(default_factory=deque, repr=False)
     _lift: list = field(default_factory=list, repr=False)
-    _lift_sums: np.ndarray = field(default_factory=lambda: np.zeros(2), repr=False)
+    _lift_sums: Array = field(default_factory=lambda: np.zeros(2), repr=False)
     _above_since: float | None = field(default=None, repr=False)
     _pending: list = field(default_factory=list, repr=False)
+    _armed_until: float = field(default=-math.inf, repr=False)
+    _topped_up: bool = field(default=False, repr=False)
+    _gross: Weighing | None = field(default=None, repr=False)
+    _gross_flags: tuple[str, ...] = field(default=(), repr=False)
+    _dumped_at: float = field(default=0.0, repr=False)
+    _tare: list = field(default_factory=list, repr=False)
 
     def reset(self) -> None:
         """Forget everything (a fault or a gap): a lift in progress is dropped."""
-        self.state = 'empty'
+        self.phase = 'empty'
         self.mass_kg = None
+        self.sigma_kg = None
         self.contact = False
         self._short.clear()
-        self._lift.clear()
-        self._lift_sums = np.zeros(2)
+        self._clear_lift()
         self._pending.clear()
         self._above_since = None
+        self._armed_until = -math.inf
+        self._gross = None
+        self._tare.clear()
 
     @property
     def in_lift(self) -> bool:
-        return self.state == 'lift'
+        return self.phase == 'loaded'
+
+    @property
+    def state(self) -> str:
+        """The phase (kept for callers that knew it as the state)."""
+        return self.phase
+
+    @property
+    def awaiting_tare(self) -> bool:
+        return self._gross is not None
+
+    def _clear_lift(self) -> None:
+        self._lift.clear()
+        self._lift_sums = np.zeros(2)
+        self._topped_up = False
 
     def step(self, block: Block) -> Lift | None:
         cfg = self.config
         if not block.valid:
+            done = self.finish_tare() if self.awaiting_tare else None
             self.reset()
-            return None
-        n_short = max(int(round(cfg.short_s / cfg.block_s)), 1)
+            return done
         self._short.append(block)
-        while len(self._short) > n_short:
+        while len(self._short) > max(cfg.blocks_for(cfg.short_s), 1):
             self._short.popleft()
         yd = sum(b.yd for b in self._short)
         yy = sum(b.yy for b in self._short)
+        sd = sum(b.sd for b in self._short)
         m34 = yd[0] / yy[0] if yy[0] > 0 else np.nan
         m23 = yd[1] / yy[1] if yy[1] > 0 else np.nan
-        self.contact = bool(np.isfinite(m34) and np.isfinite(m23) and abs(m23 - m34) > cfg.contact_kg)
+        s34 = sd[0] / yy[0] if yy[0] > 0 else 0.0
+        s23 = sd[1] / yy[1] if yy[1] > 0 else 0.0
+        allowed = max(cfg.contact_kg, cfg.contact_sigmas * math.hypot(s34, s23))
+        self.contact = bool(np.isfinite(m34) and np.isfinite(m23) and abs(m23 - m34) > allowed)
         self.mass_kg = None if self.contact or not np.isfinite(m23) else float(m23)
-        if self.state == 'empty':
-            return self._step_empty(block)
-        return self._step_lift(block)
+        self.sigma_kg = None if self.mass_kg is None else float(s23)
+        done = self._step_tare(block) if self._gross is not None else None
+        if self.contact:
+            self._on_contact(block)
+            return done
+        if self.phase == 'loaded':
+            return self._step_lift(block) or done
+        if self.phase != 'dumping':
+            self._step_armed(block)
+        return done
 
-    def _step_empty(self, block: Block) -> None:
+    def _on_contact(self, block: Block) -> None:
+        if self.phase == 'loaded':
+            self._clear_lift()
+            self._topped_up = True
+        self.phase = 'digging'
+        self._armed_until = block.t1 + self.config.arm_s
+        self._above_since = None
+        self._pending.clear()
+
+    def _step_armed(self, block: Block) -> None:
+        """Empty or just dug: a lift starts when the mass stays above the threshold after a dig."""
         cfg = self.config
-        if self.mass_kg is not None and self.mass_kg > cfg.on_kg:
-            if self._above_since is None:
-                self._above_since = block.t0
-                self._pending.clear()
-            self._pending.append(block)
-            if block.t1 - self._above_since >= cfg.confirm_s:
-                self.state = 'lift'
-                self._lift = list(self._pending)
-                self._lift_sums = np.array([sum(b.yd[1] for b in self._lift), sum(b.yy[1] for b in self._lift)])
-                self._pending.clear()
-        else:
+        armed = block.t0 <= self._armed_until
+        heavy = self.mass_kg is not None and self.mass_kg > max(cfg.on_kg, 3.0 * (self.sigma_kg or 0.0))
+        if not (armed and heavy):
             self._above_since = None
             self._pending.clear()
-        return None
+            if self.phase == 'digging' and not armed:
+                self.phase = 'empty'
+            return
+        if self._above_since is None:
+            self._above_since = block.t0
+            self._pending.clear()
+        self._pending.append(block)
+        if block.t1 - self._above_since >= cfg.confirm_s:
+            topped = self._topped_up
+            self._clear_lift()
+            self._topped_up = topped
+            self.phase = 'loaded'
+            self._lift = list(self._pending)
+            self._lift_sums = np.array([sum(b.yd[1] for b in self._lift), sum(b.yy[1] for b in self._lift)])
+            self._pending.clear()
 
     def _step_lift(self, block: Block) -> Lift | None:
         cfg = self.config
-        if self.contact:
-            self._lift.clear()
-            self._lift_sums = np.zeros(2)
-            return None
         self._lift.append(block)
         self._lift_sums += (block.yd[1], block.yy[1])
         yd, yy = self._lift_sums
         current = yd / yy if yy > 0 else 0.0
         if self.mass_kg is not None and self.mass_kg >= cfg.dump_fraction * current:
             return None
-        lift = self._close()
-        self.state = 'empty'
+        gross = self._close()
+        flags = ('top_up',) if self._topped_up else ()
+        self._clear_lift()
         self._above_since = None
-        self._lift.clear()
-        self._lift_sums = np.zeros(2)
+        self._armed_until = -math.inf
+        if gross is None:
+            self.phase = 'empty'
+            return None
+        if not cfg.tare:
+            self.phase = 'empty'
+            return lift_from(gross, None, cfg, self.uncertainty, flags)
+        self.phase = 'dumping'
+        self._gross, self._gross_flags = gross, flags
+        self._dumped_at = block.t1
+        self._tare.clear()
+        return None
+
+    def _step_tare(self, block: Block) -> Lift | None:
+        """After a dump: wait for the load to leave, then weigh the empty bucket (carry-back)."""
+        cfg = self.config
+        assert self._gross is not None
+        if self.contact:
+            return self.finish_tare(trim=True)
+        if block.t0 - self._dumped_at < cfg.tare_wait_s:
+            return None
+        self._tare.append(block)
+        if block.t1 - self._dumped_at < cfg.tare_max_s:
+            return None
+        return self._finish(weigh(self._tare, self.uncertainty))
+
+    def finish_tare(self, trim: bool = False) -> Lift:
+        """The lift awaiting its tare, with what was weighed of the tare so far (a dig began: `trim`
+        leaves out the short window and guard before its contact was seen; or the input ended)."""
+        cfg = self.config
+        body = self._tare
+        if trim:
+            body = body[:max(len(body) - max(cfg.blocks_for(cfg.short_s), 1) - cfg.blocks_for(cfg.guard_s), 0)]
+        enough = bool(body) and body[-1].t1 - body[0].t0 >= cfg.tare_min_s
+        return self._finish(weigh(body, self.uncertainty) if enough else None)
+
+    def _finish(self, tare: Weighing | None) -> Lift:
+        assert self._gross is not None
+        lift = lift_from(self._gross, tare, self.config, self.uncertainty, self._gross_flags)
+        self._gross = None
+        self._tare.clear()
+        if self.phase == 'dumping':
+            self.phase = 'empty'
         return lift
 
-    def _close(self) -> Lift | None:
+    def _close(self) -> Weighing | None:
         """Weigh the finished lift, leaving out the dump and the unsettled end of the dig."""
         cfg = self.config
-        n_short = max(int(round(cfg.short_s / cfg.block_s)), 1)
-        n_guard = int(round(cfg.guard_s / cfg.block_s))
-        n_start = int(round(cfg.start_guard_s / cfg.block_s))
-        body = self._lift[n_start:max(len(self._lift) - n_short - n_guard, 0)]
+        n_short = max(cfg.blocks_for(cfg.short_s), 1)
+        body = self._lift[cfg.blocks_for(cfg.start_guard_s):max(len(self._lift) - n_short
+                                                                 - cfg.blocks_for(cfg.guard_s), 0)]
         if len(body) < n_short:
             return None
         yd = np.cumsum([0.0] + [b.yd[1] for b in body])
@@ -199,22 +457,20 @@ class LiftDetector:
         body = body[settled[0]:settled[-1] + n_short]
         if body[-1].t1 - body[0].t0 < cfg.min_lift_s:
             return None
-        num = sum(b.wyd for b in body)
-        den = sum(b.wyy for b in body)
-        if den <= 0:
-            num, den = sum(b.yd[1] for b in body), sum(b.yy[1] for b in body)
-        return Lift(start=body[0].t0, end=body[-1].t1, mass_kg=float(num / den))
+        return weigh(body, self.uncertainty)
 
 
-def detect_lifts(t: np.ndarray, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray,
-                 config: LiftConfig = LiftConfig(), weight: np.ndarray | None = None) -> list[Lift]:
+def detect_lifts(t: Array, terms: LoadTerms, config: LiftConfig = LiftConfig(),
+                 uncertainty: Uncertainty = Uncertainty()) -> list[Lift]:
     """Offline: run the detector over a whole record."""
-    det = LiftDetector(config)
+    det = LiftDetector(config, uncertainty)
     out = []
-    for b in blocks(t, dtau, y, valid, weight):
+    for b in blocks(t, terms):
         lift = det.step(b)
         if lift is not None:
             out.append(lift)
+    if det.awaiting_tare:
+        out.append(det.finish_tare())
     return out
 
 
@@ -228,6 +484,13 @@ class Truck:
     @property
     def total_kg(self) -> float:
         return float(sum(l.mass_kg for l in self.lifts))
+
+    @property
+    def sigma_kg(self) -> float:
+        """1σ of the total: random parts independent, systematic parts (the model's) fully correlated."""
+        random = sum(l.sigma_random_kg ** 2 for l in self.lifts)
+        systematic = sum(l.sigma_systematic_kg for l in self.lifts)
+        return math.sqrt(random + systematic * systematic)
 
     @property
     def remaining_kg(self) -> float:

@@ -4,8 +4,11 @@ A ROS 2 parameter file (`/**: ros__parameters: payload_model: ...`), so a
 node starts with `--params-file MACHINE.yaml --params-file PARAMS.yaml`.
 It holds the decoupled model's π (dynamics.PARAM_NAMES), the cylinder
 friction (friction.FRICTION_NAMES) with their standard errors, the held
-friction at rest, the paper's static fit (Table 1), the bucket CoG polar
-coordinates (eq. 22–23), the derivative filter, fit quality and provenance.
+friction at rest, the posterior covariance of all of them (priors included,
+ALL_NAMES order), the residual noise model (noise.py), the paper's static fit
+(Table 1), the bucket CoG polar coordinates (eq. 22–23), the derivative
+filter, fit quality (with each parameter's provenance: data, prior or both)
+and provenance of the bags.
 """
 from __future__ import annotations
 
@@ -21,11 +24,15 @@ from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
 from excavator_payload.errors import UserError
 from excavator_payload.friction import FRICTION_NAMES, FrictionShape
+from excavator_payload.noise import N_FEATURES, NoiseModel
 from excavator_payload.yamlio import flatten, load_parameter_file, unflatten, write_parameter_file
 
 ROOT = 'payload_model'
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 STATIC_NAMES = ('pi_s1', 'pi_s2', 'pi_s3', 'pi_s4', 'pi_s5', 'pi_s6')
+HELD_NAMES = ('f_boom_held', 'f_stick_held', 'f_bucket_held')
+ALL_NAMES: tuple[str, ...] = PARAM_NAMES + FRICTION_NAMES + HELD_NAMES
+"""Every fitted parameter: the rows and columns of `PayloadModel.covariance`."""
 
 
 class ModelError(UserError, ValueError):
@@ -47,8 +54,24 @@ class PayloadModel:
     alpha4: float
     friction_shape: FrictionShape = FrictionShape()
     filter: SavitzkyGolay = SavitzkyGolay()
+    covariance: np.ndarray | None = None
+    noise: NoiseModel | None = None
     quality: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = len(ALL_NAMES)
+        cov = np.zeros((n, n)) if self.covariance is None else np.asarray(self.covariance, dtype=float)
+        if cov.shape != (n, n):
+            raise ValueError(f'covariance: expected {n}x{n}, got {cov.shape}')
+        object.__setattr__(self, 'covariance', 0.5 * (cov + cov.T))
+        if self.noise is None:
+            object.__setattr__(self, 'noise', NoiseModel.constant(np.full(3, 300.0)))
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Every fitted parameter in ALL_NAMES order: π, friction, held friction."""
+        return np.concatenate([self.pi, self.friction, self.rest_friction])
 
     @property
     def load_point(self) -> tuple[float, float]:
@@ -69,6 +92,9 @@ class PayloadModel:
             'friction_shape': {'v_eps': float(self.friction_shape.v_eps),
                                'v_stribeck': float(self.friction_shape.v_stribeck)},
             'rest_friction': _floats(self.rest_friction),
+            'covariance': _floats(self.covariance),
+            'noise': {'coefficients': _floats(self.noise.coefficients),
+                      'correlation_s': _floats(self.noise.correlation_s), 'v_hold': float(self.noise.v_hold)},
             'static_parameters': _floats(self.static_pi_s),
             'bucket_cog': {'r4': float(self.r4), 'alpha4': float(self.alpha4)},
             'filter': {'rate_hz': float(self.filter.rate_hz), 'window_s': float(self.filter.window_s),
@@ -141,13 +167,22 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
 
     version = get('format_version', int)
     if version != FORMAT_VERSION:
-        raise section.error('format_version', f'{version} is not supported (expected {FORMAT_VERSION})')
+        raise section.error('format_version', f'{version} is not supported (expected {FORMAT_VERSION}: run identify again)')
     names = tuple(get('parameter_names', (list, tuple)))
     if names != PARAM_NAMES:
         raise section.error('parameter_names', f'do not match this version ({", ".join(PARAM_NAMES)})')
     if tuple(get('friction_names', (list, tuple))) != FRICTION_NAMES:
         raise section.error('friction_names', 'do not match this version')
     shape = FrictionShape(v_eps=get('friction_shape.v_eps', float), v_stribeck=get('friction_shape.v_stribeck', float))
+    n_all = len(ALL_NAMES)
+    cov = vector('covariance', n_all * n_all).reshape(n_all, n_all)
+    if np.any(np.diag(cov) < 0) or not np.allclose(cov, cov.T, rtol=1e-6, atol=1e-9 * np.abs(cov).max()):
+        raise section.error('covariance', 'must be a symmetric covariance matrix')
+    try:
+        noise = NoiseModel(vector('noise.coefficients', 3 * N_FEATURES), vector('noise.correlation_s', 3),
+                           get('noise.v_hold', float))
+    except ValueError as exc:
+        raise section.error('noise', str(exc)) from None
     filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float), window_s=get('filter.window_s', float),
                          order=get('filter.order', int))
     if not (shape.v_eps > 0 and shape.v_stribeck > 0 and filt.rate_hz > 0 and filt.window_s > 0
@@ -165,6 +200,8 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
         alpha4=get('bucket_cog.alpha4', float),
         friction_shape=shape,
         filter=filt,
+        covariance=cov,
+        noise=noise,
         quality=section.mapping('quality'),
         provenance=section.mapping('provenance'),
     )

@@ -4,8 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from excavator_payload.analytical import AnalyticalParameters, analytical_load_terms
-from excavator_payload.estimation import LoadTerms, MethodResult, best_estimate, load_terms, weigh_methods
-from excavator_payload.lifts import Lift, LiftConfig, detect_lifts
+from excavator_payload.estimation import TAU23, LoadTerms, MethodResult, best_estimate, load_terms, weigh_methods
+from excavator_payload.lifts import Lift, LiftConfig, Uncertainty, detect_lifts
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
 from excavator_payload.records import Record
@@ -39,23 +39,31 @@ def _round(x: float | None) -> float | None:
     return None if x is None else round(float(x), 3)
 
 
-def weigh_terms(sig, terms: LoadTerms, lift_config: LiftConfig = LiftConfig()) -> WeighResult:
+def weigh_terms(sig, terms: LoadTerms, lift_config: LiftConfig,
+                uncertainty: Uncertainty = Uncertainty()) -> WeighResult:
     """The four methods and the lifts over one record's load terms, whichever model made them.
 
     A bag in which lifts were weighed does not carry one load throughout: its
     single figure is None (contract section 6).
     """
     methods = weigh_methods(sig, terms)
-    lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid, lift_config, terms.weight)
+    lifts = detect_lifts(sig.t, terms, lift_config, uncertainty)
     single = best_estimate(methods) if not lifts else None
     return WeighResult(methods=methods, estimate_kg=single, lifts=lifts)
 
 
-def weigh_record(machine: Machine, model: PayloadModel, record: Record, lift_config: LiftConfig = LiftConfig(),
+def model_uncertainty(model: PayloadModel) -> Uncertainty:
+    """What a lift's 1σ needs of the identified model: its covariance and the τ23 residuals' correlation."""
+    return Uncertainty(model.covariance, float(model.noise.correlation_s[TAU23]))
+
+
+def weigh_record(machine: Machine, model: PayloadModel, record: Record, lift_config: LiftConfig | None = None,
                  analytical: AnalyticalParameters | None = None) -> WeighResult:
     sig = record.signals
-    result = weigh_terms(sig, load_terms(machine, model, sig), lift_config)
+    config = LiftConfig.for_machine(machine.bucket_mass_empty) if lift_config is None else lift_config
+    result = weigh_terms(sig, load_terms(machine, model, sig), config, model_uncertainty(model))
     if analytical is None:
         return result
-    second = weigh_terms(sig, analytical_load_terms(machine, analytical, sig), lift_config)
+    second = weigh_terms(sig, analytical_load_terms(machine, analytical, sig), config,
+                         Uncertainty(None, analytical.noise_correlation_s))
     return WeighResult(result.methods, result.estimate_kg, result.lifts, second)

@@ -8,8 +8,18 @@
   targets at 5–30 deg/s peak (slew 10–30 deg/s), passing through via points
   without stopping or pausing briefly. No contact, constant load.
 - cycles: dig (contact force at the bucket tip, load filling in), lift and
-  swing loaded (slew up to 40 deg/s), dump (load leaves over 1–1.5 s), swing
-  back empty; each bucketful ±25 % around the nominal payload.
+  swing loaded (slew up to 40 deg/s, or `Style.swing_rate`), dump (load leaves
+  over 1–1.5 s, all of it or all but `Style.carry_back`), swing back empty;
+  each bucketful ±25 % around the nominal payload. Operators (`Style.operator`):
+  `steady` lifts, then swings; `topup` lifts a little, digs again and then
+  swings; `swing_lift` swings while still lifting out of the dig; `mixed`
+  draws one of the three per cycle.
+- swing: the empty-bucket calibration swings: the arm held at one reach (a
+  fraction of the working range, `Style.reach`), the cabin swinging ±60–100°
+  at up to 40–60 deg/s with short rests, the arm shifting a little between swings.
+
+`Style.slew` False keeps the cabin still in the static and dynamic scenarios:
+the paper's identification procedure, which never swings.
 
 Joint angles stay inside `working_range`: the machine's limits less a margin,
 where every cylinder's lever ∂ℓ/∂θ keeps a good fraction of its best value (so
@@ -31,9 +41,38 @@ if TYPE_CHECKING:
     from excavator_payload.machine import Machine
 
 Array = NDArray[np.float64]
-SCENARIOS = ('static', 'dynamic', 'cycles')
-DEFAULT_DURATION = {'static': 120.0, 'dynamic': 60.0, 'cycles': 110.0}
+SCENARIOS = ('static', 'dynamic', 'cycles', 'swing')
+DEFAULT_DURATION = {'static': 120.0, 'dynamic': 60.0, 'cycles': 110.0, 'swing': 40.0}
 DEG = np.pi / 180.0
+OPERATORS = ('steady', 'topup', 'swing_lift', 'mixed')
+
+
+@dataclass(frozen=True)
+class Style:
+    """How the operator runs a scenario (see the module docstring); angles in rad, rates in rad/s.
+
+    slew: the cabin swings in static and dynamic bags; swing_rate: peak slew rate of the
+    cycles' swings (None: 32–40 deg/s); operator: one of OPERATORS; carry_back: fraction
+    of each bucketful left in the bucket by the dump; reach: the swing scenario's arm
+    reach, 0 (tucked) … 1 (stretched); dig_scale: multiplies the dig force (15–35 kN).
+    """
+
+    slew: bool = True
+    swing_rate: float | None = None
+    operator: str = 'steady'
+    carry_back: float = 0.0
+    reach: float = 0.5
+    dig_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.operator not in OPERATORS:
+            raise ValueError(f'operator: one of {", ".join(OPERATORS)}, got {self.operator!r}')
+        if not 0.0 <= self.carry_back < 0.5:
+            raise ValueError(f'carry_back: a fraction in [0, 0.5), got {self.carry_back!r}')
+        if not 0.0 <= self.reach <= 1.0:
+            raise ValueError(f'reach: a fraction in [0, 1], got {self.reach!r}')
+        if self.swing_rate is not None and not 5 * DEG <= self.swing_rate <= 90 * DEG:
+            raise ValueError(f'swing_rate: 5..90 deg/s, got {np.rad2deg(self.swing_rate):.1f} deg/s')
 
 
 @dataclass(frozen=True)
@@ -48,11 +87,14 @@ class Rest:
 
 @dataclass(frozen=True)
 class Lift:
-    """One bucketful: from the bucket leaving the dig to the start of the dump [s], and its mass [kg]."""
+    """One bucketful: from the bucket leaving the dig to the start of the dump [s], the mass it
+    delivers to the truck [kg] and what the bucket carried (the delivered mass plus carry-back)."""
 
     start: float
     end: float
     mass_kg: float
+    gross_kg: float
+    operator: str = 'steady'
 
 
 @dataclass(frozen=True)
@@ -129,7 +171,8 @@ def _nearest_neighbour_order(points: Array, start: Array) -> Array:
     return points[order]
 
 
-def static_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+def static_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator,
+                  style: Style = Style()) -> Script:
     work = working_range(machine)
     lo, hi = work[:, 0], work[:, 1]
     pens = [KnotBuilder(float(m)) for m in work.mean(axis=1)]
@@ -157,6 +200,8 @@ def static_script(machine: Machine, payload: float, duration: float, rng: np.ran
             peak = rng.uniform(20.0, 28.0) if i == 0 else rng.uniform(12.0, 22.0)
             move = min_jerk_duration(np.max(np.abs(target - current)), peak * DEG, 1.2)
             slew_target = rng.uniform(-45.0, 45.0) * DEG if i == 0 else slew.value
+            if not style.slew:
+                slew_target = 0.0
             move = max(move, min_jerk_duration(slew_target - slew.value, 28.0 * DEG, 1.2))
             rest = rng.uniform(2.0, 3.5)
             if pens[0].end + move + rest > duration - 0.5:
@@ -227,7 +272,8 @@ def _wander(start: float, t0: float, end: float, lo: float, hi: float, rng: np.r
     raise RuntimeError('could not build a trajectory inside the joint range')
 
 
-def dynamic_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+def dynamic_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator,
+                   style: Style = Style()) -> Script:
     work = working_range(machine)
     start = work.mean(axis=1)
     t0 = rng.uniform(1.5, 2.5)
@@ -239,6 +285,8 @@ def dynamic_script(machine: Machine, payload: float, duration: float, rng: np.ra
         joints.append(profile)
     slew = _wander(0.0, t0, end, -60.0 * DEG, 60.0 * DEG, rng, (10.0 * DEG, 28.0 * DEG), 0.5, (1.0, 4.0),
                    20.0 * DEG, 30.0 * DEG)
+    if not style.slew:
+        slew = _constant(0.0)
     rests = [Rest(0.0, t0, tuple(float(s) for s in start), (0, 0, 0))]
     return Script('dynamic', duration, tuple(joints), slew, _constant(payload), _constant(0.0), rests, [])
 
@@ -254,12 +302,19 @@ _APPROACH = np.array([0.45, 0.75, 0.65])
 _PEAK_RATE = np.array([30.0, 40.0, 60.0]) * DEG
 
 
-def cycles_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator) -> Script:
+def cycles_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator,
+                  style: Style = Style()) -> Script:
     work = working_range(machine)
     lo, span = work[:, 0], work[:, 1] - work[:, 0]
 
     def pose(fraction: Array) -> Array:
         return lo + np.clip(fraction + rng.uniform(-0.05, 0.05, 3), 0.0, 1.0) * span
+
+    def swing_peak(draw_deg: float, top_deg: float) -> float:
+        """The drawn peak slew rate, or the style's rate scaled by the same draw."""
+        if style.swing_rate is None:
+            return draw_deg * DEG
+        return style.swing_rate * draw_deg / top_deg
 
     pens = [KnotBuilder(float(q)) for q in pose(_APPROACH)]
     slew = KnotBuilder(0.0)
@@ -283,11 +338,24 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
         for pen in pens_:
             pen.hold_until(until)
 
+    def dig(seconds: float, fill_to: float) -> None:
+        """Stick in, bucket curls, a contact force at the tip, the load filling in."""
+        peak = rng.uniform(15e3, 35e3) * style.dig_scale
+        joints_to(pose(_DIG_END), seconds)
+        slew.hold(seconds)
+        mass.move(fill_to, seconds)
+        force.move(peak, 0.25 * seconds)
+        force.move(peak, 0.55 * seconds)
+        force.move(0.0, 0.20 * seconds)
+
     cycle_length = 19.0
     while pens[0].end + cycle_length < duration - 1.0:
         dig_slew = rng.uniform(-10.0, 10.0) * DEG
         dump_slew = rng.uniform(75.0, 105.0) * DEG
         bucketful = payload * rng.uniform(0.75, 1.25)
+        operator = style.operator
+        if operator == 'mixed':
+            operator = str(rng.choice(OPERATORS[:-1]))
         # lower into the dig (slew back finishing)
         lower = rng.uniform(1.5, 2.0)
         joints_to(pose(_DIG_START), lower)
@@ -295,21 +363,26 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
             slew.move(dig_slew, max(lower, min_jerk_duration(dig_slew - slew.value, 20.0 * DEG)))
         t = max(pens[0].end, slew.end)
         hold_all(pens + [slew, mass, force], t)
-        # dig: stick in, bucket curls, contact force at the tip, load fills in
-        dig = rng.uniform(3.0, 4.0)
-        peak = rng.uniform(15e3, 35e3)
-        joints_to(pose(_DIG_END), dig)
-        slew.hold(dig)
-        mass.move(bucketful, dig)
-        force.move(peak, 0.25 * dig)
-        force.move(peak, 0.55 * dig)
-        force.move(0.0, 0.20 * dig)
+        if operator == 'topup':
+            # a first, short dig; lift a little; lower and dig the rest in
+            carried = mass.value
+            dig(rng.uniform(2.0, 2.5), carried + rng.uniform(0.55, 0.75) * (bucketful - carried))
+            partway = 0.5 * (_DIG_END + _CARRY)
+            joints_to(pose(partway), rng.uniform(1.2, 1.6))
+            slew.hold_until(pens[0].end)
+            hold_all(pens + [slew, mass, force], pens[0].end + rng.uniform(0.3, 0.8))
+            joints_to(pose(_DIG_START), rng.uniform(1.2, 1.6))
+            hold_all(pens + [slew, mass, force], pens[0].end)
+            dig(rng.uniform(1.8, 2.4), bucketful)
+        else:
+            dig(rng.uniform(3.0, 4.0), bucketful)
         t_leave = pens[0].end
         # lift and swing loaded
         lift = rng.uniform(2.5, 3.2)
         joints_to(pose(_CARRY), lift)
-        swing = min_jerk_duration(dump_slew - slew.value, rng.uniform(32.0, 40.0) * DEG, 2.0)
-        slew.hold(0.4)
+        swing = min_jerk_duration(dump_slew - slew.value, swing_peak(rng.uniform(32.0, 40.0), 40.0), 2.0)
+        if operator != 'swing_lift':
+            slew.hold(0.4)
         slew.move(dump_slew, swing)
         t_dump = max(pens[0].end, slew.end) + rng.uniform(0.3, 0.8)
         hold_all(pens + [slew, mass, force], t_dump)
@@ -317,13 +390,14 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
         opening = joints_to(pose(_DUMP), 2.0)
         release = rng.uniform(1.0, 1.5)
         mass.hold(0.3 * opening)
-        mass.move(0.0, release)
-        lifts.append(Lift(t_leave, t_dump, bucketful))
+        left = style.carry_back * bucketful
+        mass.move(left, release)
+        lifts.append(Lift(t_leave, t_dump, bucketful - left, bucketful, operator))
         hold_all(pens + [slew, mass, force], max(pens[0].end, mass.end) + rng.uniform(0.2, 0.5))
         # swing back empty, boom down toward the next dig
         back = rng.uniform(3.0, 4.0)
         joints_to(pose(_APPROACH), back)
-        slew.move(0.0, max(back, min_jerk_duration(slew.value, rng.uniform(30.0, 38.0) * DEG)))
+        slew.move(0.0, max(back, min_jerk_duration(slew.value, swing_peak(rng.uniform(30.0, 38.0), 40.0))))
         hold_all(pens + [slew, mass, force], max(pens[0].end, slew.end))
     t_end = pens[0].end
     _finish(pens + [slew, mass, force], duration)
@@ -332,10 +406,57 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
                   mass.profile(), force.profile(), rests, lifts)
 
 
-BUILDERS = {'static': static_script, 'dynamic': dynamic_script, 'cycles': cycles_script}
+# --- swing ------------------------------------------------------------------------
+
+_REACH_TUCKED = np.array([0.60, 0.12, 0.30])
+_REACH_STRETCHED = np.array([0.45, 0.85, 0.40])
 
 
-def build(scenario: str, machine: Machine, payload: float, duration: float | None, rng: np.random.Generator) -> Script:
+def swing_script(machine: Machine, payload: float, duration: float, rng: np.random.Generator,
+                 style: Style = Style()) -> Script:
+    """Empty-bucket swings at one reach: the slew terms' calibration (see the module docstring)."""
+    work = working_range(machine)
+    lo, span = work[:, 0], work[:, 1] - work[:, 0]
+    centre = _REACH_TUCKED + style.reach * (_REACH_STRETCHED - _REACH_TUCKED)
+
+    def pose() -> Array:
+        return lo + np.clip(centre + rng.uniform(-0.06, 0.06, 3), 0.0, 1.0) * span
+
+    pens = [KnotBuilder(float(q)) for q in pose()]
+    slew = KnotBuilder(0.0)
+    lead = rng.uniform(1.5, 2.5)
+    for pen in pens + [slew]:
+        pen.hold(lead)
+    rests = [Rest(0.0, lead, tuple(float(p.value) for p in pens), (0, 0, 0))]
+    side = float(rng.choice([-1.0, 1.0]))
+    while True:
+        target = side * rng.uniform(60.0, 100.0) * DEG
+        peak = rng.uniform(40.0, 60.0) * DEG if style.swing_rate is None else style.swing_rate * rng.uniform(0.8, 1.0)
+        seconds = min_jerk_duration(target - slew.value, peak, 1.5)
+        rest = rng.uniform(0.5, 1.5)
+        if slew.end + seconds + rest > duration - 1.0:
+            break
+        goal = pose()
+        current = np.array([pen.value for pen in pens])
+        arm = max(seconds, float(np.max(1.875 * np.abs(goal - current) / _PEAK_RATE)))
+        for pen, q in zip(pens, goal):
+            pen.move(float(q), arm)
+        slew.move(target, seconds)
+        t = max(pens[0].end, slew.end)
+        for pen in pens + [slew]:
+            pen.hold_until(t + rest)
+        side = -side
+    _finish(pens + [slew], duration)
+    return Script('swing', duration, tuple(p.profile() for p in pens), slew.profile(),
+                  _constant(payload), _constant(0.0), rests, [])
+
+
+BUILDERS = {'static': static_script, 'dynamic': dynamic_script, 'cycles': cycles_script, 'swing': swing_script}
+
+
+def build(scenario: str, machine: Machine, payload: float, duration: float | None, rng: np.random.Generator,
+          style: Style = Style()) -> Script:
     if scenario not in BUILDERS:
         raise ValueError(f'unknown scenario {scenario!r}; choose one of {", ".join(SCENARIOS)}')
-    return BUILDERS[scenario](machine, payload, DEFAULT_DURATION[scenario] if duration is None else duration, rng)
+    length = DEFAULT_DURATION[scenario] if duration is None else duration
+    return BUILDERS[scenario](machine, payload, length, rng, style)

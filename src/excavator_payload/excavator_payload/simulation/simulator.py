@@ -48,7 +48,14 @@ _STREAMS = ('arm', 'script', 'friction', 'pressure_clock', 'pressure_noise', 'ba
 
 @dataclass(frozen=True)
 class Options:
-    """Simulation options; angles in rad, pressures in Pa."""
+    """Simulation options; angles in rad, rates in rad/s, pressures in Pa, lengths in m.
+
+    style: how the operator works (scenarios.Style: swing or not, swing rate, operator,
+    carry-back, reach); load_offset: the load CoG's distance from the empty bucket's CoG
+    (None: 3–8 cm, drawn per seed); arm_seed: draws the true arm's proportions within
+    the ranges of truth.true_links (None: the nominal arm), the same for every bag of a
+    machine that passes the same arm_seed.
+    """
 
     duration: float | None = None
     pitch: float = 0.0
@@ -56,6 +63,9 @@ class Options:
     friction_scale: float = 1.0
     noise_scale: float = 1.0
     back_pressure: tuple[float, float] = (1.5e6, 3.0e6)
+    style: scenarios.Style = scenarios.Style()
+    load_offset: float | None = None
+    arm_seed: int | None = None
 
     def as_dict(self) -> dict:
         out = asdict(self)
@@ -256,8 +266,8 @@ def _abs(t: Array) -> Array:
 def simulate(machine: Machine, scenario: str, payload: float, seed: int, options: Options = Options()) -> Result:
     """Simulate one bag's worth of the machine (see module docstring)."""
     rngs = _rngs(seed)
-    arm = truth.true_arm(machine, rngs['arm'])
-    script = scenarios.build(scenario, machine, float(payload), options.duration, rngs['script'])
+    arm = truth.true_arm(machine, rngs['arm'], options.load_offset, options.arm_seed)
+    script = scenarios.build(scenario, machine, float(payload), options.duration, rngs['script'], options.style)
     duration = script.duration
     noise = SensorNoise().scaled(options.noise_scale)
     friction = truth.true_friction(machine, options.friction_scale)
@@ -295,8 +305,8 @@ def _record(machine: Machine, scenario: str, payload: float, seed: int, options:
         'duration': float(script.duration),
         'payload': {'t': [round(float(x), 6) for x in _abs(t10)],
                     'mass_kg': [round(float(m), 4) for m in script.payload(t10)[0]]},
-        'lifts': [{'start': float(_abs(l.start)), 'end': float(_abs(l.end)), 'mass_kg': float(l.mass_kg)}
-                  for l in script.lifts],
+        'lifts': [{'start': float(_abs(l.start)), 'end': float(_abs(l.end)), 'mass_kg': float(l.mass_kg),
+                   'gross_kg': float(l.gross_kg), 'operator': l.operator} for l in script.lifts],
         'rests': [{'start': float(_abs(r.start)), 'end': float(_abs(r.end)), 'theta': list(r.theta),
                    'approach': list(r.approach)} for r in script.rests],
         'load_cog': list(arm.load_point),

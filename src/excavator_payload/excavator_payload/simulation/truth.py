@@ -39,16 +39,45 @@ def _box_inertia(mass: float, length: float, height: float, width: float, ixz: f
     return np.array([[ixx, 0.0, ixz], [0.0, iyy, 0.0], [ixz, 0.0, izz]])
 
 
-def true_links(machine: Machine) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
-    """Boom, stick and bucket inertias of the simulated machine (see module docstring)."""
+NOMINAL_SHAPE = {
+    'boom_mass': 290.0, 'boom_cx': 0.42, 'boom_cz': 0.07, 'boom_h': 0.13, 'boom_ixz': -0.004,
+    'stick_mass': 240.0, 'stick_cx': 0.40, 'stick_cz': 0.05, 'stick_h': 0.14,
+    'bucket_cx': 0.40, 'bucket_cz': 0.22,
+}
+"""The nominal proportions (module docstring); masses per metre at a 4.6 m boom."""
+SHAPE_RANGE = {
+    'boom_mass': (240.0, 360.0), 'boom_cx': (0.36, 0.50), 'boom_cz': (0.03, 0.12), 'boom_h': (0.10, 0.17),
+    'boom_ixz': (-0.010, 0.006), 'stick_mass': (190.0, 300.0), 'stick_cx': (0.32, 0.48),
+    'stick_cz': (0.02, 0.09), 'stick_h': (0.11, 0.18), 'bucket_cx': (0.32, 0.48), 'bucket_cz': (0.15, 0.30),
+}
+"""The ranges an arm_seed draws from: booms and sticks of other makers (heavier, bent more, ...)."""
+
+
+def arm_shape(arm_seed: int | None) -> dict[str, float]:
+    """The nominal proportions, or ones drawn uniformly within SHAPE_RANGE by arm_seed."""
+    if arm_seed is None:
+        return dict(NOMINAL_SHAPE)
+    rng = np.random.default_rng(np.random.SeedSequence([int(arm_seed), 0xA3]))
+    return {k: float(rng.uniform(*SHAPE_RANGE[k])) for k in NOMINAL_SHAPE}
+
+
+def true_links(machine: Machine, arm_seed: int | None = None) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
+    """Boom, stick and bucket inertias of the simulated machine (see module docstring).
+
+    Masses per metre grow with the square of the boom length (a 4.6 m boom is the
+    reference): link masses then scale with the cube of the machine's size.
+    """
     a2, a3, a4 = machine.a2, machine.a3, machine.a4
-    m2 = 290.0 * a2
-    m3 = 240.0 * a3
+    k = arm_shape(arm_seed)
+    size = (a2 / 4.6) ** 2
+    m2 = k['boom_mass'] * a2 * size
+    m3 = k['stick_mass'] * a3 * size
     m4 = float(machine.bucket_mass_empty)
-    boom = LinkInertia(m2, (0.42 * a2, 0.07 * a2),
-                       _box_inertia(m2, 1.05 * a2, 0.13 * a2, 0.10 * a2, ixz=-0.004 * m2 * a2**2))
-    stick = LinkInertia(m3, (0.40 * a3, 0.05 * a3), _box_inertia(m3, 1.25 * a3, 0.14 * a3, 0.12 * a3))
-    bucket = LinkInertia(m4, (0.40 * a4, 0.22 * a4), _box_inertia(m4, a4, 0.7 * a4, 0.65 * a4))
+    boom = LinkInertia(m2, (k['boom_cx'] * a2, k['boom_cz'] * a2),
+                       _box_inertia(m2, 1.05 * a2, k['boom_h'] * a2, 0.10 * a2, ixz=k['boom_ixz'] * m2 * a2**2))
+    stick = LinkInertia(m3, (k['stick_cx'] * a3, k['stick_cz'] * a3),
+                        _box_inertia(m3, 1.25 * a3, k['stick_h'] * a3, 0.12 * a3))
+    bucket = LinkInertia(m4, (k['bucket_cx'] * a4, k['bucket_cz'] * a4), _box_inertia(m4, a4, 0.7 * a4, 0.65 * a4))
     return boom, stick, bucket
 
 
@@ -99,10 +128,13 @@ class TrueArm:
         return parameters_from_links(self.geometry, self.boom, self.stick, self.bucket)
 
 
-def true_arm(machine: Machine, rng: np.random.Generator) -> TrueArm:
-    """The machine's true arm plus a load CoG 3–8 cm from the empty bucket's CoG (per seed)."""
-    boom, stick, bucket = true_links(machine)
+def true_arm(machine: Machine, rng: np.random.Generator, load_offset: float | None = None,
+             arm_seed: int | None = None) -> TrueArm:
+    """The machine's true arm plus a load CoG 3–8 cm (or load_offset) from the empty bucket's CoG (per seed)."""
+    boom, stick, bucket = true_links(machine, arm_seed)
     distance = rng.uniform(0.03, 0.08)
+    if load_offset is not None:
+        distance = float(load_offset)
     direction = rng.uniform(-np.pi, np.pi)
     cx, cz = bucket.com
     point = (cx + distance * np.cos(direction), cz + distance * np.sin(direction))
