@@ -4,11 +4,17 @@ The paper neglects friction and names it its main error source (Tables 3, 9).
 Friction acts in the cylinders, so it is modelled there, on the rod speed
 ℓ̇ = (∂ℓ/∂θj)·θ̇j, and mapped to the joint by virtual work, τfj = Ff·∂ℓ/∂θj:
 
-    Ff(ℓ̇) = Fc·s(ℓ̇) + Fv·ℓ̇ + Fs·exp(−(ℓ̇/vs)²)·s(ℓ̇),   s(v) = tanh(v/v_eps)
+    Ff(ℓ̇) = [Fc·s(ℓ̇) + Fs·exp(−(ℓ̇/vs)²)·s(ℓ̇)]·(1 − h(ℓ̇)) + Fv·ℓ̇,
+    s(v) = tanh(v/v_eps),   h(v) = exp(−(v/v_eps)²)
 
 (Coulomb, viscous, Stribeck excess) — linear in (Fc, Fv, Fs) for fixed
-v_eps and vs. The decoupled rows follow as for any joint torques:
-τ4 ← τf4, τ34 ← τf3 − τf4, τ23 ← τf2 − τf3.
+v_eps and vs. h is how much the rod rests: at rest a seal holds whatever
+force the last motion left (estimation.rest_friction_regressor, weighted by
+h), not a Coulomb force whose sign would follow the noise of the estimated
+rod speed (a few mm/s at rest). The decoupled rows follow as for any joint
+torques: τ4 ← τf4, τ34 ← τf3 − τf4, τ23 ← τf2 − τf3. The shape speeds are
+identified from the data (identification.fit_friction_shape) among
+SHAPE_GRID.
 """
 from __future__ import annotations
 
@@ -23,17 +29,26 @@ FRICTION_NAMES: tuple[str, ...] = tuple(f'f_{c}_{k}' for c in CYLINDERS for k in
 
 @dataclass(frozen=True)
 class FrictionShape:
-    """The fixed nonlinear shape of the friction curve [m/s]."""
+    """The nonlinear shape of the friction curve [m/s]: the sliding/resting speed and the Stribeck speed."""
 
-    v_eps: float = 0.002
-    v_stribeck: float = 0.01
+    v_eps: float = 0.004
+    v_stribeck: float = 0.02
+
+    def resting(self, ldot: np.ndarray) -> np.ndarray:
+        """h(ℓ̇) = exp(−(ℓ̇/v_eps)²): 1 at rest, 0 sliding."""
+        return np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_eps) ** 2)
+
+
+SHAPE_GRID: tuple[FrictionShape, ...] = tuple(FrictionShape(e, s) for e in (0.002, 0.004, 0.008, 0.016)
+                                              for s in (0.01, 0.02, 0.04) if s > e)
+"""The shapes identify chooses among (rod speeds: mm/s at rest from the rate noise, up to ~0.4 m/s)."""
 
 
 def friction_basis(ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:
     """(N,3,3): per cylinder the Coulomb, viscous and Stribeck basis of its rod speed."""
     ldot = np.asarray(ldot, dtype=float)
-    s = np.tanh(ldot / shape.v_eps)
-    return np.stack([s, ldot, np.exp(-(ldot / shape.v_stribeck) ** 2) * s], axis=-1)
+    slide = np.tanh(ldot / shape.v_eps) * (1.0 - shape.resting(ldot))
+    return np.stack([slide, ldot, np.exp(-(ldot / shape.v_stribeck) ** 2) * slide], axis=-1)
 
 
 def friction_regressor(jac: np.ndarray, ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:

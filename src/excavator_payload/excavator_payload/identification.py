@@ -34,7 +34,7 @@ from excavator_payload.derivatives import SavitzkyGolay, smoothing_spline
 from excavator_payload.dynamics import PARAM_NAMES, Motion, point_load_regressor, regressor, static_regressor
 from excavator_payload.errors import UserError
 from excavator_payload.estimation import geometry, motion_directions, rest_friction_regressor
-from excavator_payload.friction import FRICTION_NAMES, FrictionShape, friction_regressor
+from excavator_payload.friction import FRICTION_NAMES, SHAPE_GRID, FrictionShape, friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import ALL_NAMES, HELD_NAMES, STATIC_NAMES, PayloadModel
 from excavator_payload.noise import NoiseModel
@@ -160,38 +160,42 @@ def static_mape(fit: Fit, poses: Poses, index: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class DynamicData:
-    """Stacked regressors of bag samples: rigid body y, friction f (moving and held), torques."""
+    """Stacked samples of bags: rigid-body regressor y, torques, and what the friction columns need
+    (levers, rod speeds, and per bag the rod speeds and kept samples for the last motion's direction)."""
 
     y: np.ndarray
-    f: np.ndarray
     tau: np.ndarray
     omega_s: np.ndarray
     bag_index: np.ndarray
     moving: np.ndarray
     jac: np.ndarray
     ldot: np.ndarray
+    history: tuple[tuple[np.ndarray, np.ndarray], ...]
+
+    def friction(self, shape: FrictionShape) -> np.ndarray:
+        """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES)."""
+        directions = np.concatenate([motion_directions(ldot, shape.v_stribeck)[keep] for ldot, keep in self.history])
+        return np.concatenate([friction_regressor(self.jac, self.ldot, shape),
+                               rest_friction_regressor(self.jac, self.ldot, directions, shape.v_eps)], axis=2)
 
 
-def collect_dynamic(machine: Machine, records: Sequence[Record], shape: FrictionShape,
-                    moving_only: bool = True) -> DynamicData:
-    ys, fs, taus, oms, idx, mov, jacs, ldots = [], [], [], [], [], [], [], []
+def collect_dynamic(machine: Machine, records: Sequence[Record], moving_only: bool = True) -> DynamicData:
+    ys, taus, oms, idx, mov, jacs, ldots, history = [], [], [], [], [], [], [], []
     for k, rec in enumerate(records):
         s = rec.signals
         moving = segmentation.moving_mask(s.motion.deps, s.valid)
         keep = moving if moving_only else s.valid
-        directions = motion_directions(np.where(s.valid[:, None], s.ldot, 0.0), shape.v_stribeck)[keep]
+        history.append((np.where(s.valid[:, None], s.ldot, 0.0), keep))
         sub = s.take(keep)
         ys.append(regressor(sub.motion, geometry(machine)))
-        held = rest_friction_regressor(sub.jac, sub.ldot, directions, shape.v_eps)
-        fs.append(np.concatenate([friction_regressor(sub.jac, sub.ldot, shape), held], axis=2))
         taus.append(sub.tau_dec)
         oms.append(sub.motion.omega_s)
         idx.append(np.full(len(sub), k))
         mov.append(moving[keep])
         jacs.append(sub.jac)
         ldots.append(sub.ldot)
-    return DynamicData(np.concatenate(ys), np.concatenate(fs), np.concatenate(taus), np.concatenate(oms),
-                       np.concatenate(idx), np.concatenate(mov), np.concatenate(jacs), np.concatenate(ldots))
+    return DynamicData(np.concatenate(ys), np.concatenate(taus), np.concatenate(oms), np.concatenate(idx),
+                       np.concatenate(mov), np.concatenate(jacs), np.concatenate(ldots), tuple(history))
 
 
 def _thin(n: int, limit: int) -> np.ndarray:
@@ -240,14 +244,31 @@ def posterior(a: np.ndarray, b: np.ndarray, w: np.ndarray, prior: Prior,
     return cov @ rhs, cov, float(values.max() / values.min())
 
 
-def fit_full(machine: Machine, data: DynamicData, static_pi_s: np.ndarray, rate_hz: float,
-             v_hold: float, warn: Callable[[str], None]) -> tuple[Fit, NoiseModel]:
+SHAPE_SEARCH_SAMPLES = 12000
+
+
+def fit_friction_shape(data: DynamicData, grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
+    """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean r²)
+    of a plain least-squares fit of all parameters, on a thinned set of samples."""
+    rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
+
+    def cost(shape: FrictionShape) -> float:
+        a = np.concatenate([data.y[rows], data.friction(shape)[rows]], axis=2)
+        x, _, _, resid = weighted_lstsq(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
+        return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
+
+    return min(grid, key=cost)
+
+
+def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_pi_s: np.ndarray,
+             rate_hz: float, warn: Callable[[str], None]) -> tuple[Fit, NoiseModel]:
     """Every rigid-body and friction parameter from all rows and samples, and the priors (eq. 14 extended)."""
     names = ALL_NAMES
     n = len(data.tau)
     rows = _thin(n, MAX_FIT_SAMPLES)
     thinning = n / len(rows)
-    a_all = np.concatenate([data.y, data.f], axis=2)
+    v_hold = shape.v_eps
+    a_all = np.concatenate([data.y, data.friction(shape)], axis=2)
     a, b = a_all[rows], data.tau[rows]
     x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
     estimate = dict(zip(STATIC_NAMES, static_pi_s))
@@ -325,16 +346,19 @@ def velocity_rmse(records: Sequence[Record], max_s: float = 4.0) -> dict[str, np
 
 
 def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Record],
-             filt_window: float, filt_order: int, shape: FrictionShape = FrictionShape(),
+             filt_window: float, filt_order: int, shape: FrictionShape | None = None,
              log: Callable[[str], None] = lambda m: print(m, file=sys.stderr)) -> Identification:
-    """Fit everything from empty-bucket records; UserError when the data cannot support a fit."""
+    """Fit everything from empty-bucket records; UserError when the data cannot support a fit.
+
+    shape: the friction curve's shape speeds; None identifies them (fit_friction_shape).
+    """
     warnings: list[str] = []
 
     def warn(msg: str) -> None:
         warnings.append(msg)
         log(f'warning: {msg}')
 
-    poses = collect_poses(static, shape.v_stribeck)
+    poses = collect_poses(static, (shape or FrictionShape()).v_stribeck)
     log(f'static: {len(poses.g_plane)} rest poses in {len(static)} bag(s)')
     if len(poses.g_plane) < MIN_POSES:
         raise UserError(f'static bags hold {len(poses.g_plane)} rest poses of 1 s or more; '
@@ -348,7 +372,7 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
 
     if not dynamic:
         raise UserError('no --dynamic bags given')
-    data = collect_dynamic(machine, dynamic, shape)
+    data = collect_dynamic(machine, dynamic)
     log(f'dynamic: {len(data.tau)} moving samples in {len(dynamic)} bag(s)')
     if len(data.tau) < 2000:
         raise UserError(f'dynamic bags hold {len(data.tau)} moving samples (links faster than 2 deg/s); '
@@ -359,9 +383,12 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     tau23_test = [(str(dynamic[k].path), tau23_mape(tau23, data, data.bag_index == k)) for k in others]
     if not tau23_test:
         tau23_test = [(str(dynamic[0].path) + ' (training bag)', tau23_mape(tau23, data, first))]
-    everything = collect_dynamic(machine, list(dynamic) + list(static), shape, moving_only=False)
+    everything = collect_dynamic(machine, list(dynamic) + list(static), moving_only=False)
     filt = SavitzkyGolay(window_s=filt_window, order=filt_order)
-    full, noise = fit_full(machine, everything, static_fit.values, filt.rate_hz, shape.v_stribeck, warn)
+    if shape is None:
+        shape = fit_friction_shape(everything)
+        log(f'friction shape: sliding above {shape.v_eps * 1e3:g} mm/s, Stribeck speed {shape.v_stribeck * 1e3:g} mm/s')
+    full, noise = fit_full(machine, everything, shape, static_fit.values, filt.rate_hz, warn)
     p = len(PARAM_NAMES)
     q = p + len(FRICTION_NAMES)
     pi_s1, pi_s2 = full.value('pi_s1'), full.value('pi_s2')
