@@ -351,7 +351,7 @@ def analytical_load_terms(machine: Machine, params: AnalyticalParameters, sig: A
     dtau = clean.tau_dec - no_load_torques(machine, params, sig)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
     var = np.broadcast_to(params.noise_rms ** 2, dtau.shape)
-    return LoadTerms(dtau=dtau, y=y, valid=valid, var=var, noise=var[:, 2])
+    return LoadTerms(dtau=dtau, y=y, valid=valid, var=var, weight_var=var[:, 2], noise=var[:, 2])
 
 
 # --- identification -------------------------------------------------------------------------------

@@ -75,8 +75,13 @@ class LoadTerms:
     """Per-sample parts of the load least squares (eq. 20), rows [τ4, τ34, τ23], and their uncertainty.
 
     dtau, y: (N,3) Δτ = τ_L − τ_NL and the torque per kg of load; valid (N,).
-    var: (N,3) variance of each row's no-load prediction [N²·m²] (noise + parameters);
-    noise: (N,) the τ23 row's residual-noise part of var (varies from sample to sample);
+    var: (N,3) variance of each row's no-load prediction [N²·m²]: noise, held friction, parameters.
+    For the weighing row τ23 (noise.NoiseModel, lifts.weigh):
+    weight_var: (N,) the variance that weighs a sample: independent noise plus the parameters' part;
+    noise: (N,) its independent-noise part (correlated in time as NoiseModel.correlation_s says);
+    effects: (N,6) amplitudes of the random effects (noise.N_EFFECTS): the boom, stick and bucket
+    cylinders' held forces (one per rest), then their friction curves' misfit (one per weighing);
+    resting: (N,3) how much each cylinder rests (h), which bounds the rests;
     g: (N,P) ∂τ23_NL/∂θ over model.ALL_NAMES (what a parameter error does to the row);
     h: (N,2) ∂y23/∂(x, z) of the load point [N·m/(kg·m)] (what a load CoG offset does).
     Without var (None) every sample weighs the same and no uncertainty is known.
@@ -86,14 +91,12 @@ class LoadTerms:
     y: np.ndarray
     valid: np.ndarray
     var: np.ndarray | None = None
+    weight_var: np.ndarray | None = None
     noise: np.ndarray | None = None
+    effects: np.ndarray | None = None
+    resting: np.ndarray | None = None
     g: np.ndarray | None = None
     h: np.ndarray | None = None
-
-    @property
-    def weight(self) -> np.ndarray | None:
-        """1/var of the τ23 row (the weighing row), or None."""
-        return None if self.var is None else 1.0 / self.var[:, TAU23]
 
     def __len__(self) -> int:
         return int(self.valid.shape[0])
@@ -130,11 +133,12 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     point = rows[:, :, :N_PARAMS] @ np.stack([point_mass_delta(geom, model.load_point),
                                               *load_point_derivatives(model.load_point)], axis=1)
     y = point[:, :, 0]
-    noise = model.noise.variance(clean.jac, clean.ldot)
-    var = noise + np.einsum('nrp,pq,nrq->nr', rows, model.covariance, rows)
+    d, effects = model.noise.parts(clean.jac, clean.ldot)
+    pvar = np.einsum('nrp,pq,nrq->nr', rows, model.covariance, rows)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
-    return LoadTerms(dtau=dtau, y=y, valid=valid, var=var, noise=noise[:, TAU23], g=rows[:, TAU23, :],
-                     h=point[:, TAU23, 1:])
+    return LoadTerms(dtau=dtau, y=y, valid=valid, var=d + np.sum(effects * effects, axis=2) + pvar,
+                     weight_var=d[:, TAU23] + pvar[:, TAU23], noise=d[:, TAU23], effects=effects[:, TAU23, :],
+                     resting=model.noise.resting(clean.ldot), g=rows[:, TAU23, :], h=point[:, TAU23, 1:])
 
 
 def load_point_derivatives(point: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:

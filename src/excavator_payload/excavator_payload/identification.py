@@ -245,6 +245,38 @@ def posterior(a: np.ndarray, b: np.ndarray, w: np.ndarray, prior: Prior,
 
 
 SHAPE_SEARCH_SAMPLES = 12000
+CLUSTER_S = 3.0
+"""Length of the stretches of samples whose residuals the covariance lets be correlated in any way."""
+
+
+def cluster_robust(a: np.ndarray, resid: np.ndarray, w: np.ndarray, cov: np.ndarray, prior: Prior,
+                   clusters: np.ndarray) -> np.ndarray:
+    """The posterior covariance with the data's part estimated from the residuals, cluster by cluster.
+
+    Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ w_i r_i over stretches of CLUSTER_S: model
+    errors (a friction curve not quite the true one, a held force) correlate residuals over
+    seconds, which weights alone cannot know; the model-based covariance would hold no model error.
+    """
+    score = np.einsum('mrp,mr->mp', a, w * resid)
+    _, inverse = np.unique(clusters, return_inverse=True)
+    sums = np.zeros((inverse.max() + 1, a.shape[-1]))
+    np.add.at(sums, inverse, score)
+    return cov @ (sums.T @ sums + prior.information()) @ cov
+
+
+def rest_lengths(resting: np.ndarray, bag_index: np.ndarray) -> np.ndarray:
+    """(N,3) per sample and cylinder the length [samples] of the rest it is part of (0 while sliding).
+
+    A held friction force is one random draw per rest: a rest's samples share one weight's worth.
+    """
+    out = np.zeros(resting.shape)
+    for k in range(3):
+        held = resting[:, k] >= noise_model.SLIDING
+        for run in segmentation.runs(held):
+            split = np.flatnonzero(np.diff(bag_index[run.start:run.stop])) + 1 + run.start
+            for lo, hi in zip(np.concatenate(([run.start], split)), np.concatenate((split, [run.stop]))):
+                out[lo:hi, k] = hi - lo
+    return out
 
 
 def fit_friction_shape(data: DynamicData, grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
@@ -274,15 +306,20 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     estimate = dict(zip(STATIC_NAMES, static_pi_s))
     noise = noise_model.fit(data.tau - a_all @ x0, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
     prior = arm_prior(machine, names, estimate)
+    rest = rest_lengths(noise.resting(data.ldot), data.bag_index)[rows] / thinning
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
-        w = 1.0 / (noise.variance(data.jac[rows], data.ldot[rows]) * spacing)
+        d, effects = noise.parts(data.jac[rows], data.ldot[rows])
+        held = effects[:, :, :3]
+        w = 1.0 / (d * spacing + np.einsum('mrk,mk->mr', held * held, np.maximum(rest, 1.0)))
         prior = arm_prior(machine, names, estimate)
         x, cov, cond = posterior(a, b, w, prior)
         estimate = dict(zip(names, x))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
     _, relaxed, _ = posterior(a, b, w, prior, relax=10.0)
     share = np.diag(cov) / np.diag(relaxed)
+    cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), w, cov, prior,
+                         data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
     provenance = {name: ('prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1] else 'both')
                   for name, f in zip(names, share)}
     resid = b - np.einsum('mrp,p->mr', a, x)

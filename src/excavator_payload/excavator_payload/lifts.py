@@ -41,13 +41,18 @@ Every kg threshold scales with the machine: `LiftConfig.for_machine` takes
 them as fractions of the empty bucket's mass (a 750 kg bucket gives 120 kg
 on, 500 kg contact, 25 kg settle).
 
-A lift's 1σ (`sigma_kg`) adds three parts: the residual noise of its
-samples, correlated in time (noise.NoiseModel.correlation_s), through the
-weights; the posterior covariance of the identified parameters, priors
-included, through the lift's weighted mean sensitivity G = Σ w y g / Σ w y²
-(common to the gross and the tare, so the net sees G_gross − G_tare); and
-the load's CoG offset from the empty bucket's (1σ `load_offset_sigma_m` per
-axis) through Σ w y h / Σ w y².
+Weighing (`weigh`) is generalised least squares under the residual model
+of noise.py: each sample weighs by the inverse of its independent variance
+(sensor noise, sliding friction, and the parameters' part), and the friction
+a cylinder holds at rest is one random force per rest, shared by all its
+samples, so a long rest counts once and the held samples count for what they
+are worth beside the sliding ones. A lift's 1σ (`sigma_kg`) adds three
+parts: the random one (the independent noise, correlated in time as
+noise.NoiseModel.correlation_s says, and the held forces); the posterior
+covariance of the identified parameters, priors included, through the lift's
+sensitivity G = Σ c g (common to the gross and the tare, so the net sees
+G_gross − G_tare); and the load's CoG offset from the empty bucket's (1σ
+`load_offset_sigma_m` per axis) through Σ c h.
 """
 from __future__ import annotations
 
@@ -58,7 +63,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from excavator_payload.estimation import TAU23, LoadTerms
+from excavator_payload.estimation import LoadTerms
+from excavator_payload.noise import N_EFFECTS, SLIDING
 
 Array = NDArray[np.float64]
 BLOCK = 10
@@ -148,10 +154,13 @@ class Lift:
 class Block:
     """Sums over one block of samples, all valid or not.
 
-    yd, yy: Σ y·Δτ and Σ y² for rows τ34 and τ23 (detection); sd: Σ |y|·σ for the same rows
-    (σ² the predicted variance: a conservative σ of the short-window mass is sd / yy).
-    For the weighing row τ23 with the weights w = 1/σ²: wyd = Σ w y Δτ, wyy = Σ w y²,
-    wr = Σ w y σ_noise (random part), wg = Σ w y g (P,), wh = Σ w y h (2,).
+    Detection (rows τ34 and τ23): yd, yy = Σ y·Δτ, Σ y²; sd = Σ |y|·σ with σ² the predicted
+    variance (a conservative σ of the short-window mass is sd / yy).
+    Weighing (row τ23), with q = 1/weight_var, e = √noise and s_k the random effects' amplitudes
+    (estimation.LoadTerms.effects: held forces, then friction curves' misfit): a = Σ q y Δτ, b = Σ q y²,
+    u_k = Σ q s_k y, v_k = Σ q s_k Δτ, gram_kj = Σ q s_k s_j, r0 = Σ q y e, rk_k = Σ q s_k e,
+    gy = Σ q y g, gs_k = Σ q s_k g, hy = Σ q y h, hs_k = Σ q s_k h; slid_k: cylinder k slid in
+    the block (its rest, if any, ended).
     """
 
     t0: float
@@ -160,11 +169,18 @@ class Block:
     yy: Array
     valid: bool
     sd: Array = field(default_factory=lambda: np.zeros(2))
-    wyd: float = 0.0
-    wyy: float = 0.0
-    wr: float = 0.0
-    wg: Array | None = None
-    wh: Array = field(default_factory=lambda: np.zeros(2))
+    a: float = 0.0
+    b: float = 0.0
+    u: Array = field(default_factory=lambda: np.zeros(N_EFFECTS))
+    v: Array = field(default_factory=lambda: np.zeros(N_EFFECTS))
+    gram: Array = field(default_factory=lambda: np.zeros((N_EFFECTS, N_EFFECTS)))
+    r0: float = 0.0
+    rk: Array = field(default_factory=lambda: np.zeros(N_EFFECTS))
+    gy: Array | None = None
+    gs: Array | None = None
+    hy: Array = field(default_factory=lambda: np.zeros(2))
+    hs: Array = field(default_factory=lambda: np.zeros((N_EFFECTS, 2)))
+    slid: Array = field(default_factory=lambda: np.ones(3, dtype=bool))
 
 
 def blocks(t: Array, terms: LoadTerms) -> list[Block]:
@@ -172,35 +188,47 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     n = (len(t) // BLOCK) * BLOCK
     if n == 0:
         return []
+    nb = n // BLOCK
     valid = terms.valid[:n]
-    ok = valid.reshape(-1, BLOCK)
     mask = valid[:, None]
-    d = np.where(mask, terms.dtau[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
-    y = np.where(mask, terms.y[:n, 1:], 0.0).reshape(-1, BLOCK, 2)
+
+    def per_block(x: Array) -> Array:
+        return x.reshape((nb, BLOCK) + x.shape[1:])
+
+    d = per_block(np.where(mask, terms.dtau[:n, 1:], 0.0))
+    y = per_block(np.where(mask, terms.y[:n, 1:], 0.0))
     yd = np.sum(d * y, axis=1)
     yy = np.sum(y * y, axis=1)
-    if terms.var is None:
-        sd = np.zeros_like(yd)
-        w = np.where(valid, 1.0, 0.0)
-        noise = np.zeros(n)
+    sd = np.zeros_like(yd) if terms.var is None else np.sum(
+        np.abs(y) * per_block(np.sqrt(np.where(mask, terms.var[:n, 1:], 0.0))), axis=1)
+    wv = terms.weight_var
+    q = np.where(valid, 1.0 / (np.ones(n) if wv is None else wv[:n]), 0.0)
+    e = np.sqrt(np.where(valid, terms.noise[:n], 0.0)) if terms.noise is not None else np.zeros(n)
+    sk = np.where(mask, terms.effects[:n], 0.0) if terms.effects is not None else np.zeros((n, N_EFFECTS))
+    y23, d23 = y[:, :, 1].reshape(-1), d[:, :, 1].reshape(-1)
+    qy, qs = q * y23, q[:, None] * sk
+
+    def total(x: Array) -> Array:
+        return per_block(x).sum(axis=1)
+
+    a, b = total(qy * d23), total(qy * y23)
+    u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
+    gram = total(qs[:, :, None] * sk[:, None, :])
+    r0, rk = total(qy * e), total(qs * e[:, None])
+    if terms.g is None:
+        gy = gs = None
     else:
-        sigma = np.sqrt(np.where(mask, terms.var[:n, 1:], 0.0)).reshape(-1, BLOCK, 2)
-        sd = np.sum(np.abs(y) * sigma, axis=1)
-        w = np.where(valid, 1.0 / terms.var[:n, TAU23], 0.0)
-        noise = np.where(valid, terms.noise[:n], 0.0) if terms.noise is not None else np.zeros(n)
-    y23 = y[:, :, 1].reshape(-1)
-    wy = (w * y23).reshape(-1, BLOCK)
-    wyd = np.sum(wy * d[:, :, 1], axis=1)
-    wyy = np.sum(wy * y[:, :, 1], axis=1)
-    wr = np.sum(wy * np.sqrt(noise).reshape(-1, BLOCK), axis=1)
-    wg = None if terms.g is None else np.einsum('bk,bkp->bp', wy, np.where(mask, terms.g[:n], 0.0)
-                                                .reshape(-1, BLOCK, terms.g.shape[1]))
-    wh = np.zeros((len(wy), 2)) if terms.h is None else np.einsum(
-        'bk,bkp->bp', wy, np.where(mask, terms.h[:n], 0.0).reshape(-1, BLOCK, 2))
-    tt = t[:n].reshape(-1, BLOCK)
-    allok = ok.all(axis=1)
-    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k], float(wyd[k]),
-                  float(wyy[k]), float(wr[k]), None if wg is None else wg[k], wh[k]) for k in range(len(tt))]
+        g = np.where(mask, terms.g[:n], 0.0)
+        gy, gs = total(qy[:, None] * g), total(qs[:, :, None] * g[:, None, :])
+    hp = np.zeros((n, 2)) if terms.h is None else np.where(mask, terms.h[:n], 0.0)
+    hy, hs = total(qy[:, None] * hp), total(qs[:, :, None] * hp[:, None, :])
+    resting = np.zeros((n, 3)) if terms.resting is None else np.where(mask, terms.resting[:n], 1.0)
+    slid = per_block(resting).min(axis=1) < SLIDING
+    tt = t[:n].reshape(nb, BLOCK)
+    allok = valid.reshape(nb, BLOCK).all(axis=1)
+    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k], float(a[k]), float(b[k]),
+                  u[k], v[k], gram[k], float(r0[k]), rk[k], None if gy is None else gy[k],
+                  None if gs is None else gs[k], hy[k], hs[k], slid[k]) for k in range(nb)]
 
 
 @dataclass(frozen=True)
@@ -215,24 +243,60 @@ class Weighing:
     end: float
 
 
+def _effects(body: list[Block]) -> tuple[list[list[int]], int]:
+    """Per block, the index of each random effect: a cylinder's held force is a new one after every
+    slide; its friction curve's misfit is one for the whole weighing."""
+    index: dict[tuple[int, int], int] = {}
+    rests = [0] * N_EFFECTS
+    out = []
+    for block in body:
+        ids = []
+        for k in range(N_EFFECTS):
+            if k < 3:
+                rests[k] += int(block.slid[k])
+            ids.append(index.setdefault((k, rests[k]), len(index)))
+        out.append(ids)
+    return out, len(index)
+
+
 def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
-    """M̂ = Σ w y Δτ / Σ w y² over the blocks, the variance of its random part (block sums of
-    w y σ_noise, correlated as exp(−Δt / T) with T half the correlation time), G and H per kg."""
-    den = sum(b.wyy for b in body)
-    if den <= 0.0:
+    """The generalised least-squares mass over the blocks (module docstring), its random variance and
+    its sensitivities to the parameters (G) and to the load point (H), per kg.
+
+    The residual covariance is C = D + S Sᵀ: independent noise D (correlated as exp(−Δt / T), T half the
+    correlation time, for the variance) and one random held-friction force per rest of each cylinder
+    (columns of S). With Z = I + SᵀD⁻¹S, U = SᵀD⁻¹y and z = Z⁻¹U (Woodbury):
+    M̂ = (yᵀD⁻¹Δτ − zᵀSᵀD⁻¹Δτ) / (yᵀD⁻¹y − zᵀU), i.e. M̂ = Σ c_i Δτ_i with c = D⁻¹(y − S z)/den.
+    """
+    ids, k = _effects(body)
+    big_u, big_v, gram = np.zeros(k), np.zeros(k), np.zeros((k, k))
+    a = sum(blk.a for blk in body)
+    b = sum(blk.b for blk in body)
+    for blk, j in zip(body, ids):
+        np.add.at(big_u, j, blk.u)
+        np.add.at(big_v, j, blk.v)
+        np.add.at(gram, (np.repeat(j, N_EFFECTS), np.tile(j, N_EFFECTS)), blk.gram.reshape(-1))
+    z = np.linalg.solve(np.eye(k) + gram, big_u) if k else np.zeros(0)
+    den = b - float(big_u @ z)
+    if den <= 0.0 or b <= 0.0:
         return None
-    num = sum(b.wyd for b in body)
-    a = np.array([b.wr for b in body])
+    mass = (a - float(z @ big_v)) / den
+    amplitude = np.array([(blk.r0 - float(z[j] @ blk.rk)) / den for blk, j in zip(body, ids)])
     if unc.correlation_s > 0.0 and len(body) > 1:
-        centre = np.array([0.5 * (b.t0 + b.t1) for b in body])
+        centre = np.array([0.5 * (blk.t0 + blk.t1) for blk in body])
         rho = np.exp(-np.abs(centre[:, None] - centre[None, :]) / (0.5 * unc.correlation_s))
-        random_var = float(a @ rho @ a) / den**2
+        random_var = float(amplitude @ rho @ amplitude)
     else:
-        random_var = float(a @ a) / den**2
-    wg = [b.wg for b in body if b.wg is not None]
-    sensitivity = np.sum(wg, axis=0) / den if wg else None
-    load_moment = np.sum([b.wh for b in body], axis=0) / den
-    return Weighing(num / den, random_var, sensitivity, load_moment, body[0].t0, body[-1].t1)
+        random_var = float(amplitude @ amplitude)
+    random_var += float(np.sum(((big_u - gram @ z) / den) ** 2))
+    sensitivity = None
+    if all(blk.gy is not None for blk in body):
+        gy = np.sum([blk.gy for blk in body], axis=0)
+        gz = sum(z[j] @ blk.gs for blk, j in zip(body, ids)) if k else 0.0
+        sensitivity = (gy - gz) / den
+    hy = np.sum([blk.hy for blk in body], axis=0)
+    hz = sum(z[j] @ blk.hs for blk, j in zip(body, ids)) if k else 0.0
+    return Weighing(mass, random_var, sensitivity, (hy - hz) / den, body[0].t0, body[-1].t1)
 
 
 def _systematic_var(sensitivity: Array | None, unc: Uncertainty) -> float:

@@ -94,7 +94,8 @@ class PayloadModel:
             'rest_friction': _floats(self.rest_friction),
             'covariance': _floats(self.covariance),
             'noise': {'coefficients': _floats(self.noise.coefficients),
-                      'correlation_s': _floats(self.noise.correlation_s), 'v_hold': float(self.noise.v_hold)},
+                      'correlation_s': _floats(self.noise.correlation_s), 'v_hold': float(self.noise.v_hold),
+                      'form': _floats(self.noise.form)},
             'static_parameters': _floats(self.static_pi_s),
             'bucket_cog': {'r4': float(self.r4), 'alpha4': float(self.alpha4)},
             'filter': {'rate_hz': float(self.filter.rate_hz), 'window_s': float(self.filter.window_s),
@@ -180,7 +181,7 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
         raise section.error('covariance', 'must be a symmetric covariance matrix')
     try:
         noise = NoiseModel(vector('noise.coefficients', 3 * N_FEATURES), vector('noise.correlation_s', 3),
-                           get('noise.v_hold', float))
+                           get('noise.v_hold', float), vector('noise.form', 9))
     except ValueError as exc:
         raise section.error('noise', str(exc)) from None
     filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float), window_s=get('filter.window_s', float),

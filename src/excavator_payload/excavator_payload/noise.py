@@ -1,55 +1,102 @@
-"""What the model does not explain: the residual variance of each decoupled torque row, per sample.
+"""What the model does not explain: the residual of each decoupled torque row, per sample.
 
 The identified model predicts the empty arm's torques; what remains on the
-identification bags is sensor noise plus friction the curve does not follow:
-while a cylinder slides, its friction scatters about the identified curve;
-while it rests, the seal holds any force within its static friction, set by
-the motion that ended (the largest part). Both act through the cylinder's
-lever, so per row r (τ4, τ34, τ23) the residual variance is modelled as
+identification bags is sensor noise plus friction the curve does not follow.
+Friction acts through each cylinder's lever, so per row r (τ4, τ34, τ23) and
+cylinder k (lever D_rk·∂ℓ_k/∂θ_k into the row, D the decoupling τ4 = τ_4,
+τ34 = τ3 − τ4, τ23 = τ2 − τ3), with h_k = exp(−(ℓ̇_k/v_hold)²) how much
+cylinder k rests (friction.FrictionShape.resting):
 
-    σ_r² = c_r0 + Σ_k [c_rk,held · h_k + c_rk,slide · (1 − h_k)] · (D_rk ∂ℓ_k/∂θ_k)²,
+* held: at rest a seal holds whatever force the motion that ended left it,
+  anywhere within its static friction. The model predicts the mean; the
+  deviation is one random force F_k per rest, the same for every sample of
+  that rest: the residual's part s_rk·F̃_k with amplitude
+  s_rk = √c_rk,held · h_k · D_rk ∂ℓ_k/∂θ_k and F̃_k of unit variance. It does
+  not average away over a rest, so the weighing treats it as a random
+  effect (lifts.py), not as noise;
+* sliding, and creeping (a rod moving at the speed the rates' noise makes
+  uncertain, where the friction curve is least known): independent of the
+  rests, with variance (c_rk,slide·(1 − h_k) + c_rk,creep·4h_k(1 − h_k))·lever²,
+  plus a constant c_r0 (sensor noise);
 
-with h_k = exp(−(ℓ̇_k/v_s)²) how much cylinder k rests, D the decoupling
-(τ4 = τ_4, τ34 = τ3 − τ4, τ23 = τ2 − τ3) and the coefficients (N²·m², N²)
-fitted by non-negative least squares to the squared residuals of the fit.
-The residuals are correlated in time (a held force lasts a whole rest);
-`correlation_s` is each row's integrated correlation time of the residuals
-divided by σ_r, which the weighing uses to add up per-sample variances into
-the variance of a lift.
+all coefficients (N²·m², N²) fitted by non-negative least squares to the
+squared residuals of the fit;
+* the friction curve's own misfit: the identified curve is not the true one,
+  so at a given rod speed it errs the same way every time (the mean residual
+  over a band of rod speeds is not zero). Over one weighing, which sees a few
+  motions, that is one random force per cylinder, of variance `form` (N²,
+  per row and cylinder), from the spread of the residual's means in rod-speed
+  bands (less what noise alone would leave), with amplitude
+  √form · (1 − h_k) · lever: another random effect of the weighing.
+
+`correlation_s` is each row's integrated
+correlation time of the residuals over σ, on the samples where every cylinder
+of the row slides: what the weighing needs to add the non-held part of
+per-sample variances up into a lift's.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import nnls
 
 Array = NDArray[np.float64]
-N_FEATURES = 7
+N_FEATURES = 10
+"""Per row: the constant, then per cylinder held, sliding and creeping."""
+HELD = slice(1, 4)
+N_EFFECTS = 6
+"""Random effects of a weighing: per cylinder its held force (one per rest), then its curve's misfit."""
+SPEED_BANDS = np.array([-0.4, -0.2, -0.1, -0.05, -0.02, 0.02, 0.05, 0.1, 0.2, 0.4])
+"""Rod-speed bands [m/s] over which the friction curve's misfit is measured (sliding samples only)."""
 DECOUPLING = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, -1.0], [1.0, -1.0, 0.0]])
 """D (rows τ4, τ34, τ23; columns the joint torques τ2, τ3, τ4 of the boom, stick, bucket cylinders)."""
+SLIDING = 0.1
+"""h below which a cylinder counts as sliding (for the correlation time and the rests' boundaries)."""
 
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """Coefficients (3, N_FEATURES) per row and the rows' residual correlation times [s]."""
+    """Coefficients (3, N_FEATURES) per row, the rows' residual correlation times [s] and v_hold [m/s]."""
 
     coefficients: Array
     correlation_s: Array
-    v_hold: float = 0.01
+    v_hold: float = 0.008
+    form: Array = field(default_factory=lambda: np.zeros((3, 3)))
 
     def __post_init__(self) -> None:
         c = np.asarray(self.coefficients, dtype=float).reshape(3, N_FEATURES)
-        if not np.all(np.isfinite(c)) or np.any(c < 0):
+        form = np.asarray(self.form, dtype=float).reshape(3, 3)
+        if not np.all(np.isfinite(c)) or np.any(c < 0) or not np.all(np.isfinite(form)) or np.any(form < 0):
             raise ValueError('noise coefficients must be finite and non-negative')
+        if not self.v_hold > 0:
+            raise ValueError('v_hold must be positive')
         object.__setattr__(self, 'coefficients', c)
+        object.__setattr__(self, 'form', form)
         object.__setattr__(self, 'correlation_s', np.asarray(self.correlation_s, dtype=float).reshape(3))
 
-    def variance(self, jac: Array, ldot: Array) -> Array:
-        """σ_r² (N,3) of the rows [τ4, τ34, τ23] at the given levers and rod speeds."""
+    def resting(self, ldot: Array) -> Array:
+        """h (N,3) per cylinder."""
+        return np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_hold) ** 2)
+
+    def parts(self, jac: Array, ldot: Array) -> tuple[Array, Array]:
+        """The independent variance d (N,3) per row and the random effects' amplitudes s (N,3 rows,
+        N_EFFECTS): the three cylinders' held forces, then their curves' misfit."""
         f = features(jac, ldot, self.v_hold)
-        return np.maximum(np.einsum('nrf,rf->nr', f, self.coefficients), 1e-12)
+        other = np.ones(N_FEATURES, dtype=bool)
+        other[HELD] = False
+        d = np.maximum(np.einsum('nrf,rf->nr', f[:, :, other], self.coefficients[:, other]), 1e-12)
+        lever = np.nan_to_num(np.asarray(jac, dtype=float))[:, None, :] * DECOUPLING[None, :, :]
+        h = self.resting(ldot)[:, None, :]
+        held = np.sqrt(self.coefficients[None, :, HELD]) * h * lever
+        misfit = np.sqrt(self.form[None, :, :]) * (1.0 - h) * lever
+        return d, np.concatenate([held, misfit], axis=2)
+
+    def variance(self, jac: Array, ldot: Array) -> Array:
+        """The total σ_r² (N,3) of the rows [τ4, τ34, τ23]."""
+        d, s = self.parts(jac, ldot)
+        return d + np.sum(s * s, axis=2)
 
     @staticmethod
     def constant(rms: Array, correlation_s: Array | None = None) -> NoiseModel:
@@ -60,14 +107,15 @@ class NoiseModel:
 
 
 def features(jac: Array, ldot: Array, v_hold: float) -> Array:
-    """(N,3,N_FEATURES): 1, then per cylinder its held and sliding share times its lever into the row, squared."""
+    """(N,3,N_FEATURES): 1, then per cylinder h², (1 − h) and 4h(1 − h) times its lever into the row, squared."""
     jac = np.nan_to_num(np.asarray(jac, dtype=float))
-    hold = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / v_hold) ** 2)
+    hold = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / v_hold) ** 2)[:, None, :]
     lever2 = (jac[:, None, :] * DECOUPLING[None, :, :]) ** 2
     out = np.empty((jac.shape[0], 3, N_FEATURES))
     out[:, :, 0] = 1.0
-    out[:, :, 1:4] = lever2 * hold[:, None, :]
-    out[:, :, 4:7] = lever2 * (1.0 - hold[:, None, :])
+    out[:, :, 1:4] = lever2 * hold * hold
+    out[:, :, 4:7] = lever2 * (1.0 - hold)
+    out[:, :, 7:10] = lever2 * 4.0 * hold * (1.0 - hold)
     return out
 
 
@@ -85,18 +133,50 @@ def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> 
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
     model = NoiseModel(coef, np.zeros(3), v_hold)
     z = residuals / np.sqrt(model.variance(jac, ldot))
-    corr = np.array([correlation_time(z[:, r]) for r in range(3)]) * dt
-    return NoiseModel(coef, corr, v_hold)
+    hold = model.resting(ldot)
+    corr = np.ones(3)
+    for r in range(3):
+        sliding = np.all((hold < SLIDING) | (DECOUPLING[r] == 0.0), axis=1)
+        corr[r] = correlation_time(z[sliding, r]) if sliding.sum() > 100 else correlation_time(z[:, r])
+    return NoiseModel(coef, corr * dt, v_hold, _misfit(residuals, jac, ldot, hold, model, corr))
+
+
+def _misfit(residuals: Array, jac: Array, ldot: Array, hold: Array, model: NoiseModel, corr: Array) -> Array:
+    """form (3 rows, 3 cylinders) [N²]: the variance of the mean residual force over rod-speed bands,
+    less what the noise alone would give a band of that many (correlated) samples."""
+    form = np.zeros((3, 3))
+    lever = np.nan_to_num(jac)[:, None, :] * DECOUPLING[None, :, :]
+    var = model.variance(jac, ldot)
+    band = np.digitize(ldot, SPEED_BANDS)
+    for r in range(3):
+        for k in range(3):
+            if DECOUPLING[r, k] == 0.0:
+                continue
+            sliding = (hold[:, k] < SLIDING) & (np.abs(lever[:, r, k]) > 0)
+            means, expected, counts = [], [], []
+            for b in range(1, len(SPEED_BANDS)):
+                s = sliding & (band[:, k] == b)
+                n = int(s.sum())
+                if n < 50:
+                    continue
+                force = residuals[s, r] / lever[s, r, k]
+                means.append(float(np.mean(force)))
+                expected.append(float(np.mean(var[s, r] / lever[s, r, k] ** 2)) * corr[r] / n)
+                counts.append(n)
+            if counts:
+                w = np.array(counts, dtype=float)
+                form[r, k] = max(float(np.sum(w * (np.square(means) - expected)) / w.sum()), 0.0)
+    return form
 
 
 def correlation_time(r: Array, max_lag: int = 2000) -> float:
     """Integrated autocorrelation time of a residual series, in samples (≥ 1).
 
-    Friction held at rest and model errors make residuals correlated over many
-    samples; weighting by 1/(σ²·τ) counts each independent stretch once, so
-    priors keep their weight and a long rest is not counted a thousand times.
+    Model errors make residuals correlated over many samples; weighting by
+    1/(σ²·τ) counts each independent stretch once, so priors keep their weight
+    and a long stretch is not counted a thousand times.
     """
-    r = np.asarray(r, dtype=float) - np.mean(r)
+    r = np.asarray(r, dtype=float) - np.mean(r) if len(r) else np.zeros(0)
     n = len(r)
     if n < 10 or not np.any(r):
         return 1.0

@@ -6,6 +6,8 @@ joint torques from the pressures. These raw channels then pass one
 fixed-lag Savitzky–Golay filter (derivatives.py): its value smooths them,
 its derivative gives the joint rates θ̇ (from the joint angles: unbiased)
 and the accelerations ε̈ (from the gyro rates, whose bias drops out). The
+joint rates then take the gyros' low noise: the link gyros' difference less
+its bias, tracked against the angle rates (rates.py). The
 links' in-plane rates are the cabin's own (gyro) rate plus the joint rates:
 on a sloped machine the cabin's pitch φ changes as it slews without the cabin
 turning about its pin axis, so dφ/dt is no rate of the arm. Offline the
@@ -21,6 +23,7 @@ import numpy as np
 
 from excavator_payload import cylinders, kinematics
 from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.rates import GyroBias, fused
 from excavator_payload.dynamics import Motion, decouple
 from excavator_payload.machine import Machine
 
@@ -79,16 +82,21 @@ class ArmSignals:
                           valid=self.valid[index])
 
 
-def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarray) -> ArmSignals:
-    """ArmSignals from the filtered channels (value) and their time derivative (rate), both (N, N_CHANNELS)."""
+def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarray,
+             bias: GyroBias | None = None) -> ArmSignals:
+    """ArmSignals from the filtered channels (value) and their time derivative (rate), both (N, N_CHANNELS);
+    with `bias` (state carried from the samples before), the joint rates fuse the gyros (rates.py)."""
     eps = value[:, EPS]
     phi = value[:, PHI]
     theta = np.column_stack([eps[:, 0] - phi, eps[:, 1] - eps[:, 0], eps[:, 2] - eps[:, 1]])
     elevation_rate = rate[:, EPS]
     dtheta = np.column_stack([elevation_rate[:, 0] - rate[:, PHI], elevation_rate[:, 1] - elevation_rate[:, 0],
                               elevation_rate[:, 2] - elevation_rate[:, 1]])
-    deps = value[:, CABIN_RATE][:, None] + np.cumsum(dtheta, axis=1)
     valid = np.all(np.isfinite(value), axis=1) & np.all(np.isfinite(rate), axis=1)
+    if bias is not None:
+        links = np.column_stack([value[:, CABIN_RATE], value[:, GYRO]])
+        dtheta = fused(np.diff(links, axis=1), dtheta, valid, bias)
+    deps = value[:, CABIN_RATE][:, None] + np.cumsum(dtheta, axis=1)
     theta_ok = np.where(valid[:, None], theta, 0.0)
     jac = cylinders.length_jacobians(machine, theta_ok)
     valid &= np.all(np.isfinite(jac), axis=1)
@@ -103,4 +111,4 @@ def arm_signals(machine: Machine, t: np.ndarray, raw: np.ndarray, filt: Savitzky
     """Offline: filter the raw channels of a whole record and assemble the signals."""
     value = filt.apply(t, raw, deriv=0)
     rate = filt.apply(t, raw, deriv=1)
-    return assemble(machine, t, value, rate)
+    return assemble(machine, t, value, rate, GyroBias(rate_hz=filt.rate_hz))

@@ -1,0 +1,72 @@
+"""Joint rates with the gyros' low noise and the angles' lack of bias.
+
+Two measurements of each joint rate θ̇: the derivative of the joint angle
+(from the IMUs' orientations; unbiased, but its noise, about 0.2 deg/s after
+the derivative filter, is a few mm/s of rod speed) and the difference of the
+two link gyros' in-plane rates about the shared pin axis (exact kinematics,
+ten times less noise, but each gyro carries a bias of a few 0.1 deg/s). The
+friction a cylinder holds or slides with turns on a few mm/s of rod speed,
+so the suite takes the gyro difference less its bias, and estimates the bias
+as a causal exponential mean of (gyro − angle) rate over `tau_s`: the angle
+rate's noise averages away, the bias, which drifts over minutes, stays.
+
+The mean counts only valid samples and is bias-corrected at the start (the
+weight of the mean is tracked along with it), so the first seconds fall back
+smoothly on what has been seen. Offline and online run the same first-order
+recursion (scipy.signal.lfilter, state carried between calls), so a node gets
+the very numbers an offline run gets.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import lfilter
+
+Array = NDArray[np.float64]
+
+
+@dataclass
+class GyroBias:
+    """The streaming bias estimate of the three joints' gyro rates [rad/s]."""
+
+    tau_s: float = 30.0
+    rate_hz: float = 200.0
+    _state: Array = field(default_factory=lambda: np.zeros((1, 4)), repr=False)
+    _last: Array = field(default_factory=lambda: np.full(3, np.nan), repr=False)
+
+    @property
+    def alpha(self) -> float:
+        return 1.0 - float(np.exp(-1.0 / (self.tau_s * self.rate_hz)))
+
+    def reset(self) -> None:
+        self._state = np.zeros((1, 4))
+        self._last = np.full(3, np.nan)
+
+    def update(self, difference: Array, valid: Array) -> Array:
+        """The bias (N,3) after each sample, from gyro − angle joint rates (N,3) of valid samples;
+        NaN until the first valid one."""
+        difference = np.asarray(difference, dtype=float)
+        valid = np.asarray(valid, dtype=bool) & np.all(np.isfinite(difference), axis=1)
+        out = np.empty(difference.shape)
+        x = np.column_stack([difference[valid], np.ones(int(valid.sum()))])
+        if len(x):
+            a = self.alpha
+            y, zf = lfilter([a], [1.0, a - 1.0], x, axis=0, zi=self._state)
+            self._state = zf
+            means = y[:, :3] / y[:, 3:4]
+        else:
+            means = np.zeros((0, 3))
+        seen = np.cumsum(valid)
+        carried = np.vstack([self._last[None, :], means])
+        out[:] = carried[seen]
+        if len(means):
+            self._last = means[-1]
+        return out
+
+
+def fused(gyro_joint: Array, angle_joint: Array, valid: Array, bias: GyroBias) -> Array:
+    """Joint rates (N,3): the gyro difference less its bias, where a bias is known; the angle rate before."""
+    b = bias.update(np.asarray(gyro_joint) - np.asarray(angle_joint), valid)
+    return np.where(np.isfinite(b), gyro_joint - b, angle_joint)
