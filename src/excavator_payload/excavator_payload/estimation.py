@@ -30,9 +30,10 @@ import numpy as np
 from excavator_payload import segmentation
 from excavator_payload.dynamics import (D1, N_PARAMS, S1, S2, W1, W2, ArmGeometry, decouple, decoupled_torques,
                                         point_mass_delta, regressor)
-from excavator_payload.friction import friction_regressor
+from excavator_payload.friction import TERMS, friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
+from excavator_payload.noise import DECOUPLING
 from excavator_payload.signals import ArmSignals
 
 TAU23 = 2
@@ -134,11 +135,25 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
                                               *load_point_derivatives(model.load_point)], axis=1)
     y = point[:, :, 0]
     d, effects = model.noise.parts(clean.jac, clean.ldot)
+    d = d + extrapolation_variance(model, clean.jac, clean.ldot)
     pvar = np.einsum('nrp,pq,nrq->nr', rows, model.covariance, rows)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
     return LoadTerms(dtau=dtau, y=y, valid=valid, var=d + np.sum(effects * effects, axis=2) + pvar,
                      weight_var=d[:, TAU23] + pvar[:, TAU23], noise=d[:, TAU23], effects=effects[:, TAU23, :],
                      resting=model.noise.resting(clean.ldot), g=rows[:, TAU23, :], h=point[:, TAU23, 1:])
+
+
+EXTRAPOLATION = 0.1
+"""Relative 1σ of the viscous friction beyond the rod speeds the identification saw: the curve's slope
+is fitted where the data are, and a lift raised faster than any calibration move is extrapolated."""
+
+
+def extrapolation_variance(model: PayloadModel, jac: np.ndarray, ldot: np.ndarray) -> np.ndarray:
+    """(N,3) the rows' extra variance where a rod moves faster than model.speed_range [N²·m²]."""
+    viscous = model.friction.reshape(3, -1)[:, TERMS.index('viscous')]
+    excess = np.maximum(np.abs(np.nan_to_num(ldot)) - model.speed_range, 0.0)
+    force = EXTRAPOLATION * np.abs(viscous) * excess
+    return ((np.nan_to_num(jac) * force)[:, None, :] * DECOUPLING[None, :, :]) ** 2 @ np.ones(3)
 
 
 def load_point_derivatives(point: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 CYLINDERS = ('boom', 'stick', 'bucket')
-TERMS = ('coulomb', 'viscous', 'stribeck')
+TERMS = ('coulomb', 'viscous', 'stribeck', 'broad')
 FRICTION_NAMES: tuple[str, ...] = tuple(f'f_{c}_{k}' for c in CYLINDERS for k in TERMS)
 
 
@@ -39,6 +39,8 @@ class FrictionShape:
         return np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_eps) ** 2)
 
 
+BROAD = 5.0
+"""The second, broader Stribeck term's speed, in multiples of v_stribeck."""
 SHAPE_GRID: tuple[FrictionShape, ...] = tuple(FrictionShape(e, s) for e in (0.002, 0.004, 0.008, 0.016)
                                               for s in (0.01, 0.02, 0.04) if s > e)
 """The shapes identify chooses among (rod speeds: mm/s at rest from the rate noise, up to ~0.4 m/s)."""
@@ -48,20 +50,21 @@ def friction_basis(ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> 
     """(N,3,3): per cylinder the Coulomb, viscous and Stribeck basis of its rod speed."""
     ldot = np.asarray(ldot, dtype=float)
     slide = np.tanh(ldot / shape.v_eps) * (1.0 - shape.resting(ldot))
-    return np.stack([slide, ldot, np.exp(-(ldot / shape.v_stribeck) ** 2) * slide], axis=-1)
+    return np.stack([slide, ldot, np.exp(-(ldot / shape.v_stribeck) ** 2) * slide,
+                     np.exp(-(ldot / (BROAD * shape.v_stribeck)) ** 2) * slide], axis=-1)
 
 
 def friction_regressor(jac: np.ndarray, ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:
-    """(N,3,9) columns over FRICTION_NAMES, rows [τ4, τ34, τ23].
+    """(N,3,3·len(TERMS)) columns over FRICTION_NAMES, rows [τ4, τ34, τ23].
 
     jac: (N,3) ∂ℓ/∂θ of the boom, stick and bucket cylinders; ldot: (N,3) rod speeds.
     """
     joint = np.asarray(jac, dtype=float)[:, :, None] * friction_basis(ldot, shape)
     n = joint.shape[0]
-    out = np.zeros((n, 3, 3, 3))
+    out = np.zeros((n, 3, 3, len(TERMS)))
     out[:, 0, 2] = joint[:, 2]
     out[:, 1, 1] = joint[:, 1]
     out[:, 1, 2] = -joint[:, 2]
     out[:, 2, 0] = joint[:, 0]
     out[:, 2, 1] = -joint[:, 1]
-    return out.reshape(n, 3, 9)
+    return out.reshape(n, 3, 3 * len(TERMS))

@@ -46,6 +46,8 @@ TAU23_NAMES = ('pi_d3',) + STATIC_NAMES
 SLEW_NAMES = tuple(n for n in PARAM_NAMES if n.startswith('pi_w'))
 MIN_SLEW_RATE = np.deg2rad(5.0)
 MAX_FIT_SAMPLES = 40000
+SPEED_PERCENTILE = 99.5
+"""The rod speed [m/s] below which this share of the identification samples lie: the curve's known range."""
 SWING_RATES_DEG = (20.0, 40.0, 60.0)
 """Swing rates at which identify states what the slew terms' uncertainty costs a lift."""
 DATA_SHARE = (0.2, 0.8)
@@ -223,20 +225,73 @@ def tau23_mape(fit: Fit, data: DynamicData, mask: np.ndarray) -> float:
 correlation_time = noise_model.correlation_time
 
 
-def posterior(a: np.ndarray, b: np.ndarray, w: np.ndarray, prior: Prior,
+@dataclass(frozen=True)
+class Rests:
+    """The held-friction random effects of the fit: per sample and cylinder the index of the rest it
+    belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude."""
+
+    index: np.ndarray
+    amplitude: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.index.max()) + 1 if self.index.size and self.index.max() >= 0 else 0
+
+    def terms(self, a: np.ndarray, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3)."""
+        k_total = self.count
+        ats, sts, stb = np.zeros((k_total, a.shape[-1])), np.zeros((k_total, k_total)), np.zeros(k_total)
+        for k in range(3):
+            held = self.index[:, k] >= 0
+            qs = q[held] * self.amplitude[held, :, k]
+            np.add.at(ats, self.index[held, k], np.einsum('mrp,mr->mp', a[held], qs))
+            np.add.at(stb, self.index[held, k], np.sum(qs * b[held], axis=1))
+            for j in range(3):
+                both = held & (self.index[:, j] >= 0)
+                np.add.at(sts, (self.index[both, k], self.index[both, j]),
+                          np.sum(q[both] * self.amplitude[both, :, k] * self.amplitude[both, :, j], axis=1))
+        return ats.T, sts, stb
+
+
+def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray, amplitude: np.ndarray) -> Rests:
+    """The rests (h ≥ noise.SLIDING, within one bag) of each cylinder, numbered, at the fitted rows."""
+    index = np.full(resting.shape, -1)
+    count = 0
+    for k in range(3):
+        held = resting[:, k] >= noise_model.SLIDING
+        for run in segmentation.runs(held):
+            split = np.flatnonzero(np.diff(bag_index[run.start:run.stop])) + 1 + run.start
+            for lo, hi in zip(np.concatenate(([run.start], split)), np.concatenate((split, [run.stop]))):
+                index[lo:hi, k] = count
+                count += 1
+    picked = index[rows]
+    _, dense = np.unique(picked[picked >= 0], return_inverse=True)
+    out = np.full(picked.shape, -1)
+    out[picked >= 0] = dense
+    return Rests(out, amplitude)
+
+
+def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests: Rests | None = None,
               relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
-    """The Gaussian posterior of θ: data rows a (M,3,P)·θ = b (M,3) with weights w (M,3), and the prior.
+    """The Gaussian posterior of θ: data rows a (M,3,P)·θ = b (M,3) with independent noise of inverse
+    variance q (M,3), one random force per rest (`rests`, integrated out by Woodbury's identity:
+    C⁻¹ = D⁻¹ − D⁻¹S (I + SᵀD⁻¹S)⁻¹ SᵀD⁻¹), and the prior.
 
     Returns the mean, the covariance (P,P) and the condition number of the column-scaled
     information matrix. `relax` widens every prior σ by that factor.
     """
     p = a.shape[-1]
-    sw = np.sqrt(w)
+    sw = np.sqrt(q)
     aw = (a * sw[:, :, None]).reshape(-1, p)
     bw = (b * sw).reshape(-1)
     pa, pb = prior.weighted(relax)
     info = aw.T @ aw + pa.T @ pa
     rhs = aw.T @ bw + pa.T @ pb
+    if rests is not None and rests.count:
+        ats, sts, stb = rests.terms(a, q, b)
+        z = np.eye(rests.count) + sts
+        info -= ats @ np.linalg.solve(z, ats.T)
+        rhs -= ats @ np.linalg.solve(z, stb)
     scale = np.sqrt(np.diag(info))
     values, vectors = np.linalg.eigh(info / np.outer(scale, scale))
     values = np.maximum(values, values.max() * 1e-15)
@@ -249,33 +304,35 @@ CLUSTER_S = 3.0
 """Length of the stretches of samples whose residuals the covariance lets be correlated in any way."""
 
 
-def cluster_robust(a: np.ndarray, resid: np.ndarray, w: np.ndarray, cov: np.ndarray, prior: Prior,
-                   clusters: np.ndarray) -> np.ndarray:
+def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests, cov: np.ndarray,
+                   prior: Prior, clusters: np.ndarray) -> np.ndarray:
     """The posterior covariance with the data's part estimated from the residuals, cluster by cluster.
 
-    Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ w_i r_i over stretches of CLUSTER_S: model
-    errors (a friction curve not quite the true one, a held force) correlate residuals over
-    seconds, which weights alone cannot know; the model-based covariance would hold no model error.
+    Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ (C⁻¹r)_i over stretches of CLUSTER_S: model
+    errors (a friction curve not quite the true one) correlate residuals over seconds, which the
+    noise model cannot know; the model-based covariance would hold no model error.
     """
-    score = np.einsum('mrp,mr->mp', a, w * resid)
+    whitened = q * resid
+    if rests.count:
+        _, sts, stb = rests.terms(a[:, :, :1], q, resid)
+        u = np.linalg.solve(np.eye(rests.count) + sts, stb)
+        for k in range(3):
+            held = rests.index[:, k] >= 0
+            whitened[held] -= q[held] * rests.amplitude[held, :, k] * u[rests.index[held, k]][:, None]
+    score = np.einsum('mrp,mr->mp', a, whitened)
     _, inverse = np.unique(clusters, return_inverse=True)
     sums = np.zeros((inverse.max() + 1, a.shape[-1]))
     np.add.at(sums, inverse, score)
     return cov @ (sums.T @ sums + prior.information()) @ cov
 
 
-def rest_lengths(resting: np.ndarray, bag_index: np.ndarray) -> np.ndarray:
-    """(N,3) per sample and cylinder the length [samples] of the rest it is part of (0 while sliding).
-
-    A held friction force is one random draw per rest: a rest's samples share one weight's worth.
-    """
-    out = np.zeros(resting.shape)
-    for k in range(3):
-        held = resting[:, k] >= noise_model.SLIDING
-        for run in segmentation.runs(held):
-            split = np.flatnonzero(np.diff(bag_index[run.start:run.stop])) + 1 + run.start
-            for lo, hi in zip(np.concatenate(([run.start], split)), np.concatenate((split, [run.stop]))):
-                out[lo:hi, k] = hi - lo
+def speed_range(data: DynamicData) -> np.ndarray:
+    """Per cylinder the rod speed [m/s] the bags cover: the largest, over the bags, SPEED_PERCENTILE
+    of |ℓ̇| (so bags of slow motion, such as swings, do not narrow what another bag covered)."""
+    out = np.full(3, 1e-3)
+    for k in np.unique(data.bag_index):
+        speeds = np.abs(data.ldot[data.bag_index == k])
+        out = np.maximum(out, np.percentile(speeds, SPEED_PERCENTILE, axis=0))
     return out
 
 
@@ -306,19 +363,18 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     estimate = dict(zip(STATIC_NAMES, static_pi_s))
     noise = noise_model.fit(data.tau - a_all @ x0, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
     prior = arm_prior(machine, names, estimate)
-    rest = rest_lengths(noise.resting(data.ldot), data.bag_index)[rows] / thinning
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
         d, effects = noise.parts(data.jac[rows], data.ldot[rows])
-        held = effects[:, :, :3]
-        w = 1.0 / (d * spacing + np.einsum('mrk,mk->mr', held * held, np.maximum(rest, 1.0)))
+        q = 1.0 / (d * spacing)
+        rests = find_rests(noise.resting(data.ldot), data.bag_index, rows, effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
-        x, cov, cond = posterior(a, b, w, prior)
+        x, cov, cond = posterior(a, b, q, prior, rests)
         estimate = dict(zip(names, x))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
-    _, relaxed, _ = posterior(a, b, w, prior, relax=10.0)
+    _, relaxed, _ = posterior(a, b, q, prior, rests, relax=10.0)
     share = np.diag(cov) / np.diag(relaxed)
-    cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), w, cov, prior,
+    cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), q, rests, cov, prior,
                          data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
     provenance = {name: ('prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1] else 'both')
                   for name, f in zip(names, share)}
@@ -438,6 +494,7 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     model = PayloadModel(
         machine_name=machine.name, pi=full.values[:p], pi_std=full.std[:p], friction=full.values[p:q],
         friction_std=full.std[p:q], rest_friction=full.values[q:], static_pi_s=static_fit.values, r4=r4,
+        speed_range=speed_range(everything),
         alpha4=alpha4, friction_shape=shape, filter=filt, covariance=full.covariance, noise=noise,
         quality={'residual_rms_tau4': float(full.residual_rms[0]), 'residual_rms_tau34': float(full.residual_rms[1]),
                  'residual_rms_tau23': float(full.residual_rms[2]), 'condition_number': float(full.condition),

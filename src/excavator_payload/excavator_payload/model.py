@@ -8,7 +8,9 @@ friction at rest, the posterior covariance of all of them (priors included,
 ALL_NAMES order), the residual noise model (noise.py), the paper's static fit
 (Table 1), the bucket CoG polar coordinates (eq. 22–23), the derivative
 filter, fit quality (with each parameter's provenance: data, prior or both)
-and provenance of the bags.
+the rod speeds the identification saw (speed_range: beyond them the friction
+curve is extrapolated, and the weighing trusts those samples less) and
+provenance of the bags.
 """
 from __future__ import annotations
 
@@ -56,6 +58,7 @@ class PayloadModel:
     filter: SavitzkyGolay = SavitzkyGolay()
     covariance: np.ndarray | None = None
     noise: NoiseModel | None = None
+    speed_range: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
     quality: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
 
@@ -92,6 +95,7 @@ class PayloadModel:
             'friction_shape': {'v_eps': float(self.friction_shape.v_eps),
                                'v_stribeck': float(self.friction_shape.v_stribeck)},
             'rest_friction': _floats(self.rest_friction),
+            'speed_range': _floats(self.speed_range),
             'covariance': _floats(self.covariance),
             'noise': {'coefficients': _floats(self.noise.coefficients),
                       'correlation_s': _floats(self.noise.correlation_s), 'v_hold': float(self.noise.v_hold),
@@ -106,6 +110,12 @@ class PayloadModel:
 
     def save(self, path: str | Path) -> None:
         write_parameter_file(path, self.to_parameters())
+
+
+def _positive(section: Section, values: np.ndarray, key: str) -> np.ndarray:
+    if np.any(values <= 0):
+        raise section.error(key, 'must be positive')
+    return values
 
 
 def _floats(a: np.ndarray) -> list[float]:
@@ -196,6 +206,7 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
         friction=vector('friction', len(FRICTION_NAMES)),
         friction_std=vector('friction_std_errors', len(FRICTION_NAMES)),
         rest_friction=vector('rest_friction', 3),
+        speed_range=_positive(section, vector('speed_range', 3), 'speed_range'),
         static_pi_s=vector('static_parameters', len(STATIC_NAMES)),
         r4=get('bucket_cog.r4', float),
         alpha4=get('bucket_cog.alpha4', float),

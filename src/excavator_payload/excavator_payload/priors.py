@@ -181,4 +181,5 @@ def _friction_priors(machine: Machine, names: Sequence[str], rows: _Rows) -> Non
         rows.add({f'f_{cylinder}_coulomb': 1.0}, coulomb, 2.0 * coulomb, 'friction broad')
         rows.add({f'f_{cylinder}_viscous': 1.0}, viscous, 2.0 * viscous, 'friction broad')
         rows.add({f'f_{cylinder}_stribeck': 1.0}, 0.0, 2.0 * coulomb, 'friction broad')
+        rows.add({f'f_{cylinder}_broad': 1.0}, 0.0, 2.0 * coulomb, 'friction broad')
         rows.add({f'f_{cylinder}_held': 1.0}, 0.0, 2.0 * coulomb, 'friction broad')

@@ -14,9 +14,10 @@
   `steady` lifts, then swings; `topup` lifts a little, digs again and then
   swings; `swing_lift` swings while still lifting out of the dig; `mixed`
   draws one of the three per cycle.
-- swing: the empty-bucket calibration swings: the arm held at one reach (a
-  fraction of the working range, `Style.reach`), the cabin swinging ±60–100°
-  at up to 40–60 deg/s with short rests, the arm shifting a little between swings.
+- swing: the empty-bucket calibration swings: the arm held still at one reach
+  (a fraction of the working range, `Style.reach`) while the cabin swings
+  ±60–100° at up to 40–60 deg/s, then, with the cabin stopped, re-posed a
+  little (±6 % of each joint's range) before the next swing.
 
 `Style.slew` False keeps the cabin still in the static and dynamic scenarios:
 the paper's identification procedure, which never swings.
@@ -433,18 +434,20 @@ def swing_script(machine: Machine, payload: float, duration: float, rng: np.rand
         target = side * rng.uniform(60.0, 100.0) * DEG
         peak = rng.uniform(40.0, 60.0) * DEG if style.swing_rate is None else style.swing_rate * rng.uniform(0.8, 1.0)
         seconds = min_jerk_duration(target - slew.value, peak, 1.5)
-        rest = rng.uniform(0.5, 1.5)
-        if slew.end + seconds + rest > duration - 1.0:
-            break
         goal = pose()
         current = np.array([pen.value for pen in pens])
-        arm = max(seconds, float(np.max(1.875 * np.abs(goal - current) / _PEAK_RATE)))
-        for pen, q in zip(pens, goal):
-            pen.move(float(q), arm)
+        repose = max(rng.uniform(0.8, 1.5), float(np.max(1.875 * np.abs(goal - current) / _PEAK_RATE)))
+        if slew.end + seconds + repose + 0.5 > duration - 1.0:
+            break
         slew.move(target, seconds)
-        t = max(pens[0].end, slew.end)
-        for pen in pens + [slew]:
-            pen.hold_until(t + rest)
+        for pen in pens:
+            pen.hold_until(slew.end)
+        # the cabin stops; the arm takes its next pose; then the next swing
+        for pen, q in zip(pens, goal):
+            pen.move(float(q), repose)
+        slew.hold_until(pens[0].end + 0.5)
+        for pen in pens:
+            pen.hold_until(slew.end)
         side = -side
     _finish(pens + [slew], duration)
     return Script('swing', duration, tuple(p.profile() for p in pens), slew.profile(),
