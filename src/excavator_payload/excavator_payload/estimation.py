@@ -23,7 +23,8 @@ poses, eq. 13, Table 3), `windowed` (5 s moving windows, Table 7), `moving`
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
@@ -101,6 +102,19 @@ class LoadTerms:
 
     def __len__(self) -> int:
         return int(self.valid.shape[0])
+
+    def take(self, index: slice | np.ndarray) -> LoadTerms:
+        """The terms of the given samples."""
+        return LoadTerms(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[index]
+                            for f in fields(self)})
+
+    @staticmethod
+    def join(parts: Sequence[LoadTerms]) -> LoadTerms:
+        """The terms of several stretches of samples, one after the other (all with the same fields)."""
+        def stack(name: str) -> np.ndarray | None:
+            values = [getattr(p, name) for p in parts]
+            return None if any(v is None for v in values) else np.concatenate(values)
+        return LoadTerms(**{f.name: stack(f.name) for f in fields(LoadTerms)})
 
 
 def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,

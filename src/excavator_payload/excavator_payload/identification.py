@@ -299,6 +299,19 @@ def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests: 
     return cov @ rhs, cov, float(values.max() / values.min())
 
 
+def data_share(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests: Rests | None,
+               cov: np.ndarray) -> np.ndarray:
+    """Per parameter, its posterior variance over its variance with every prior relaxed tenfold:
+    near 1 where the data decide it, near 0 where the prior does."""
+    _, relaxed, _ = posterior(a, b, q, prior, rests, relax=10.0)
+    return np.diag(cov) / np.diag(relaxed)
+
+
+def provenance_of(share: np.ndarray) -> list[str]:
+    """'data', 'both' or 'prior' per parameter (DATA_SHARE)."""
+    return ['prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1] else 'both' for f in share]
+
+
 SHAPE_SEARCH_SAMPLES = 12000
 CLUSTER_S = 3.0
 """Length of the stretches of samples whose residuals the covariance lets be correlated in any way."""
@@ -372,12 +385,10 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         x, cov, cond = posterior(a, b, q, prior, rests)
         estimate = dict(zip(names, x))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
-    _, relaxed, _ = posterior(a, b, q, prior, rests, relax=10.0)
-    share = np.diag(cov) / np.diag(relaxed)
+    share = data_share(a, b, q, prior, rests, cov)
     cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), q, rests, cov, prior,
                          data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
-    provenance = {name: ('prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1] else 'both')
-                  for name, f in zip(names, share)}
+    provenance = dict(zip(names, provenance_of(share)))
     resid = b - np.einsum('mrp,p->mr', a, x)
     rms = np.sqrt(np.mean(resid ** 2, axis=0))
     std = np.sqrt(np.diag(cov))

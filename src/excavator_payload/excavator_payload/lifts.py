@@ -159,8 +159,9 @@ class Block:
     Weighing (row τ23), with q = 1/weight_var, e = √noise and s_k the random effects' amplitudes
     (estimation.LoadTerms.effects: held forces, then friction curves' misfit): a = Σ q y Δτ, b = Σ q y²,
     u_k = Σ q s_k y, v_k = Σ q s_k Δτ, gram_kj = Σ q s_k s_j, r0 = Σ q y e, rk_k = Σ q s_k e,
-    gy = Σ q y g, gs_k = Σ q s_k g, hy = Σ q y h, hs_k = Σ q s_k h; slid_k: cylinder k slid in
-    the block (its rest, if any, ended).
+    w0 = Σ (q y e)², w1_k = Σ (q y e)(q s_k e), w2_kj = Σ (q s_k e)(q s_j e) (the random part's
+    squares, for the correlation within the block), gy = Σ q y g, gs_k = Σ q s_k g, hy = Σ q y h,
+    hs_k = Σ q s_k h; slid_k: cylinder k slid in the block (its rest, if any, ended).
     """
 
     t0: float
@@ -176,6 +177,9 @@ class Block:
     gram: Array = field(default_factory=lambda: np.zeros((N_EFFECTS, N_EFFECTS)))
     r0: float = 0.0
     rk: Array = field(default_factory=lambda: np.zeros(N_EFFECTS))
+    w0: float = 0.0
+    w1: Array = field(default_factory=lambda: np.zeros(N_EFFECTS))
+    w2: Array = field(default_factory=lambda: np.zeros((N_EFFECTS, N_EFFECTS)))
     gy: Array | None = None
     gs: Array | None = None
     hy: Array = field(default_factory=lambda: np.zeros(2))
@@ -214,7 +218,9 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     a, b = total(qy * d23), total(qy * y23)
     u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
     gram = total(qs[:, :, None] * sk[:, None, :])
-    r0, rk = total(qy * e), total(qs * e[:, None])
+    qye, qse = qy * e, qs * e[:, None]
+    r0, rk = total(qye), total(qse)
+    w0, w1, w2 = total(qye * qye), total(qye[:, None] * qse), total(qse[:, :, None] * qse[:, None, :])
     if terms.g is None:
         gy = gs = None
     else:
@@ -227,8 +233,9 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     tt = t[:n].reshape(nb, BLOCK)
     allok = valid.reshape(nb, BLOCK).all(axis=1)
     return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k], float(a[k]), float(b[k]),
-                  u[k], v[k], gram[k], float(r0[k]), rk[k], None if gy is None else gy[k],
-                  None if gs is None else gs[k], hy[k], hs[k], slid[k]) for k in range(nb)]
+                  u[k], v[k], gram[k], float(r0[k]), rk[k], float(w0[k]), w1[k], w2[k],
+                  None if gy is None else gy[k], None if gs is None else gs[k], hy[k], hs[k], slid[k])
+            for k in range(nb)]
 
 
 @dataclass(frozen=True)
@@ -259,6 +266,27 @@ def _effects(body: list[Block]) -> tuple[list[list[int]], int]:
     return out, len(index)
 
 
+def _noise_var(body: list[Block], ids: list[list[int]], z: Array, den: float, correlation_s: float) -> float:
+    """Var(Σ c_i ε_i) of the independent noise ε (σ² = noise) with autocorrelation exp(−Δt / T), T half
+    the correlation time: within a block from the sums and squares of c_i e_i, between blocks from
+    their sums at the blocks' centres."""
+    sums = np.array([(blk.r0 - float(z[j] @ blk.rk)) / den for blk, j in zip(body, ids)])
+    squares = np.array([(blk.w0 - 2.0 * float(z[j] @ blk.w1) + float(z[j] @ blk.w2 @ z[j])) / den ** 2
+                        for blk, j in zip(body, ids)])
+    if correlation_s <= 0.0:
+        return float(np.sum(squares))
+    scale = 0.5 * correlation_s
+    n = BLOCK
+    rho = np.exp(-((body[0].t1 - body[0].t0) / (n - 1)) / scale)
+    lags = np.arange(1, n)
+    pairs = n + 2.0 * np.sum((n - lags) * rho ** lags)
+    c1 = (pairs - n) / (n * n - n)
+    centre = np.array([0.5 * (blk.t0 + blk.t1) for blk in body])
+    between = np.exp(-np.abs(centre[:, None] - centre[None, :]) / scale)
+    np.fill_diagonal(between, 0.0)
+    return float(np.sum(c1 * sums ** 2 + (1.0 - c1) * squares) + sums @ between @ sums)
+
+
 def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     """The generalised least-squares mass over the blocks (module docstring), its random variance and
     its sensitivities to the parameters (G) and to the load point (H), per kg.
@@ -281,13 +309,7 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     if den <= 0.0 or b <= 0.0:
         return None
     mass = (a - float(z @ big_v)) / den
-    amplitude = np.array([(blk.r0 - float(z[j] @ blk.rk)) / den for blk, j in zip(body, ids)])
-    if unc.correlation_s > 0.0 and len(body) > 1:
-        centre = np.array([0.5 * (blk.t0 + blk.t1) for blk in body])
-        rho = np.exp(-np.abs(centre[:, None] - centre[None, :]) / (0.5 * unc.correlation_s))
-        random_var = float(amplitude @ rho @ amplitude)
-    else:
-        random_var = float(amplitude @ amplitude)
+    random_var = _noise_var(body, ids, z, den, unc.correlation_s)
     random_var += float(np.sum(((big_u - gram @ z) / den) ** 2))
     sensitivity = None
     if all(blk.gy is not None for blk in body):

@@ -189,11 +189,14 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
     cov = vector('covariance', n_all * n_all).reshape(n_all, n_all)
     if np.any(np.diag(cov) < 0) or not np.allclose(cov, cov.T, rtol=1e-6, atol=1e-9 * np.abs(cov).max()):
         raise section.error('covariance', 'must be a symmetric covariance matrix')
-    try:
-        noise = NoiseModel(vector('noise.coefficients', 3 * N_FEATURES), vector('noise.correlation_s', 3),
-                           get('noise.v_hold', float), vector('noise.form', 9))
-    except ValueError as exc:
-        raise section.error('noise', str(exc)) from None
+    noise_parts = {key: vector(f'noise.{key}', n) for key, n in
+                   (('coefficients', 3 * N_FEATURES), ('correlation_s', 3), ('form', 9))}
+    for key, values in noise_parts.items():
+        if np.any(values < 0):
+            raise section.error(f'noise.{key}', 'must be non-negative')
+    noise = NoiseModel(noise_parts['coefficients'], noise_parts['correlation_s'],
+                       float(_positive(section, np.array([get('noise.v_hold', float)]), 'noise.v_hold')[0]),
+                       noise_parts['form'])
     filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float), window_s=get('filter.window_s', float),
                          order=get('filter.order', int))
     if not (shape.v_eps > 0 and shape.v_stribeck > 0 and filt.rate_hz > 0 and filt.window_s > 0

@@ -21,7 +21,7 @@ from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
 from excavator_payload.errors import UserError
 from excavator_payload.estimation import LoadTerms, geometry, weigh_methods
-from excavator_payload.lifts import detect_lifts
+from excavator_payload.lifts import LiftConfig, Uncertainty, detect_lifts
 from excavator_payload.machine import load_machine
 from excavator_payload.model import ModelError
 from excavator_payload.records import load_record
@@ -143,8 +143,8 @@ def test_weighs_a_free_space_load_with_the_suites_methods(machine, viscous_bags,
     methods = weigh_methods(sig, terms)
     for name in ('windowed', 'moving', 'all'):
         assert methods[name].mass_kg == pytest.approx(600.0, rel=0.02), (name, methods[name])
-    lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid)
-    assert all(l.mass_kg == pytest.approx(600.0, rel=0.03) for l in lifts)
+    # one load throughout: no dig, so no lift is cut out of it (its single figure stands)
+    assert detect_lifts(sig.t, terms, LiftConfig.for_machine(machine.bucket_mass_empty)) == []
 
 
 def test_load_point_is_the_identified_bucket_cog_or_the_bucket_joint(machine, viscous_bags, viscous_fit):
@@ -270,7 +270,8 @@ def test_lift_weights_in_cycles_bags_within_5_percent(machine, tmp_path_factory)
         path = _bag(machine, out / name, 'cycles', payload, seed, 66.0, pitch)
         sig = load_record(machine, path, FILTER).signals
         terms = an.analytical_load_terms(machine, params, sig)
-        lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid)
+        lifts = detect_lifts(sig.t, terms, LiftConfig.for_machine(machine.bucket_mass_empty),
+                             Uncertainty(None, params.noise_correlation_s))
         true_lifts = load_truth(path)['lifts']
         assert len(lifts) == len(true_lifts) >= 2, name
         errors[name] = [100.0 * (l.mass_kg - t['mass_kg']) / t['mass_kg'] for l, t in zip(lifts, true_lifts)]

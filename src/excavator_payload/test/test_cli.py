@@ -224,8 +224,12 @@ def test_estimate_json_follows_the_contract(runs):
             assert (method['mass_kg'] is None) == (method['samples'] == 0), (name, method)
         lo, hi = _bag_span(Path(entry['bag']))
         for lift in entry['lifts']:
-            assert set(lift) == {'start', 'end', 'mass_kg'}
-            assert all(isinstance(lift[k], float) for k in lift)
+            assert set(lift) == {'start', 'end', 'mass_kg', 'sigma_kg', 'gross_kg', 'tare_kg', 'tared', 'partial',
+                                 'flags'}
+            assert all(isinstance(lift[k], float) for k in ('start', 'end', 'mass_kg', 'sigma_kg', 'gross_kg'))
+            assert lift['sigma_kg'] > 0.0 and isinstance(lift['tared'], bool) and isinstance(lift['flags'], list)
+            assert lift['mass_kg'] == pytest.approx(lift['gross_kg'] - (lift['tare_kg'] if lift['tared'] else 0.0),
+                                                    abs=0.02)
             # absolute log times inside the bag, not counted from its first message
             assert lo <= lift['start'] < lift['end'] <= hi, (lift, lo, hi)
     cycles, loaded = doc['bags']

@@ -76,7 +76,7 @@ def test_shipped_machines_have_a_sane_working_range(path: Path) -> None:
     jac = cyl.length_jacobians(machine, theta)
     assert np.min(lengths) > 0.5
     assert np.all(np.max(lengths, axis=0) / np.min(lengths, axis=0) < 1.8)
-    assert np.min(np.abs(jac)) >= 0.1
+    assert np.min(np.abs(jac)) >= 0.1 * machine.a2 / 4.6  # lever arms scale with the machine
     assert np.all(np.sign(jac) == np.sign(jac[0])), 'no cylinder passes a dead point'
     np.testing.assert_array_equal(np.sign(jac[0]), [1.0, -1.0, -1.0])
 

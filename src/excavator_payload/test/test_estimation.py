@@ -21,10 +21,11 @@ from excavator_payload.dynamics import (Motion, joint_torques_from_decoupled, pa
                                         point_load_regressor, regressor)
 from excavator_payload.estimation import (METHODS, LoadTerms, MethodResult, best_estimate, geometry, load_terms,
                                           lsq_mass, motion_directions, no_load_torques, rest_friction_regressor,
-                                          sample_weights, weigh_methods)
+                                          weigh_methods)
 from excavator_payload.friction import FRICTION_NAMES, FrictionShape, friction_regressor
 from excavator_payload.machine import load_machine
-from excavator_payload.model import PayloadModel
+from excavator_payload.model import ALL_NAMES, PayloadModel
+from excavator_payload.noise import N_FEATURES, NoiseModel
 from excavator_payload.segmentation import moving_mask, rest_poses
 from excavator_payload.signals import ArmSignals
 from excavator_payload.simulation.truth import true_links
@@ -34,7 +35,7 @@ RATE = 200.0
 DEG = np.pi / 180.0
 LOAD_KG = 650.0
 PHI, ROLL = 0.03, -0.02
-FRICTION = np.array([1500.0, 20000.0, 400.0, 1600.0, 21000.0, 450.0, 1350.0, 18000.0, 350.0])
+FRICTION = np.array([1500.0, 20000.0, 400.0, 100.0, 1600.0, 21000.0, 450.0, 120.0, 1350.0, 18000.0, 350.0, 90.0])
 HELD = np.array([1200.0, 1500.0, 900.0])
 START = np.array([0.0, -90.0, -60.0]) * DEG
 # (start [s], duration [s], Δθ2, Δθ3, Δθ4 [deg]); rests between the moves
@@ -268,18 +269,49 @@ def test_lsq_mass_is_the_least_squares_solution():
                     np.ones(4, dtype=bool)) == MethodResult(None, 0)  # no lever: no estimate, not inf
 
 
-def test_sample_weights_count_held_friction_less(machine, truth, loaded):
-    v = 0.01
-    ldot = np.array([[0.02, -0.03, 0.0], [0.005, 0.05, 0.0], [0.05, 0.0, 0.3], [np.nan, 0.02, 0.0],
-                     [-0.02, 0.02, 0.0]])
-    # 1 only where boom and stick both slide (the bucket does not enter τ23's friction)
-    np.testing.assert_array_equal(sample_weights(ldot, v) == 1.0, [True, False, False, False, True])
-    assert set(np.unique(sample_weights(ldot, v))) == {1.0, sample_weights(np.zeros((1, 3)), v)[0]}
-    assert 0.0 < sample_weights(np.zeros((1, 3)), v)[0] < 1.0
+def test_sample_variance_from_the_noise_model_and_the_parameters(machine, truth, loaded):
+    """A cylinder that rests holds a random force (a random effect, not noise); the parameters' covariance
+    adds g·Σ·gᵀ; a rod faster than the calibration saw adds the extrapolation's share."""
+    coefficients = np.zeros((3, N_FEATURES))
+    coefficients[:, 0] = 100.0 ** 2
+    coefficients[2, 1] = 800.0 ** 2  # the boom's held force in τ23
+    noise = NoiseModel(coefficients, np.full(3, 0.1), v_hold=truth.friction_shape.v_eps)
+    model = dataclasses.replace(truth, noise=noise)
+    terms = load_terms(machine, model, loaded)
+    rest = (loaded.t > REST_SPANS[1][0] + 0.2) & (loaded.t < REST_SPANS[1][1] - 0.2)
+    sliding = np.abs(loaded.ldot[:, 0]) > 0.05
+    assert np.all(terms.weight_var == pytest.approx(100.0 ** 2))  # no parameter uncertainty
+    held = terms.effects[:, 0]
+    assert np.all(held[rest] == pytest.approx(800.0 * np.abs(loaded.jac[rest, 0]), rel=1e-6))
+    assert np.all(np.abs(held[sliding]) < 1e-6 * 800.0)
+    assert np.all(terms.var[rest, 2] > terms.var[sliding, 2].max())
+    # the parameters: σ² of π_s5 through its τ23 column (gravity g·cos ρ·cos ε2 and, slewing, ω²·X·sin q2)
+    cov = np.zeros((len(ALL_NAMES), len(ALL_NAMES)))
+    k = ALL_NAMES.index('pi_s5')
+    cov[k, k] = 4.0
+    uncertain = load_terms(machine, dataclasses.replace(model, covariance=cov), loaded)
+    column = regressor(loaded.motion, geometry(machine))[:, 2, k]
+    still = loaded.motion.omega_s == 0.0
+    np.testing.assert_allclose(column[still], (loaded.motion.g_plane * np.cos(loaded.motion.eps[:, 0]))[still])
+    np.testing.assert_allclose(uncertain.weight_var - terms.weight_var, 4.0 * column ** 2, rtol=1e-9)
+    np.testing.assert_allclose(uncertain.g[:, k], column, rtol=1e-12)
+    # faster than the calibration: more variance for those samples, none for the others
+    slow = dataclasses.replace(model, speed_range=np.full(3, 0.02))
+    fast = load_terms(machine, slow, loaded).weight_var - terms.weight_var
+    beyond = np.any(np.abs(loaded.ldot[:, :2]) > 0.02, axis=1)
+    assert np.all(fast[beyond & (np.abs(loaded.ldot[:, 0]) > 0.05)] > 0) and np.all(fast[~beyond] == 0.0)
+
+
+def test_load_point_derivatives_are_the_point_load_regressor_s(machine, truth, loaded):
+    """h = ∂y23/∂(x, z): central differences of the point-load regressor."""
     terms = load_terms(machine, truth, loaded)
-    np.testing.assert_array_equal(terms.weight, sample_weights(loaded.ldot, truth.friction_shape.v_stribeck))
-    rest = (loaded.t > REST_SPANS[1][0] + 0.1) & (loaded.t < REST_SPANS[1][1] - 0.1)
-    assert np.all(terms.weight[rest] < 1.0)
+    geom = geometry(machine)
+    x, z = truth.load_point
+    step = 1e-5
+    for k, (dx, dz) in enumerate(((step, 0.0), (0.0, step))):
+        up = point_load_regressor(loaded.motion, geom, (x + dx, z + dz))[:, 2]
+        down = point_load_regressor(loaded.motion, geom, (x - dx, z - dz))[:, 2]
+        np.testing.assert_allclose(terms.h[:, k], (up - down) / (2 * step), rtol=1e-6, atol=1e-6)
 
 
 def test_best_estimate_prefers_windowed_then_moving_then_static():

@@ -21,7 +21,14 @@ from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
 from excavator_payload.errors import UserError
 from excavator_payload.friction import FRICTION_NAMES
-from excavator_payload.identification import MIN_POSES, correlation_time, identify, weighted_lstsq
+from excavator_payload.dynamics import parameters_from_links
+from excavator_payload.identification import (MIN_POSES, Rests, correlation_time, data_share, identify, posterior,
+                                              provenance_of, weighted_lstsq)
+from excavator_payload.priors import Prior
+from excavator_payload.simulation.scenarios import Style
+from excavator_payload.simulation.simulator import Options, simulate, write
+from excavator_payload.simulation.truth import geometry as truth_geometry
+from excavator_payload.simulation.truth import true_links
 from excavator_payload.machine import load_machine
 from excavator_payload.model import ModelError, load_model
 from excavator_payload.records import load_record
@@ -104,7 +111,10 @@ def test_ideal_bags_recover_the_true_pi(ideal):
     # the paper's static fit (Table 1) alone, on rest poses without friction, as well
     assert np.all(_rel(ident.static.values, true[s]) < 0.005)
     assert ident.static.names == STATIC and model.static_pi_s == pytest.approx(ident.static.values)
-    assert len(ident.full.fixed) == 0  # the dynamic scenario slews: the π_w are fitted
+    # the dynamic scenario slews: the slew terms the τ23 row weighs with are excited, and no
+    # parameter is left at zero
+    assert ident.model.quality['provenance']['pi_w5'] in ('data', 'both', 'prior')
+    assert np.all(ident.model.pi != 0.0)
     assert ident.model.quality['static_poses'] >= MIN_POSES
 
 
@@ -286,9 +296,12 @@ def _mutated(tree: dict, key: str, value) -> dict:
     ('parameters', [1.0] * (len(PARAM_NAMES) - 1)),
     ('friction', [1.0] * (len(FRICTION_NAMES) + 1)),
     ('rest_friction', [1.0, 2.0]),
+    ('covariance', [1.0] * 7),
+    ('noise.coefficients', [-1.0] * 30),
+    ('speed_range', [0.3, 0.0, 0.3]),
     ('friction', [float('nan')] + [1.0] * (len(FRICTION_NAMES) - 1)),
     ('static_parameters', [1.0, 2.0, float('inf'), 4.0, 5.0, 6.0]),
-    ('format_version', 2),
+    ('format_version', 1),
     ('bucket_cog.r4', 'far'),
     ('machine_name', 14),
     ('parameters', 'many'),
@@ -308,3 +321,94 @@ def test_a_machine_file_is_not_a_model():
     with pytest.raises(ModelError) as err:
         load_model(MACHINE_YAML)
     assert 'payload_model' in _one_line(err.value)
+
+
+# --- priors: the data where they speak, the physics where they do not -----------------------------
+
+
+def test_an_unexcited_parameter_takes_its_prior_exactly():
+    """Two of three columns excited: the third's posterior is its prior (mean and σ), 'prior'; the
+    excited ones are 'data', whatever their priors say."""
+    rng = np.random.default_rng(3)
+    a = np.zeros((400, 3, 3))
+    a[:, :, :2] = rng.normal(size=(400, 3, 2))
+    truth = np.array([2.0, -1.0, 0.0])
+    b = a @ truth + 0.01 * rng.normal(size=(400, 3))
+    prior = Prior(('x', 'y', 'z'), np.eye(3), np.array([0.0, 0.0, 5.0]), np.array([10.0, 10.0, 0.5]),
+                  ('x', 'y', 'z'))
+    q = np.full((400, 3), 1e4)
+    mean, cov, _ = posterior(a, b, q, prior)
+    assert mean[2] == pytest.approx(5.0, abs=1e-9) and np.sqrt(cov[2, 2]) == pytest.approx(0.5, rel=1e-9)
+    assert mean[:2] == pytest.approx(truth[:2], abs=1e-3)
+    assert provenance_of(data_share(a, b, q, prior, None, cov)) == ['data', 'data', 'prior']
+    # the same column excited a little: data and prior share it
+    a[:, 0, 2] = 2e-3 * rng.normal(size=400)
+    mean, cov, _ = posterior(a, a @ truth, q, prior)
+    assert provenance_of(data_share(a, a @ truth, q, prior, None, cov))[2] == 'both'
+
+
+def test_a_rest_counts_once(machine):
+    """One random held force per rest: n samples of one rest carry one sample's worth of it, so
+    the posterior of a constant offset does not shrink with the rest's length."""
+    a = np.zeros((2000, 3, 1))
+    a[:, 2, 0] = 1.0
+    b = np.zeros((2000, 3))
+    prior = Prior(('c',), np.eye(1), np.zeros(1), np.array([1e3]), ('c',))
+    q = np.full((2000, 3), 1.0)
+    amplitude = np.zeros((2000, 3, 3))
+    amplitude[:, 2, 0] = 30.0
+    one_rest = Rests(np.column_stack([np.zeros(2000, int), -np.ones((2000, 2), int)]), amplitude)
+    _, cov, _ = posterior(a, b, q, prior, one_rest)
+    assert np.sqrt(cov[0, 0]) == pytest.approx(30.0, rel=0.01)
+    _, cov_white, _ = posterior(a, b, q, prior)
+    assert np.sqrt(cov_white[0, 0]) < 0.05
+
+
+@pytest.fixture(scope='module')
+def calibrations(tmp_path_factory, machine):
+    """The paper's calibration (static poses and arm motion, no swing) and the same with two empty
+    swing bags at a tucked and a stretched reach, identified once."""
+    out = tmp_path_factory.mktemp('calibrations')
+    still = Style(slew=False)
+
+    def record(name, scenario, seed, duration, style):
+        result = simulate(machine, scenario, 0.0, seed, Options(duration=duration, style=style))
+        return load_record(machine, write(result, out / name), SavitzkyGolay())
+
+    static = [record('static', 'static', 71, 60.0, still)]
+    dynamic = [record('dynamic', 'dynamic', 72, 45.0, still)]
+    swings = [record(f'swing{k}', 'swing', 73 + k, 30.0, Style(reach=r)) for k, r in enumerate((0.2, 0.85))]
+    filt = SavitzkyGolay()
+    paper = identify(machine, static, dynamic, filt.window_s, filt.order, log=quiet)
+    swung = identify(machine, static, dynamic + swings, filt.window_s, filt.order, log=quiet)
+    return paper, swung, parameters_from_links(truth_geometry(machine), *true_links(machine))
+
+
+def test_slew_terms_come_from_the_prior_exactly_when_nothing_swings(calibrations):
+    paper, swung, true = calibrations
+    slew = [n for n in PARAM_NAMES if n.startswith('pi_w')]
+    where = paper.model.quality['provenance']
+    assert all(where[n] == 'prior' for n in ('pi_w1', 'pi_w2', 'pi_w4', 'pi_w6')), where
+    assert all(where[n] != 'data' for n in slew)
+    assert any('taken from the physics priors' in w for w in paper.warnings)
+    # never zero: the physics (π_w5 is tens of thousands of kg·m², (m3 + m4)·a2² alone)
+    for n in slew:
+        k = PI[n]
+        assert abs(paper.model.pi[k] - true[k]) < 3.0 * paper.model.pi_std[k] + 0.02 * abs(true[k]), n
+    assert paper.model.pi[PI['pi_w5']] > 0.9 * true[PI['pi_w5']]
+    # the swings speak: the bucket's and the boom's product terms are the data's now, and sharper
+    with_swings = swung.model.quality['provenance']
+    assert [with_swings[n] for n in ('pi_w1', 'pi_w2', 'pi_w6')].count('prior') < 3, with_swings
+    for n in ('pi_w2', 'pi_w6'):
+        assert swung.model.pi_std[PI[n]] < paper.model.pi_std[PI[n]], n
+    assert swung.slew_lift_error_kg[60.0] < paper.slew_lift_error_kg[60.0]
+
+
+def test_identify_states_what_the_slew_terms_cost_a_lift(calibrations, machine):
+    paper = calibrations[0]
+    kg = paper.slew_lift_error_kg
+    assert sorted(kg) == [20.0, 40.0, 60.0]
+    assert 0.0 < kg[20.0] < kg[40.0] < kg[60.0]
+    # ω² on the slew terms' share of τ23, over a torque per kg that grows a little with ω² too
+    assert 7.0 * kg[20.0] < kg[60.0] <= 9.0 * kg[20.0]
+    assert paper.model.quality['slew_lift_error_kg'] == {f'{r:g}_deg_s': v for r, v in kg.items()}

@@ -1,23 +1,29 @@
-"""Tests of excavator_payload.lifts: the streaming lift detector and the truck.
+"""Tests of excavator_payload.lifts: the streaming lift detector, its weighing and the truck.
 
 Synthetic block streams give each block the sums a mass M in free space
-produces (Σy·Δτ = M·Σy² on both load rows); contact gives the τ34 and τ23 rows
-different masses. One end-to-end run weighs the shipped cycles bag with
-parameters identified from the shipped empty-bucket bags.
+produces (Σy·Δτ = M·Σy² on both load rows); contact (a dig) gives the τ34 and
+τ23 rows different masses. The weighing (generalised least squares with the
+held friction as random effects) is checked against closed forms. One
+end-to-end run weighs the shipped cycles bag with parameters identified from
+the shipped empty-bucket bags.
 """
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.estimation import LoadTerms
 from excavator_payload.identification import identify
-from excavator_payload.lifts import BLOCK, Block, Lift, LiftConfig, LiftDetector, Truck, blocks, detect_lifts
+from excavator_payload.lifts import (BLOCK, Block, Lift, LiftConfig, LiftDetector, Truck, Uncertainty, blocks,
+                                     detect_lifts, weigh)
 from excavator_payload.machine import load_machine
 from excavator_payload.model import load_model
+from excavator_payload.noise import N_EFFECTS
 from excavator_payload.records import load_record
 from excavator_payload.weighing import weigh_record
 
@@ -26,6 +32,7 @@ BAGS = ROOT / 'bags'
 DT = 1.0 / 200.0
 BLOCK_S = BLOCK * DT
 YY = np.array([2.0e3, 6.0e3])  # Σy² of one block for rows τ34, τ23
+NO_TARE = LiftConfig(tare=False)
 
 
 def stream(pieces, yy_noise: float = 0.0, seed: int = 0) -> list[Block]:
@@ -39,12 +46,12 @@ def stream(pieces, yy_noise: float = 0.0, seed: int = 0) -> list[Block]:
             yy = YY * (1.0 + yy_noise * rng.uniform(-1, 1, 2))
             t0 = k * BLOCK_S
             out.append(Block(t0, t0 + (BLOCK - 1) * DT, np.array([m34, m23]) * yy, yy, valid[0] if valid else True,
-                             wyd=m23 * yy[1], wyy=yy[1]))
+                             a=m23 * yy[1], b=yy[1]))
             k += 1
     return out
 
 
-def run(blocks_: list[Block], config: LiftConfig = LiftConfig()) -> tuple[list[Lift], LiftDetector, list[int]]:
+def run(blocks_: list[Block], config: LiftConfig = NO_TARE) -> tuple[list[Lift], LiftDetector, list[int]]:
     det = LiftDetector(config)
     lifts, when = [], []
     for i, b in enumerate(blocks_):
@@ -59,44 +66,81 @@ def free(duration: float, mass: float) -> tuple[float, float, float]:
     return (duration, mass, mass)
 
 
-def test_clean_lift_is_weighed_exactly_once():
-    # empty 2 s, lift 800 kg for 6 s, dump and empty for 2 s; Σy² varies ±30 % per block
-    blocks_ = stream([free(2.0, 0.0), free(6.0, 800.0), free(2.0, 0.0)], yy_noise=0.3)
+def dig(duration: float = 2.0, load: float = 400.0) -> tuple[float, float, float]:
+    """The bucket pushed into the ground: τ23 and τ34 read very different masses."""
+    return (duration, 200.0, load + 2500.0)
+
+
+def test_clean_lift_after_a_dig_is_weighed_exactly_once():
+    # empty 2 s, dig 2 s, lift 800 kg for 6 s, dump and empty for 2 s; Σy² varies ±30 % per block
+    blocks_ = stream([free(2.0, 0.0), dig(), free(6.0, 800.0), free(2.0, 0.0)], yy_noise=0.3)
     lifts, det, when = run(blocks_)
     assert len(lifts) == 1
     lift = lifts[0]
-    assert lift.mass_kg == pytest.approx(800.0, rel=1e-12)
+    assert lift.mass_kg == pytest.approx(800.0, rel=1e-12) and lift.gross_kg == lift.mass_kg
     # inside the loaded stretch, and most of it (the start guard and the dump guard are left out)
-    assert 2.0 <= lift.start < 2.0 + 0.5 and 8.0 - 1.2 < lift.end <= 8.0
+    # (the dig's disagreement stays in the short window for its length after the dig)
+    assert 4.0 <= lift.start < 4.0 + 0.5 + 0.5 and 10.0 - 1.2 < lift.end <= 10.0
     # reported at the dump: once the 0.5 s mass fell below half the lift's, within 0.5 s
-    assert 8.0 < blocks_[when[0]].t1 < 8.0 + 0.5
-    assert det.state == 'empty' and not det.in_lift
-    assert lift.as_json() == {'start': round(lift.start, 3), 'end': round(lift.end, 3), 'mass_kg': 800.0}
+    assert 10.0 < blocks_[when[0]].t1 < 10.0 + 0.5
+    assert det.phase == 'empty' and not det.in_lift
+    assert lift.as_json() == {'start': round(lift.start, 3), 'end': round(lift.end, 3), 'mass_kg': 800.0,
+                              'sigma_kg': 0.0, 'gross_kg': 800.0, 'tare_kg': 0.0, 'tared': False,
+                              'partial': False, 'flags': []}
 
 
-def test_detector_state_while_lifting():
-    blocks_ = stream([free(1.0, 0.0), free(3.0, 500.0)])
-    det = LiftDetector()
-    states = []
+def test_phases_through_a_cycle():
+    blocks_ = stream([free(1.0, 0.0), dig(), free(3.0, 500.0), free(2.0, 0.0)])
+    det = LiftDetector(LiftConfig())
+    phases = []
     for b in blocks_:
-        assert det.step(b) is None
-        states.append(det.in_lift)
-    # the lift is confirmed after the short-window mass stays above on_kg for confirm_s
-    first = states.index(True)
-    assert 1.0 + 1.0 <= blocks_[first].t1 < 1.0 + 1.0 + 0.5
-    assert all(states[first:])
-    assert det.mass_kg == pytest.approx(500.0)
+        det.step(b)
+        phases.append(det.phase)
+    assert phases[0] == 'empty'
+    assert 'digging' in phases[20:60] and phases.index('loaded') > phases.index('digging')
+    # the lift is confirmed once the short-window mass stays above on_kg for confirm_s after the dig
+    first = phases.index('loaded')
+    assert 3.0 + 1.0 <= blocks_[first].t1 < 3.0 + 1.0 + 0.6
+    # after the dump the empty bucket is weighed for its carry-back before the lift is complete
+    assert phases[-1] == 'dumping' and det.awaiting_tare
+
+
+def test_one_load_throughout_is_never_a_lift():
+    """A static or dynamic bag carries one load from start to end: no dig, so no lift, whatever the
+    mass (the analytical method's lifts cut out of such bags nulled its single figure)."""
+    for mass in (150.0, 800.0, 3000.0):
+        assert run(stream([free(20.0, mass)]))[0] == []
+        # nor when the load reads low for a while (a pose the model knows less well) and high again
+        assert run(stream([free(5.0, mass), free(2.0, 0.3 * mass), free(5.0, mass)]))[0] == []
+
+
+def test_a_biased_empty_return_swing_invents_nothing():
+    """The empty bucket swinging back reads +250 kg for 3 s (a slew term the model gets wrong): no dig
+    came before it, so it is no lift; the real lift after the next dig is weighed on its own."""
+    pieces = [free(1.0, 0.0), dig(), free(5.0, 900.0), free(2.0, 0.0), free(3.0, 250.0), free(2.0, 0.0),
+              dig(), free(5.0, 700.0), free(2.0, 0.0)]
+    lifts, _, _ = run(stream(pieces))
+    assert [round(l.mass_kg) for l in lifts] == [900, 700]
+    # a bias that a dig does not precede, on its own, in a long stream
+    assert run(stream([free(1.0, 0.0)] + [free(3.0, 250.0), free(3.0, 0.0)] * 6))[0] == []
+
+
+def test_a_dig_without_a_load_arms_only_for_a_while():
+    cfg = NO_TARE
+    pieces = [free(1.0, 0.0), dig(), free(cfg.arm_s + 2.0, 0.0), free(4.0, 300.0), free(2.0, 0.0)]
+    assert run(stream(pieces))[0] == []
+    pieces = [free(1.0, 0.0), dig(), free(cfg.arm_s - 2.0, 0.0), free(4.0, 300.0), free(2.0, 0.0)]
+    assert len(run(stream(pieces))[0]) == 1
 
 
 def test_contact_never_starts_a_lift():
-    # digging: the bucket pushed against the ground loads τ23 and τ34 very differently
     blocks_ = stream([free(1.0, 0.0), (6.0, 200.0, 2500.0), (2.0, 2400.0, 300.0), free(1.0, 0.0)])
     lifts, det, _ = run(blocks_)
     assert lifts == []
-    det = LiftDetector()
+    det = LiftDetector(NO_TARE)
     for b in blocks_[20 + 10:20 + 120]:  # well inside the first contact stretch
         det.step(b)
-        assert det.contact and det.mass_kg is None and det.state == 'empty'
+        assert det.contact and det.mass_kg is None and det.phase == 'digging'
 
 
 def test_dig_then_lift_weighs_only_the_free_space_part():
@@ -108,63 +152,168 @@ def test_dig_then_lift_weighs_only_the_free_space_part():
 
 
 def test_dip_below_the_dump_fraction_ends_the_lift_once():
-    cfg = LiftConfig()
+    cfg = NO_TARE
     # 800 kg for 5 s, then the load falls to 300 kg (below dump_fraction·800 = 400) and stays
-    blocks_ = stream([free(1.0, 0.0), free(5.0, 800.0), free(4.0, 300.0)])
-    lifts, det, when = run(blocks_)
+    blocks_ = stream([free(1.0, 0.0), dig(), free(5.0, 800.0), free(4.0, 300.0)])
+    lifts, det, _ = run(blocks_)
     assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(800.0, rel=1e-12)
-    # the remaining 300 kg (above on_kg) starts a new lift, which is not closed before the data ends
-    assert det.in_lift
+    # the 300 kg left (above on_kg) is no new lift: no dig came before it
+    assert not det.in_lift
     # a dip that stays above the dump fraction does not end it: one lift, reported at the real dump
     assert cfg.dump_fraction * 800.0 < 480.0
-    blocks_ = stream([free(1.0, 0.0), free(4.0, 800.0), free(1.5, 480.0), free(4.0, 800.0), free(2.0, 0.0)])
+    blocks_ = stream([free(1.0, 0.0), dig(), free(4.0, 800.0), free(1.5, 480.0), free(4.0, 800.0),
+                      free(2.0, 0.0)])
     lifts, _, when = run(blocks_)
     assert len(lifts) == 1
-    assert blocks_[when[0]].t1 > 10.5
+    assert blocks_[when[0]].t1 > 12.5
     assert 480.0 < lifts[0].mass_kg < 800.0
 
 
 def test_topping_up_the_bucket_weighs_the_load_that_is_dumped():
-    # lift 800 kg, back to the ground to dig more (contact), lift 1200 kg, dump
-    blocks_ = stream([free(1.0, 0.0), free(4.0, 800.0), (3.0, 300.0, 2500.0), free(4.0, 1200.0), free(2.0, 0.0)])
+    # dig, lift 800 kg, back to the ground to dig more (contact), lift 1200 kg, dump
+    blocks_ = stream([free(1.0, 0.0), dig(), free(4.0, 800.0), (3.0, 300.0, 2500.0), free(4.0, 1200.0),
+                      free(2.0, 0.0)])
     lifts, _, _ = run(blocks_)
-    truck = Truck()
-    for lift in lifts:
-        truck.add(lift)
-    assert truck.total_kg == pytest.approx(1200.0, rel=0.01)  # what reached the truck
-    assert lifts[-1].mass_kg == pytest.approx(1200.0, rel=0.01) and lifts[-1].start >= 8.0
+    assert len(lifts) == 1
+    assert lifts[0].mass_kg == pytest.approx(1200.0, rel=0.01) and lifts[0].start >= 10.0
+    assert lifts[0].flags == ('top_up',)
 
 
 def test_invalid_block_drops_the_lift_in_progress():
-    pieces = [free(1.0, 0.0), free(3.0, 800.0), (BLOCK_S, 800.0, 800.0, False), free(1.0, 0.0)]
-    lifts, det, _ = run(stream(pieces))
+    pieces = [free(1.0, 0.0), dig(), free(3.0, 800.0), (BLOCK_S, 800.0, 800.0, False), free(1.0, 0.0)]
+    lifts, _, _ = run(stream(pieces))
     assert lifts == []
-    det2 = LiftDetector()
+    det2 = LiftDetector(NO_TARE)
     seen_lift = False
     for b in stream(pieces):
         det2.step(b)
         seen_lift |= det2.in_lift
         if not b.valid:
-            assert det2.state == 'empty' and det2.mass_kg is None and not det2.contact
+            assert det2.phase == 'empty' and det2.mass_kg is None and not det2.contact
     assert seen_lift  # the lift had started before the fault
-    # after the fault the detector starts afresh: a new lift is weighed on its own samples only
-    pieces = [free(1.0, 0.0), free(3.0, 1500.0), (BLOCK_S, 0.0, 0.0, False), free(4.0, 600.0), free(2.0, 0.0)]
+    # after the fault a new lift needs a new dig, and is weighed on its own samples only
+    pieces = [free(1.0, 0.0), dig(), free(3.0, 1500.0), (BLOCK_S, 0.0, 0.0, False), free(4.0, 600.0),
+              free(2.0, 0.0), dig(), free(4.0, 650.0), free(2.0, 0.0)]
     lifts, _, _ = run(stream(pieces))
-    assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(600.0, rel=1e-12)
-    assert lifts[0].start > 4.0
+    assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(650.0, rel=1e-12)
 
 
 def test_lift_shorter_than_min_lift_s_is_not_reported():
-    # 1.5 s loaded: confirmed (1 s), but the weighed body after the guards is ~0.6 s < min_lift_s
-    pieces = [free(1.0, 0.0), free(1.5, 800.0), free(2.0, 0.0)]
+    # 2 s loaded: the dig's tail in the short window (0.5 s), confirmed (1 s), but the weighed body
+    # after the guards is ~0.6 s < min_lift_s
+    pieces = [free(1.0, 0.0), dig(), free(2.0, 800.0), free(2.0, 0.0)]
     lifts, det, _ = run(stream(pieces))
-    assert lifts == [] and det.state == 'empty'
+    assert lifts == [] and det.phase == 'empty'
     # the same stream with a shorter minimum is reported, so it is min_lift_s that dropped it
-    lifts, _, _ = run(stream(pieces), LiftConfig(min_lift_s=0.3))
+    lifts, _, _ = run(stream(pieces), LiftConfig(min_lift_s=0.3, tare=False))
     assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(800.0)
     assert lifts[0].end - lifts[0].start < LiftConfig().min_lift_s
     # below on_kg nothing is ever a lift
-    assert run(stream([free(1.0, 0.0), free(6.0, 100.0), free(1.0, 0.0)]))[0] == []
+    assert run(stream([free(1.0, 0.0), dig(), free(6.0, 100.0), free(1.0, 0.0)]))[0] == []
+
+
+def test_thresholds_scale_with_the_machine():
+    small, default, large = (LiftConfig.for_machine(m) for m in (260.0, 750.0, 1650.0))
+    assert default.on_kg == pytest.approx(120.0) and default.contact_kg == pytest.approx(500.0)
+    assert small.on_kg == pytest.approx(120.0 * 260.0 / 750.0)
+    assert large.contact_kg == pytest.approx(500.0 * 1650.0 / 750.0)
+    # 100 kg after a dig is a lift on a midi excavator, not on a 36 t machine
+    pieces = [free(1.0, 0.0), dig(), free(5.0, 100.0), free(2.0, 0.0)]
+    assert len(run(stream(pieces), LiftConfig.for_machine(260.0, tare=False))[0]) == 1
+    assert run(stream(pieces), LiftConfig.for_machine(1650.0, tare=False))[0] == []
+
+
+def test_carry_back_tare_gives_the_net_mass():
+    """After the dump 40 kg stay stuck in the bucket: the lift reports 800 − 40 kg, published once
+    the empty bucket has been weighed; with the tare off, the gross."""
+    pieces = [free(1.0, 0.0), dig(), free(5.0, 800.0), free(8.0, 40.0)]
+    lifts, _, when = run(stream(pieces), LiftConfig())
+    assert len(lifts) == 1
+    lift = lifts[0]
+    assert lift.gross_kg == pytest.approx(800.0) and lift.tare_kg == pytest.approx(40.0)
+    assert lift.mass_kg == pytest.approx(760.0) and lift.tared and lift.flags == ()
+    assert lifts == run(stream(pieces), LiftConfig())[0]
+    plain, _, _ = run(stream(pieces))
+    assert plain[0].mass_kg == pytest.approx(800.0) and not plain[0].tared
+    # a dig before the empty bucket was weighed long enough: the gross, flagged
+    pieces = [free(1.0, 0.0), dig(), free(5.0, 800.0), free(1.2, 0.0), dig(), free(3.0, 0.0)]
+    lifts, _, _ = run(stream(pieces), LiftConfig())
+    assert lifts[0].mass_kg == pytest.approx(800.0) and lifts[0].flags == ('no_tare',)
+    # the input ending while the tare is weighed: offline the lift is reported with what was weighed
+    t = np.arange(0, 12.0, DT)
+    y = np.tile([0.0, 40.0, 60.0], (len(t), 1))
+    mass = np.where(t < 3.0, 0.0, np.where(t < 8.5, 700.0, 25.0))
+    dtau = mass[:, None] * y
+    dtau[(t > 1.0) & (t < 3.0), 1] += 2500.0 * y[(t > 1.0) & (t < 3.0), 1]
+    found = detect_lifts(t, LoadTerms(dtau=dtau, y=y, valid=np.ones(len(t), dtype=bool)), LiftConfig())
+    assert len(found) == 1 and found[0].gross_kg == pytest.approx(700.0) and found[0].tare_kg == pytest.approx(25.0)
+
+
+def test_invalid_input_while_the_tare_is_weighed_keeps_the_lift():
+    pieces = [free(1.0, 0.0), dig(), free(5.0, 800.0), free(2.5, 30.0), (BLOCK_S, 0.0, 0.0, False)]
+    lifts, _, _ = run(stream(pieces), LiftConfig())
+    assert len(lifts) == 1 and lifts[0].gross_kg == pytest.approx(800.0)
+    assert lifts[0].tare_kg == pytest.approx(30.0)
+
+
+def _terms(n: int, y23: float, dtau23: np.ndarray, noise: float, held: np.ndarray | None = None,
+           resting: np.ndarray | None = None) -> LoadTerms:
+    y = np.tile([0.0, 0.0, y23], (n, 1))
+    dtau = np.zeros((n, 3))
+    dtau[:, 2] = dtau23
+    effects = np.zeros((n, N_EFFECTS))
+    if held is not None:
+        effects[:, 0] = held
+    return LoadTerms(dtau=dtau, y=y, valid=np.ones(n, dtype=bool), var=np.full((n, 3), noise),
+                     weight_var=np.full(n, noise), noise=np.full(n, noise), effects=effects,
+                     resting=np.zeros((n, 3)) if resting is None else resting,
+                     g=np.zeros((n, 4)), h=np.zeros((n, 2)))
+
+
+def test_weighing_counts_a_held_force_once():
+    """A lift whose boom holds friction for its second half: that half reads 900 kg (the held force's
+    error, shared by all its samples) and the sliding half 800 kg. With the held force a random effect
+    of amplitude s, the generalised least squares leans on the sliding half, and the held half's
+    error does not average away in the 1σ."""
+    n, y23, noise, s = 400, 30.0, 300.0 ** 2, 3000.0
+    mass = np.r_[np.full(n // 2, 800.0), np.full(n // 2, 900.0)]
+    resting = np.zeros((n, 3))
+    resting[n // 2:, 0] = 1.0
+    held = np.where(resting[:, 0] > 0, s, 0.0)
+    t = np.arange(n) * DT
+    terms = _terms(n, y23, mass * y23, noise, held, resting)
+    w = weigh(blocks(t, terms), Uncertainty(None, 0.0))
+    assert w is not None
+    # closed form: the random effect absorbs part of the held half's offset
+    a, b = np.sum(y23 * mass * y23 / noise), n * y23 ** 2 / noise
+    u = np.sum(held * y23 / noise)
+    v = np.sum(held * mass * y23 / noise)
+    g = np.sum(held * held / noise)
+    expected = (a - u * v / (1 + g)) / (b - u * u / (1 + g))
+    assert w.mass_kg == pytest.approx(expected, rel=1e-9)
+    assert abs(w.mass_kg - 800.0) < 0.1 * abs(850.0 - 800.0)
+    # without the random effect: the plain weighted mean, and a 1σ that shrinks with n
+    plain = weigh(blocks(t, _terms(n, y23, mass * y23, noise)), Uncertainty(None, 0.0))
+    assert plain.mass_kg == pytest.approx(850.0) and math.sqrt(plain.random_var) < math.sqrt(w.random_var)
+    assert math.sqrt(plain.random_var) == pytest.approx(math.sqrt(noise / n) / y23, rel=1e-9)
+
+
+def test_lift_sigma_adds_the_parameters_and_the_tare_share_them():
+    """1σ from the parameters: G = Σ c g (per kg); a tare with the same sensitivity cancels it."""
+    n, y23 = 200, 25.0
+    t = np.arange(n) * DT
+    terms = _terms(n, y23, np.full(n, 700.0 * y23), 1e-6)
+    terms = LoadTerms(**{**terms.__dict__, 'g': np.tile([y23, 0.0, 0.0, 0.0], (n, 1))})
+    cov = np.diag([4.0, 0.0, 0.0, 0.0])
+    unc = Uncertainty(cov, 0.0)
+    gross = weigh(blocks(t, terms), unc)
+    assert gross is not None and gross.sensitivity == pytest.approx([1.0, 0.0, 0.0, 0.0])
+    from excavator_payload.lifts import lift_from
+    alone = lift_from(gross, None, LiftConfig(tare=False, load_offset_sigma_m=0.0), unc)
+    assert alone.sigma_systematic_kg == pytest.approx(2.0) and alone.sigma_kg == pytest.approx(2.0, rel=1e-3)
+    tare = weigh(blocks(t, LoadTerms(**{**terms.__dict__, 'dtau': np.zeros((n, 3))})), unc)
+    net = lift_from(gross, tare, LiftConfig(load_offset_sigma_m=0.0), unc)
+    assert net.mass_kg == pytest.approx(700.0) and net.sigma_systematic_kg == pytest.approx(0.0, abs=1e-9)
 
 
 def test_blocks_cut_whole_blocks_and_skip_invalid_samples():
@@ -175,58 +324,69 @@ def test_blocks_cut_whole_blocks_and_skip_invalid_samples():
     valid = np.ones(n, dtype=bool)
     valid[BLOCK + 2] = False
     dtau[BLOCK + 2] = np.nan
-    out = blocks(t, dtau, y, valid)
+    out = blocks(t, LoadTerms(dtau=dtau, y=y, valid=valid))
     assert len(out) == 3  # the trailing 4 samples wait for the next call
     assert [b.valid for b in out] == [True, False, True]
     np.testing.assert_allclose(out[0].yy, [BLOCK * 4.0, BLOCK * 9.0])
     np.testing.assert_allclose(out[0].yd, 400.0 * out[0].yy)
     np.testing.assert_allclose(out[1].yy, [(BLOCK - 1) * 4.0, (BLOCK - 1) * 9.0])
-    assert np.all(np.isfinite(out[1].yd))
+    assert np.all(np.isfinite(out[1].yd)) and np.isfinite(out[1].a)
     assert out[2].t0 == t[2 * BLOCK] and out[2].t1 == t[3 * BLOCK - 1]
-    assert blocks(t[:BLOCK - 1], dtau[:BLOCK - 1], y[:BLOCK - 1], valid[:BLOCK - 1]) == []
+    short = LoadTerms(dtau=dtau[:BLOCK - 1], y=y[:BLOCK - 1], valid=valid[:BLOCK - 1])
+    assert blocks(t[:BLOCK - 1], short) == []
 
 
 def test_detect_lifts_over_samples():
     t = np.arange(0, 10.0, DT)
     y = np.column_stack([np.ones_like(t), 0.5 + 0.2 * np.sin(t), 1.0 + 0.3 * np.cos(3 * t)]) * 50.0
     mass = np.where((t >= 2.0) & (t < 7.0), 750.0, 0.0)
-    lifts = detect_lifts(t, mass[:, None] * y, y, np.ones(len(t), dtype=bool))
+    dtau = mass[:, None] * y
+    digging = (t > 0.5) & (t < 2.0)
+    dtau[digging, 2] += 3000.0 * y[digging, 2]
+    lifts = detect_lifts(t, LoadTerms(dtau=dtau, y=y, valid=np.ones(len(t), dtype=bool)), NO_TARE)
     assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(750.0, rel=1e-12)
     assert 2.0 <= lifts[0].start and lifts[0].end <= 7.0
 
 
 def test_lift_is_weighed_with_the_sample_weights():
-    """Samples alternate (in pairs, so every block and short window looks alike) between 800 kg at weight 1
-    and 900 kg at weight 0.1 (a cylinder holding friction): the lift weighs Σw·y·Δτ / Σw·y²."""
+    """Samples alternate (in pairs, so every block and short window looks alike) between 800 kg at
+    variance 1 and 900 kg at variance 10 (a noisier state): the lift weighs Σw·y·Δτ / Σw·y²."""
     t = np.arange(0, 10.0, DT)
     y = np.tile([0.0, 40.0, 60.0], (len(t), 1))
     pattern = (np.arange(len(t)) // 2) % 2 == 1
     mass = np.where((t >= 2.0) & (t < 7.0), np.where(pattern, 900.0, 800.0), 0.0)
-    weight = np.where(pattern, 0.1, 1.0)
+    dtau = mass[:, None] * y
+    dtau[(t > 0.5) & (t < 2.0), 2] += 3000.0 * 60.0
+    variance = np.where(pattern, 10.0, 1.0)
     valid = np.ones(len(t), dtype=bool)
-    weighted = detect_lifts(t, mass[:, None] * y, y, valid, weight=weight)
-    plain = detect_lifts(t, mass[:, None] * y, y, valid)
+    weighted = detect_lifts(t, LoadTerms(dtau=dtau, y=y, valid=valid, weight_var=variance), NO_TARE)
+    plain = detect_lifts(t, LoadTerms(dtau=dtau, y=y, valid=valid), NO_TARE)
     assert len(weighted) == len(plain) == 1
-    assert weighted[0].mass_kg == pytest.approx((800.0 + 0.1 * 900.0) / 1.1, rel=1e-9)
-    assert plain[0].mass_kg == pytest.approx(850.0, rel=1e-9)
+    body = (t >= weighted[0].start) & (t <= weighted[0].end)
+    w = 1.0 / variance[body]
+    assert weighted[0].mass_kg == pytest.approx(np.sum(w * mass[body]) / np.sum(w), rel=1e-9)
+    assert abs(weighted[0].mass_kg - (800.0 + 0.1 * 900.0) / 1.1) < 0.5
+    assert plain[0].mass_kg == pytest.approx(np.mean(mass[body]), rel=1e-9)
     assert (weighted[0].start, weighted[0].end) == (plain[0].start, plain[0].end)  # detection is unweighted
 
 
 def test_truck():
     truck = Truck(target_kg=2000.0)
     assert truck.total_kg == 0.0 and truck.remaining_kg == 2000.0 and not truck.overloaded
-    truck.add(Lift(0.0, 5.0, 800.0))
-    truck.add(Lift(10.0, 15.0, 900.0))
+    truck.add(Lift(0.0, 5.0, 800.0, 800.0, sigma_random_kg=3.0, sigma_systematic_kg=2.0))
+    truck.add(Lift(10.0, 15.0, 900.0, 900.0, sigma_random_kg=4.0, sigma_systematic_kg=2.0))
     assert truck.total_kg == pytest.approx(1700.0) and truck.remaining_kg == pytest.approx(300.0)
+    # random parts independent, the model's parts the same error in every lift
+    assert truck.sigma_kg == pytest.approx(math.sqrt(3.0 ** 2 + 4.0 ** 2 + (2.0 + 2.0) ** 2))
     assert not truck.overloaded
-    truck.add(Lift(20.0, 25.0, 300.0))
+    truck.add(Lift(20.0, 25.0, 300.0, 300.0))
     assert truck.total_kg == pytest.approx(2000.0) and not truck.overloaded  # exactly full is not over
-    truck.add(Lift(30.0, 35.0, 1.0))
+    truck.add(Lift(30.0, 35.0, 1.0, 1.0))
     assert truck.overloaded and truck.remaining_kg == pytest.approx(-1.0)
     truck.reset()
     assert truck.lifts == [] and truck.total_kg == 0.0 and truck.remaining_kg == 2000.0 and not truck.overloaded
     untargeted = Truck()
-    untargeted.add(Lift(0.0, 1.0, 5000.0))
+    untargeted.add(Lift(0.0, 1.0, 5000.0, 5000.0))
     assert not untargeted.overloaded  # no target: never overloaded
 
 

@@ -57,6 +57,9 @@ OUR_TOPICS: dict[str, str] = {
     'topics.mass': '/excavator/payload/mass',
     'topics.lift': '/excavator/payload/lift',
     'topics.truck_total': '/excavator/payload/truck_total',
+    'topics.lift_report': '/excavator/payload/lift_report',
+    'topics.truck_status': '/excavator/payload/truck_status',
+    'topics.state': '/excavator/payload/state',
 }
 TOPIC_DESCRIPTIONS = {
     'topics.cabin': 'cabin IMU (sensor_msgs/Imu, contract section 2)',
@@ -69,6 +72,9 @@ TOPIC_DESCRIPTIONS = {
     'topics.mass': 'current load estimate [kg] (std_msgs/Float64)',
     'topics.lift': 'one weight per completed lift [kg] (std_msgs/Float64, transient local)',
     'topics.truck_total': 'sum of the lifts since the last reset [kg] (std_msgs/Float64, transient local)',
+    'topics.lift_report': 'one report per lift (excavator_payload_msgs/Lift, transient local)',
+    'topics.truck_status': 'the truck being loaded (excavator_payload_msgs/TruckStatus, transient local)',
+    'topics.state': 'the live load for a display (excavator_payload_msgs/PayloadState)',
 }
 
 _UNITS = {

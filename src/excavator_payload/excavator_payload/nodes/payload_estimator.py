@@ -17,9 +17,17 @@ across samples. Published:
 - `topics.mass` (Float64, kg): least-squares mass over the last
   `LiftConfig.short_s` of valid samples (τ23 row, `estimation.lsq_mass`), for
   every valid sample while the bucket is not in contact;
-- `topics.lift` (Float64, transient local): once per lift, at the dump, as
-  `lifts.LiftDetector` weighs it over blocks of `lifts.BLOCK` samples;
-- `topics.truck_total` (Float64, transient local): the sum since the last reset.
+- `topics.state` (excavator_payload_msgs/PayloadState): that mass, its 1σ,
+  whether it is valid and the detector's phase (empty, digging, loaded,
+  dumping), at `state_rate_hz` of sample time (a display's rate);
+- `topics.lift` (Float64, transient local) and `topics.lift_report`
+  (excavator_payload_msgs/Lift, transient local): once per lift, when its
+  carry-back tare is weighed after the dump, as `lifts.LiftDetector` weighs it
+  over blocks of `lifts.BLOCK` samples: the net mass (and in the report the
+  gross, the tare, the 1σ, the lift and truck numbers, the flags);
+- `topics.truck_total` (Float64, transient local) and `topics.truck_status`
+  (excavator_payload_msgs/TruckStatus, transient local): the sum since the
+  last reset, and the truck's number, lifts, 1σ, target, remaining, overload.
 
 `std_srvs/Trigger` `/excavator/payload/reset_truck` starts a new truck (the
 total goes to 0.0 and is published). `truck_target_kg` (≥ 0, 0 = none, may
@@ -47,12 +55,18 @@ from typing import Any
 import numpy as np
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from sensor_msgs.msg import JointState
+from builtin_interfaces.msg import Time
+from excavator_payload_msgs.msg import Lift as LiftReport
+from excavator_payload_msgs.msg import PayloadState, TruckStatus
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload import estimation, lifts, signals
 from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
+from excavator_payload.lifts import Uncertainty
+from excavator_payload.rates import GyroBias
+from excavator_payload.weighing import model_uncertainty
 from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, STREAM_QOS, TOTAL_QOS, PayloadNode,
                                             run_nodes)
 from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
@@ -121,19 +135,26 @@ class PayloadEstimator(PayloadNode):
         if reason is not None:
             raise StartupError(f'method: {reason}')
         self.topics = declare_topics(self, ['topics.joint_torques', 'topics.mass', 'topics.lift',
-                                            'topics.truck_total'])
+                                            'topics.truck_total', 'topics.lift_report', 'topics.truck_status',
+                                            'topics.state'])
         self.truck = lifts.Truck(target_kg=declare_number(
             self, 'truck_target_kg', 0.0, 0.0, TARGET_MAX_KG,
             'load target of the current truck [kg]; 0 = none. Gives the remaining mass and an overload WARN'))
-        self.config = lifts.LiftConfig()
+        self.state_period_s = 1.0 / declare_number(
+            self, 'state_rate_hz', 20.0, 0.1, 200.0, 'rate of the PayloadState messages, in sample time [Hz]')
+        self.config = lifts.LiftConfig.for_machine(self.machine.bucket_mass_empty)
         self.filter = StreamingSavitzkyGolay(self.model.filter)
+        self.bias = GyroBias(rate_hz=self.model.filter.rate_hz)
+        self.truck_number = 1
+        self._state_t = -np.inf
         self.lag = self.model.filter.half
         self._times: deque[float] = deque(maxlen=self.lag + 1)
         self._nan_row = np.full((2, signals.N_CHANNELS), np.nan)
         self.directions = np.zeros(3)
-        self.detector = lifts.LiftDetector(self.config)
+        self.detector = lifts.LiftDetector(self.config, self._uncertainty())
         self.window = ShortWindow(max(int(round(self.config.short_s * self.model.filter.rate_hz)), 1))
-        self._block: list[tuple[float, np.ndarray, np.ndarray, bool, float]] = []
+        self._block_t: list[float] = []
+        self._block_terms: list[LoadTerms] = []
         self._pending: list[JointRows] = []
         self.mass_kg: float | None = None
         self.last_lift: lifts.Lift | None = None
@@ -144,7 +165,11 @@ class PayloadEstimator(PayloadNode):
         self.reason = ''
         self._last_stamp: float | None = None
         self._stamps: deque[float] = deque(maxlen=self.model.filter.length)
-        self._rearm = False
+
+    def _uncertainty(self) -> Uncertainty:
+        if self.method == 'analytical' and self.analytical is not None:
+            return Uncertainty(None, self.analytical.noise_correlation_s)
+        return model_uncertainty(self.model)
 
     def connect(self) -> None:
         self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS, self._on_torques,
@@ -152,6 +177,9 @@ class PayloadEstimator(PayloadNode):
         self.mass_pub = self.publisher(Float64, self.topics['mass'], MASS_QOS)
         self.lift_pub = self.publisher(Float64, self.topics['lift'], LIFT_QOS)
         self.total_pub = self.publisher(Float64, self.topics['truck_total'], TOTAL_QOS)
+        self.report_pub = self.publisher(LiftReport, self.topics['lift_report'], LIFT_QOS)
+        self.status_pub = self.publisher(TruckStatus, self.topics['truck_status'], TOTAL_QOS)
+        self.state_pub = self.publisher(PayloadState, self.topics['state'], MASS_QOS)
         self.reset_srv = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self._publish_total()
 
@@ -166,13 +194,16 @@ class PayloadEstimator(PayloadNode):
         self.method = str(value)
         if self.detector.in_lift:
             self._drop(f'weighing method changed to {self.method}')
-        self.detector.reset()
+        self._finish_tare()
+        self.detector = lifts.LiftDetector(self.config, self._uncertainty())
         self.window.clear()
-        self._block.clear()
+        self._block_t.clear()
+        self._block_terms.clear()
         self.get_logger().info(f'weighing method: {self.method}')
 
     def _set_target(self, value: Any) -> None:
         self.truck.target_kg = float(value)
+        self._publish_total()
 
     def _on_torques(self, raw: bytes, _t: float) -> None:
         rows = checked_rows(decode_joint_state(raw), need_effort=True)
@@ -240,28 +271,37 @@ class PayloadEstimator(PayloadNode):
         self._invalid(reason, 'time_backwards')
         if self.detector.in_lift:
             self._drop(reason)
+        self._finish_tare()
         self.detector.reset()
         self.filter.reset()
+        self.bias.reset()
         self._times.clear()
         self._stamps.clear()
-        self._block.clear()
+        self._block_t.clear()
+        self._block_terms.clear()
         self.window.clear()
         self.directions = np.zeros(3)
         self.mass_kg = None
+        self._state_t = -np.inf
 
     def _drop(self, reason: str) -> None:
-        """A lift in progress is not weighed (and no lift is taken up again until the bucket is emptied)."""
+        """A lift in progress is not weighed (and, the detector having forgotten the dig, no lift is taken
+        up again before the next dig)."""
         self.lifts_dropped += 1
-        self._rearm = True
         self.faults.note('lift_dropped', reason)
         self.get_logger().warning(f'lift in progress dropped, not weighed: {reason}')
+
+    def _finish_tare(self) -> None:
+        """A lift weighed up to its dump and awaiting its tare is published with what the tare saw."""
+        if self.detector.awaiting_tare:
+            self._publish_lift(self.detector.finish_tare())
 
     def _process(self, times: list[float], outputs: list[np.ndarray]) -> None:
         if not outputs:
             return
         filtered = np.stack(outputs)
         with np.errstate(invalid='ignore', divide='ignore'):
-            sig = signals.assemble(self.machine, np.array(times), filtered[:, 0], filtered[:, 1])
+            sig = signals.assemble(self.machine, np.array(times), filtered[:, 0], filtered[:, 1], self.bias)
             ldot = np.where(sig.valid[:, None], sig.ldot, 0.0)
             directions = estimation.motion_directions(ldot, self.model.friction_shape.v_stribeck, self.directions)
             self.directions = directions[-1].copy()
@@ -269,58 +309,101 @@ class PayloadEstimator(PayloadNode):
                 terms = analytical_load_terms(self.machine, self.analytical, sig)
             else:
                 terms = estimation.load_terms(self.machine, self.model, sig, directions)
-        weight = terms.weight if terms.weight is not None else np.ones(len(times))
+        leftover = len(self._block_t)
+        self._block_t.extend(times)
+        self._block_terms.append(terms)
+        whole = len(self._block_t) // lifts.BLOCK * lifts.BLOCK
+        held = LoadTerms.join(self._block_terms)
+        blocks = lifts.blocks(np.array(self._block_t[:whole]), held.take(slice(0, whole))) if whole else []
+        self._block_t = self._block_t[whole:]
+        self._block_terms = [held.take(slice(whole, None))]
+        done = 0
         for k in range(len(times)):
-            self._sample(times[k], terms.dtau[k], terms.y[k], bool(terms.valid[k]), float(weight[k]))
+            self.window.push(terms.dtau[k], terms.y[k], bool(terms.valid[k]))
+            if done < len(blocks) and k == (done + 1) * lifts.BLOCK - leftover - 1:
+                self._step_block(blocks[done])
+                done += 1
+            self._sample(times[k], bool(terms.valid[k]))
 
-    def _sample(self, t: float, dtau: np.ndarray, y: np.ndarray, valid: bool, weight: float) -> None:
-        self.window.push(dtau, y, valid)
-        self._block.append((t, dtau, y, valid, weight))
-        if len(self._block) == lifts.BLOCK:
-            self._step_block()
+    def _sample(self, t: float, valid: bool) -> None:
+        """The short-window mass of the sample just pushed, published unless it comes late."""
         mass = self.window.mass() if valid and not self.detector.contact else None
         self.mass_kg = mass
-        if mass is not None and self._last_stamp is not None and \
-                self._last_stamp - t > self.model.filter.lag_s + MAX_MASS_DELAY_S:
+        late = self._last_stamp is not None and self._last_stamp - t > self.model.filter.lag_s + MAX_MASS_DELAY_S
+        if mass is not None and late:
             self.faults.note('late_samples', f'masses of samples over {MAX_MASS_DELAY_S:g} s behind the newest input '
                                              'not published (a backlog worked off)')
         elif mass is not None:
             self.mass_pub.publish(Float64(data=float(mass)))
             self.count_published(self.topics['mass'])
+        if not late and t - self._state_t >= self.state_period_s:
+            self._state_t = t
+            self._publish_state(t)
 
-    def _step_block(self) -> None:
-        rows, self._block = self._block, []
-        (block,) = lifts.blocks(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
-                                np.array([r[2] for r in rows]), np.array([r[3] for r in rows]),
-                                np.array([r[4] for r in rows]))
+    def _publish_state(self, t: float) -> None:
+        msg = PayloadState()
+        msg.header.stamp = _time(t)
+        msg.header.frame_id = self.machine.name
+        msg.valid = self.mass_kg is not None
+        msg.mass_kg = float('nan') if self.mass_kg is None else float(self.mass_kg)
+        sigma = self.detector.sigma_kg
+        msg.sigma_kg = float('nan') if sigma is None or not msg.valid else float(sigma)
+        msg.phase = lifts.PHASES.index(self.detector.phase)
+        self.state_pub.publish(msg)
+        self.count_published(self.topics['state'])
+
+    def _step_block(self, block: lifts.Block) -> None:
         was_lift = self.detector.in_lift
         lift = self.detector.step(block)
         if was_lift and not block.valid:
             self._drop(self.reason or 'invalid samples')
-        if self._rearm:
-            mass = self.detector.mass_kg
-            if self.detector.contact or (mass is not None and mass < self.config.on_kg):
-                self._rearm = False
-            elif self.detector.in_lift:
-                self.detector.reset()
-        if lift is None:
-            return
+        if lift is not None:
+            self._publish_lift(lift)
+
+    def _publish_lift(self, lift: lifts.Lift) -> None:
         self.truck.add(lift)
         self.last_lift = lift
         self.n_lifts += 1
         self.lift_pub.publish(Float64(data=float(lift.mass_kg)))
         self.count_published(self.topics['lift'])
+        report = LiftReport()
+        report.header.stamp = _time(lift.end)
+        report.header.frame_id = self.machine.name
+        report.lift_number = len(self.truck.lifts)
+        report.truck_number = self.truck_number
+        report.start, report.end = _time(lift.start), _time(lift.end)
+        report.mass_kg, report.gross_kg, report.tare_kg = lift.mass_kg, lift.gross_kg, lift.tare_kg
+        report.sigma_kg = lift.sigma_kg
+        report.method = self.method
+        report.partial, report.tared = lift.partial, lift.tared
+        report.flags = list(lift.flags)
+        self.report_pub.publish(report)
+        self.count_published(self.topics['lift_report'])
         self._publish_total()
-        self.get_logger().info(f'lift {self.n_lifts}: {lift.mass_kg:.1f} kg ({lift.start:.2f}–{lift.end:.2f} s), '
+        self.get_logger().info(f'lift {self.n_lifts}: {lift.mass_kg:.1f} ± {lift.sigma_kg:.1f} kg '
+                               f'({lift.start:.2f}–{lift.end:.2f} s, gross {lift.gross_kg:.1f}, tare '
+                               f'{lift.tare_kg:.1f}{"" if lift.tared else " not subtracted"}), '
                                f'truck {self.truck.total_kg:.1f} kg')
 
     def _publish_total(self) -> None:
-        self.total_pub.publish(Float64(data=self.truck.total_kg))
+        truck = self.truck
+        self.total_pub.publish(Float64(data=truck.total_kg))
         self.count_published(self.topics['truck_total'])
+        status = TruckStatus()
+        status.header.stamp = self.get_clock().now().to_msg()
+        status.header.frame_id = self.machine.name
+        status.truck_number = self.truck_number
+        status.lifts = len(truck.lifts)
+        status.total_kg, status.sigma_kg, status.target_kg = truck.total_kg, truck.sigma_kg, truck.target_kg
+        status.remaining_kg = truck.remaining_kg if truck.target_kg > 0 else 0.0
+        status.overloaded = truck.overloaded
+        self.status_pub.publish(status)
+        self.count_published(self.topics['truck_status'])
 
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         was = self.truck.total_kg
         self.truck.reset()
+        self.truck_number += 1
         self._publish_total()
         response.success = True
         response.message = f'new truck: total 0.0 kg (was {was:.1f} kg)'
@@ -331,10 +414,13 @@ class PayloadEstimator(PayloadNode):
         """Run with every /diagnostics report: a lift in progress whose input is silent for stale_timeout_s
         is reported at risk; silent for LIFT_TIMEOUT_S it is dropped. (Input that comes back late but whole,
         a busy moment, loses nothing; input that comes back with a hole drops the lift then: a gap.)"""
-        if not self.detector.in_lift:
+        if not (self.detector.in_lift or self.detector.awaiting_tare):
             return
         last = [e.last_wall for e in self.health.inputs if e.last_wall is not None]
         silent = time.monotonic() - max(last) if last else float('inf')
+        if self.detector.awaiting_tare and silent > self.stale_timeout_s:
+            self._finish_tare()
+            return
         if silent > self.stale_timeout_s:
             reason = f'no input for {silent:.1f} s on {self.topics["joint_torques"]}'
             self._invalid(reason, 'stale_input')
@@ -368,6 +454,12 @@ class PayloadEstimator(PayloadNode):
             return Extra(WARN, f'truck overloaded: {truck.total_kg:.0f} kg > target {truck.target_kg:.0f} kg{faults}',
                          extra.values)
         return extra
+
+
+def _time(t: float) -> Time:
+    """builtin_interfaces/Time of t [s]."""
+    sec = int(np.floor(t))
+    return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
 
 
 def main(args: list[str] | None = None) -> int:
