@@ -306,7 +306,7 @@ def test_diagnostics_carry_each_node(run: dict) -> None:
         assert status.hardware_id == 'generic-14t'
         values = key_values(status)
         assert values['errors'] == '0', (name, values)
-        assert values['bad_messages'] == '0' or lost > 0, (name, values)
+        assert values["bad_messages"] == "0" or lost > 0, (name, {k: v for k, v in values.items() if "bad" in k or "reason" in k})
         assert level_name(status) in ('OK', 'STALE', 'WARN')
     estimator = key_values(run['diagnostics']['excavator_payload/payload_estimator'])
     assert estimator['lifts'] == str(len(run['lifts'])) and estimator['truck_total_kg'] == '0.0'
