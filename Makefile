@@ -50,6 +50,7 @@ demo: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/excavator-payload demo --out $(OUT)/demo
 
 bench: $(STAMP) $(MSGS_STAMP)
+	$(BIN)/python benchmarks/generalisation.py --out $(OUT)/bench
 	$(BIN)/python -m excavator_payload.bench --out $(OUT)/bench
 
 bags: $(STAMP)

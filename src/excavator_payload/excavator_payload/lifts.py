@@ -20,20 +20,21 @@ Phases (PayloadState's): `empty`, `digging`, `loaded`, `dumping`.
   starts its weighing afresh: the load that is dumped is the one weighed.
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
   estimate. The lift is weighed over its samples up to `guard_s` before the
-  fall, its ends trimmed to where the short-window mass has settled within
+  fall and from `contact_guard_s` after the dig's last contact (the tip
+  force fades over a fraction of a second after the rows stop disagreeing),
+  its ends trimmed to where the short-window mass has settled within
   `settle_fraction` of the lift's median (not the tail of the dig nor the
   start of the dump), each sample weighted by the inverse variance of its
   no-load prediction.
 - Carry-back tare (`tare`): material stuck in the bucket is not in the
   truck. After the dump, once the load has had `tare_wait_s` to leave, the
   empty bucket is weighed on its way back until the next dig begins (or for
-  `tare_max_s`), each sample by its inverse variance, as the lift was. The
-  tare is subtracted (net = gross − tare, flagged `tared`) when it shows
-  carry-back, i.e. exceeds `tare_sigmas` times its own 1σ: carry-back is
-  never negative, and an empty bucket swinging back with its boom holding
-  friction reads ± tens of kg of noise that subtracting would only add to
-  the lift. Below that the lift is reported gross, its tare reading beside
-  it. With fewer than `tare_min_s` of empty samples before the next dig, the
+  `tare_max_s`), each sample by its inverse variance, as the lift was, and
+  subtracted: net = gross − tare, flagged `tared` (a model bias common to both
+  swings cancels too). `tare_sigmas` > 0 subtracts only a tare beyond that
+  many of its own 1σ (carry-back is never negative, and a short return swing
+  on a held boom reads some kg of noise). With fewer than `tare_min_s` of
+  empty samples before the next dig, the
   lift is reported gross and flagged `no_tare`. The lift itself is complete at
   the dump: invalid input while its tare is weighed ends the tare, not the lift.
 
@@ -85,6 +86,7 @@ class LiftConfig:
     dump_fraction: float = 0.5
     short_s: float = 0.5
     start_guard_s: float = 0.25
+    contact_guard_s: float = 0.5
     settle_fraction: float = 0.03
     guard_s: float = 0.4
     min_lift_s: float = 1.0
@@ -367,6 +369,7 @@ class LiftDetector:
     _above_since: float | None = field(default=None, repr=False)
     _pending: list = field(default_factory=list, repr=False)
     _armed_until: float = field(default=-math.inf, repr=False)
+    _contact_at: float = field(default=-math.inf, repr=False)
     _topped_up: bool = field(default=False, repr=False)
     _gross: Weighing | None = field(default=None, repr=False)
     _gross_flags: tuple[str, ...] = field(default=(), repr=False)
@@ -384,6 +387,7 @@ class LiftDetector:
         self._pending.clear()
         self._above_since = None
         self._armed_until = -math.inf
+        self._contact_at = -math.inf
         self._gross = None
         self._tare.clear()
 
@@ -440,6 +444,7 @@ class LiftDetector:
             self._clear_lift()
             self._topped_up = True
         self.phase = 'digging'
+        self._contact_at = block.t1
         self._armed_until = block.t1 + self.config.arm_s
         self._above_since = None
         self._pending.clear()
@@ -531,6 +536,7 @@ class LiftDetector:
         n_short = max(cfg.blocks_for(cfg.short_s), 1)
         body = self._lift[cfg.blocks_for(cfg.start_guard_s):max(len(self._lift) - n_short
                                                                  - cfg.blocks_for(cfg.guard_s), 0)]
+        body = [b for b in body if b.t0 >= self._contact_at + cfg.contact_guard_s]
         if len(body) < n_short:
             return None
         yd = np.cumsum([0.0] + [b.yd[1] for b in body])

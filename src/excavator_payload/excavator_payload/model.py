@@ -58,7 +58,7 @@ class PayloadModel:
     filter: SavitzkyGolay = SavitzkyGolay()
     covariance: np.ndarray | None = None
     noise: NoiseModel | None = None
-    speed_range: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
+    speed_range: np.ndarray = field(default_factory=lambda: np.full(3, 10.0))
     quality: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
 

@@ -843,8 +843,8 @@ def test_no_mass_while_a_node_is_down_and_back_within_a_second(run_b: RunB) -> N
 
 # --- files: excerpts of the cycles bag in every form, machine files with faults -----------------
 
-EXCERPT_S = 20.0
-"""The first 20 s of the cycles bag hold lift 1 (dumped at 15 s)."""
+EXCERPT_S = 23.0
+"""The first 23 s of the cycles bag hold lift 1 (dumped at 14 s) and its carry-back tare (6 s after the dump)."""
 
 
 def _excerpt(data: bags.BagData, scale: float = 1.0, shift_s: float = 0.0):

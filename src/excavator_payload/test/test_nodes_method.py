@@ -45,8 +45,8 @@ def test_method_switch_live(params_yaml: Path, analytical_lifts: list[dict]) -> 
         after = [m for m in messages if m[2] >= switch_at]
         for topic, raw, t in before:
             nodes.feed(topic, raw, t)
-        n_before, lifts_before = len(nodes.masses), len(nodes.lifts)
-        assert n_before > 1000 and lifts_before == 1
+        n_before = len(nodes.masses)
+        assert n_before > 1000 and len(nodes.lifts) <= 1  # the first lift may still await its tare
         assert est.set_parameters([Parameter('method', value='analytical')])[0].successful
         assert key_values(est.health.status())['method'] == 'analytical'
         for topic, raw, t in after:
@@ -54,6 +54,8 @@ def test_method_switch_live(params_yaml: Path, analytical_lifts: list[dict]) -> 
         assert len(nodes.masses) - n_before > 5000, 'the estimate goes on after the switch'
         assert np.all(np.isfinite(nodes.masses))
         later = [l['mass_kg'] for l in analytical_lifts if l['start'] >= switch_at]
-        np.testing.assert_allclose(nodes.lifts[lifts_before:], later, rtol=0.01)
+        # the least-squares lift before the switch (its tare cut short by the switch), then the analytical ones
+        assert len(nodes.lifts) == 1 + len(later), (nodes.lifts, later)
+        np.testing.assert_allclose(nodes.lifts[1:], later, rtol=0.01)
     finally:
         nodes.close()

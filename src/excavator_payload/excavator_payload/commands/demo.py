@@ -134,10 +134,11 @@ def run(args: argparse.Namespace) -> int:
         if truth['lifts']:
             for k, (lift, true) in enumerate(zip(result.lifts, truth['lifts']), 1):
                 other = second.lifts[k - 1].mass_kg if k <= len(second.lifts) else None
-                lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, _pct(lift.mass_kg, true['mass_kg']),
+                lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, round(lift.sigma_kg, 1),
+                                  _pct(lift.mass_kg, true['mass_kg']), round(lift.tare_kg, 1),
                                   float('nan') if other is None else other, _pct(other, true['mass_kg'])))
             lift_rows.append((name, 'lifts found', len(truth['lifts']), len(result.lifts), float('nan'),
-                              len(second.lifts), float('nan')))
+                              float('nan'), float('nan'), len(second.lifts), float('nan')))
             plot_cycles(out / 'cycles.png', machine, ident.model, record, result, truth)
             cycles_lifts = result.lifts
             continue
@@ -160,8 +161,8 @@ def run(args: argparse.Namespace) -> int:
             '## Mean and max absolute error per method, beside the paper', '',
             markdown_table(('method', 'mean abs. error [%]', 'max abs. error [%]', 'paper'), summary), '',
             '## Lifts in the cycles bag (dig, swing up to 40 deg/s, dump; on a slope)', '',
-            markdown_table(('bag', 'lift', 'true [kg]', 'least squares [kg]', 'err [%]', 'analytical [kg]', 'err [%]'),
-                           lift_rows), '',
+            markdown_table(('bag', 'lift', 'true [kg]', 'least squares [kg]', '1σ [kg]', 'err [%]', 'tare [kg]',
+                            'analytical [kg]', 'err [%]'), lift_rows), '',
             '![cycles](cycles.png)', '']
     (out / 'demo.md').write_text('\n'.join(text))
     print('\n'.join(text[4:-2]))

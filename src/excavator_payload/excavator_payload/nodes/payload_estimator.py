@@ -6,6 +6,10 @@ model file, half the Savitzky–Golay window: 0.125 s for the default 0.25 s
 window); nothing else looks ahead. Every published figure is therefore
 `lag_s` (plus processing time) behind the sensors.
 
+Filtered samples are processed a block (`lifts.BLOCK` samples, 50 ms) at a
+time, which costs the operator nothing beside the filter's lag and the core
+one numpy pass per block instead of per message.
+
 Per joint-torque message: `conversions.raw_channels_from_joint_rows` rebuilds
 the raw channels of `signals.raw_channels`; `derivatives.StreamingSavitzkyGolay`
 (the model's filter, the offline taps) smooths and differentiates them, one
@@ -142,7 +146,13 @@ class PayloadEstimator(PayloadNode):
             'load target of the current truck [kg]; 0 = none. Gives the remaining mass and an overload WARN'))
         self.state_period_s = 1.0 / declare_number(
             self, 'state_rate_hz', 20.0, 0.1, 200.0, 'rate of the PayloadState messages, in sample time [Hz]')
-        self.config = lifts.LiftConfig.for_machine(self.machine.bucket_mass_empty)
+        tare = self.declare_parameter('tare', True, ParameterDescriptor(
+            name='tare', type=ParameterType.PARAMETER_BOOL,
+            description='weigh the empty bucket after each dump and report the lift net of its carry-back; '
+                        'restart to change')).value
+        if not isinstance(tare, bool):
+            raise StartupError(f'tare: must be true or false, got {tare!r}')
+        self.config = lifts.LiftConfig.for_machine(self.machine.bucket_mass_empty, tare=tare)
         self.filter = StreamingSavitzkyGolay(self.model.filter)
         self.bias = GyroBias(rate_hz=self.model.filter.rate_hz)
         self.truck_number = 1
@@ -155,6 +165,8 @@ class PayloadEstimator(PayloadNode):
         self.window = ShortWindow(max(int(round(self.config.short_s * self.model.filter.rate_hz)), 1))
         self._block_t: list[float] = []
         self._block_terms: list[LoadTerms] = []
+        self._ready_t: list[float] = []
+        self._ready_x: list[np.ndarray] = []
         self._pending: list[JointRows] = []
         self.mass_kg: float | None = None
         self.last_lift: lifts.Lift | None = None
@@ -218,7 +230,7 @@ class PayloadEstimator(PayloadNode):
         raw = raw_channels_from_joint_rows(self.machine.gravity, np.array([p.position for p in pending]),
                                            np.array([p.velocity for p in pending]),
                                            np.array([p.effort[0:3] for p in pending]))
-        times, outputs = [], []
+        times, outputs = self._ready_t, self._ready_x
         for k, rows in enumerate(pending):
             t = rows.stamp
             x = self._checked(t, raw[k], times, outputs)
@@ -229,7 +241,10 @@ class PayloadEstimator(PayloadNode):
             if len(self._times) > self.lag:
                 times.append(self._times[0])
                 outputs.append(self._nan_row if out is None else out)
-        self._process(times, outputs)
+        if len(times) >= lifts.BLOCK:
+            self._process(times, outputs)
+            times.clear()
+            outputs.clear()
 
     def _checked(self, t: float, x: np.ndarray, times: list, outputs: list) -> np.ndarray | None:
         """The sample's raw channels, NaN if its timing is off; None to skip it (a duplicate stamp).

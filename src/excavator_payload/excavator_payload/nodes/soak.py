@@ -106,7 +106,7 @@ def _window(result: Any, a_ns: int, b_ns: int) -> tuple[np.ndarray, np.ndarray, 
     return times_a[order], which_a[order], [raws[k] for k in order]
 
 
-LIFT_LINE = re.compile(r'lift \d+: (-?[\d.]+) kg \((-?[\d.]+)\S(-?[\d.]+) s\)')
+LIFT_LINE = re.compile(r'lift \d+: (-?[\d.]+) ± [\d.]+ kg \((-?[\d.]+)\S(-?[\d.]+) s[,)]')
 """The estimator's log line per lift: mass, start and end of the interval it was weighed over [s]."""
 
 
