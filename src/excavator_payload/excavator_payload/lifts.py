@@ -36,7 +36,9 @@ Phases (PayloadState's): `empty`, `digging`, `loaded`, `dumping`.
   on a held boom reads some kg of noise). With fewer than `tare_min_s` of
   empty samples before the next dig, the
   lift is reported gross and flagged `no_tare`. The lift itself is complete at
-  the dump: invalid input while its tare is weighed ends the tare, not the lift.
+  the dump: invalid input while its tare is weighed ends the tare, not the lift
+  (the lift is reported gross, `no_tare`: a tare cut short by a fault is no
+  measurement of the carry-back).
 
 Every kg threshold scales with the machine: `LiftConfig.for_machine` takes
 them as fractions of the empty bucket's mass (a 750 kg bucket gives 120 kg
@@ -393,7 +395,9 @@ class LiftDetector:
 
     @property
     def in_lift(self) -> bool:
-        return self.phase == 'loaded'
+        """A lift is in progress: loaded, or digging again into a bucket that was (a top-up, or a fault
+        the rows read as contact)."""
+        return self.phase == 'loaded' or (self.phase == 'digging' and self._topped_up)
 
     @property
     def state(self) -> str:
@@ -412,7 +416,7 @@ class LiftDetector:
     def step(self, block: Block) -> Lift | None:
         cfg = self.config
         if not block.valid:
-            done = self.finish_tare() if self.awaiting_tare else None
+            done = self._finish(None) if self.awaiting_tare else None
             self.reset()
             return done
         self._short.append(block)
@@ -443,6 +447,8 @@ class LiftDetector:
         if self.phase == 'loaded':
             self._clear_lift()
             self._topped_up = True
+        elif self.phase == 'empty':
+            self._topped_up = False
         self.phase = 'digging'
         self._contact_at = block.t1
         self._armed_until = block.t1 + self.config.arm_s
@@ -459,6 +465,7 @@ class LiftDetector:
             self._pending.clear()
             if self.phase == 'digging' and not armed:
                 self.phase = 'empty'
+                self._topped_up = False
             return
         if self._above_since is None:
             self._above_since = block.t0

@@ -894,9 +894,10 @@ def files(cycles_data: bags.BagData, params_yaml: Path, tmp_path_factory: pytest
             writer.write(conn, int(ts * 1e9), bytes(bags.TYPESTORE.serialize_cdr(msg, 'std_msgs/msg/String')))
     mcap = next(out['plain'].glob('*.mcap'))
     chunk = _second_chunk_middle(mcap.read_bytes())
+    index = _a_message_index(mcap.read_bytes())
     for name, damage in (('truncated', lambda b: b[:len(b) // 2]),
                          ('corrupt chunk', lambda b: b[:chunk] + bytes(64) + b[chunk + 64:]),
-                         ('corrupt message index', lambda b: b[:len(b) // 3] + bytes(64) + b[len(b) // 3 + 64:]),
+                         ('corrupt message index', lambda b: b[:index] + bytes(16) + b[index + 16:]),
                          ('corrupt summary', lambda b: b[:-3000] + bytes(64) + b[-2936:])):
         dst = d / name.replace(' ', '_')
         shutil.copytree(out['plain'], dst)
@@ -905,16 +906,27 @@ def files(cycles_data: bags.BagData, params_yaml: Path, tmp_path_factory: pytest
     return out
 
 
-def _second_chunk_middle(b: bytes) -> int:
-    """The offset of the middle of the second MCAP chunk record (its compressed messages)."""
-    pos, chunks = 8, []
+def _records(b: bytes, opcode: int) -> list[tuple[int, int]]:
+    """(offset, length) of the MCAP records of one opcode (0x06 chunk, 0x07 message index)."""
+    pos, out = 8, []
     while pos + 9 <= len(b):
         op, length = b[pos], struct.unpack_from('<Q', b, pos + 1)[0]
-        if op == 0x06:
-            chunks.append((pos, length))
+        if op == opcode:
+            out.append((pos, length))
         pos += 9 + length
-    start, length = chunks[1]
+    return out
+
+
+def _second_chunk_middle(b: bytes) -> int:
+    """The offset of the middle of the second MCAP chunk record (its compressed messages)."""
+    start, length = _records(b, 0x06)[1]
     return start + length // 2
+
+
+def _a_message_index(b: bytes) -> int:
+    """The offset of the body of a message index record after the first chunk."""
+    start, _ = _records(b, 0x07)[1]
+    return start + 9
 
 
 # --- run C: a machine in bar, fed a bag in Pa, then a bag in bar (sqlite3, extra topics) ---------

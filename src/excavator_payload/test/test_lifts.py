@@ -252,8 +252,8 @@ def test_carry_back_tare_gives_the_net_mass():
 def test_invalid_input_while_the_tare_is_weighed_keeps_the_lift():
     pieces = [free(1.0, 0.0), dig(), free(5.0, 800.0), free(2.5, 30.0), (BLOCK_S, 0.0, 0.0, False)]
     lifts, _, _ = run(stream(pieces), LiftConfig())
-    assert len(lifts) == 1 and lifts[0].gross_kg == pytest.approx(800.0)
-    assert lifts[0].tare_kg == pytest.approx(30.0)
+    assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(800.0)
+    assert not lifts[0].tared and lifts[0].flags == ('no_tare',)
 
 
 def _terms(n: int, y23: float, dtau23: np.ndarray, noise: float, held: np.ndarray | None = None,
