@@ -2,10 +2,14 @@
 
     ros2 launch excavator_payload payload.launch.py params:=/path/to/params.yaml
     ros2 launch excavator_payload payload.launch.py params:=params.yaml pipeline:=false use_sim_time:=true
+    ros2 launch excavator_payload payload.launch.py params:=params.yaml namespace:=site1
 
 `machine` defaults to the installed share/excavator_payload/config/machine.yaml;
 `params` is the PARAMS.yaml written by `excavator-payload identify`. No node is
 renamed: a `name` would rename all three nodes inside payload_pipeline.
+`namespace` moves every topic and service of the suite (excavator/imu/...,
+excavator/payload/...) under it; /diagnostics and /clock stay where ROS tools
+expect them.
 """
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
@@ -22,6 +26,7 @@ def generate_launch_description() -> LaunchDescription:
     machine = LaunchConfiguration('machine')
     params = LaunchConfiguration('params')
     pipeline = LaunchConfiguration('pipeline')
+    namespace = LaunchConfiguration('namespace')
     parameters = [machine, params, {'use_sim_time': LaunchConfiguration('use_sim_time'),
                                     'truck_target_kg': LaunchConfiguration('truck_target_kg')}]
     actions = [
@@ -33,9 +38,11 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='follow /clock (a bag replayed with its clock)'),
         DeclareLaunchArgument('truck_target_kg', default_value='0.0', description='load target per truck [kg]'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the suite (empty: the root namespace)'),
         Node(package=PACKAGE, executable='payload_pipeline', output='screen', parameters=parameters,
-             condition=IfCondition(pipeline)),
+             namespace=namespace, condition=IfCondition(pipeline)),
     ]
     actions += [Node(package=PACKAGE, executable=name, output='screen', parameters=parameters,
-                     condition=UnlessCondition(pipeline)) for name in NODES]
+                     namespace=namespace, condition=UnlessCondition(pipeline)) for name in NODES]
     return LaunchDescription(actions)

@@ -10,6 +10,7 @@ exit 1 when a node cannot start, a quiet exit on Ctrl-C.
 from __future__ import annotations
 
 import gc
+import re
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -27,6 +28,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine
 from excavator_payload.nodes.diagnostics import Extra, Health
 from excavator_payload.nodes.inputs import InputMux, ReceiveClock
@@ -50,7 +52,29 @@ TOTAL_QOS = qos(1, reliable=True, latched=True)
 DIAGNOSTICS_QOS = qos(10, reliable=True)
 CLOCK_QOS = qos(2000, reliable=False)
 DIAGNOSTICS_TOPIC = '/diagnostics'
-RESET_SERVICE = '/excavator/payload/reset_truck'
+"""Absolute, as ROS tools (rqt_robot_monitor, the aggregator) expect it."""
+RESET_SERVICE = 'excavator/payload/reset_truck'
+"""Relative: /excavator/payload/reset_truck in the root namespace, moved by a namespace."""
+
+
+_NAMESPACE = re.compile(r'^(/[A-Za-z_][A-Za-z0-9_]*)+$|^/$')
+
+
+def checked_namespace(text: str) -> str:
+    """A ROS namespace as a command line gives it ('site1' or '/site1/a'), fully qualified;
+    UserError (usage) naming the rule if it is not one."""
+    namespace = '/' + text.strip().strip('/') if text.strip() not in ('', '/') else '/'
+    if not _NAMESPACE.match(namespace):
+        raise UserError(f'--namespace: {text!r} is not a ROS namespace (names of letters, digits and _ '
+                        'separated by /, none starting with a digit)', 2)
+    return namespace
+
+
+def status_name(node: str, namespace: str = '/') -> str:
+    """The /diagnostics status name of one of the suite's nodes: `excavator_payload/<node>` in the root
+    namespace, `excavator_payload/site1/<node>` under /site1 (/diagnostics is shared by every suite)."""
+    inner = namespace.strip('/')
+    return f'excavator_payload/{inner}/{node}' if inner else f'excavator_payload/{node}'
 
 
 class PayloadNode(Node):
@@ -66,6 +90,7 @@ class PayloadNode(Node):
             kwargs.pop('parameter_overrides', None) or [])
         super().__init__(name, parameter_overrides=overrides, **kwargs)
         self.chained = chained
+        self._resolved: dict[str, str] = {}
         try:
             self.machine: Machine = declare_machine(self)
             self.stale_timeout_s = declare_number(
@@ -78,7 +103,8 @@ class PayloadNode(Node):
             self.destroy_node()
             raise
         sim = bool(self.get_parameter('use_sim_time').value)
-        self.health = Health(name, self.machine.name, self.stale_timeout_s, extra=self.extra_status)
+        self.health = Health(status_name(name, self.get_namespace()).removeprefix('excavator_payload/'),
+                             self.machine.name, self.stale_timeout_s, extra=self.extra_status)
         self.mux = InputMux(self, ReceiveClock(sim and self.receive_times), self._batch, self.health)
         if sim and self.receive_times:
             self.mux.add_clock(CLOCK_QOS)
@@ -117,7 +143,11 @@ class PayloadNode(Node):
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
     def count_published(self, topic: str, n: int = 1) -> None:
-        self.health.published[topic] += n
+        """Count n messages published on `topic`, under its fully qualified name."""
+        name = self._resolved.get(topic)
+        if name is None:
+            name = self._resolved[topic] = self.resolve_topic_name(topic)
+        self.health.published[name] += n
 
     def _batch(self) -> None:
         self.health.guarded('processing', self.on_batch)

@@ -143,6 +143,7 @@ class InputMux:
         entry.subscription = self.node.create_subscription(
             msg_type, entry.topic, callback, qos, raw=raw, callback_group=group,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+        entry.topic = entry.subscription.topic_name
 
     def _wake(self, index: int, msg: Any, info: Any) -> None:
         self.health.guarded('input', self._handle, index, msg, info)

@@ -24,11 +24,13 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from excavator_payload.errors import UserError
-from excavator_payload.nodes.common import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, LIFT_QOS, MASS_QOS, TOTAL_QOS
+from excavator_payload.nodes.common import (DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, LIFT_QOS, MASS_QOS, TOTAL_QOS,
+                                            checked_namespace, status_name)
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.params import OUR_TOPICS
 
 ESTIMATOR_STATUS = 'excavator_payload/payload_estimator'
+"""The estimator's status name in the root namespace (see `status_name`)."""
 CLEAR = '\x1b[H\x1b[2J'
 
 
@@ -54,6 +56,8 @@ class MonitorState:
     statuses: dict[str, tuple[str, str]] = field(default_factory=dict)
     estimator: dict[str, str] = field(default_factory=dict)
     events: list[str] = field(default_factory=list)
+    namespace: str = '/'
+    """Only the statuses of the suite under this namespace are shown ('/': the root one's and any)."""
 
     @property
     def target_kg(self) -> float | None:
@@ -80,9 +84,13 @@ class MonitorState:
         self.events.append(f'truck {self.truck_line()}')
 
     def on_diagnostics(self, msg: DiagnosticArray) -> None:
+        estimator = status_name('payload_estimator', self.namespace)
+        prefix = estimator.rsplit('/', 1)[0] + '/'
         for status in msg.status:
+            if self.namespace != '/' and not status.name.startswith(prefix):
+                continue
             self.statuses[status.name] = (level_name(status), status.message)
-            if status.name == ESTIMATOR_STATUS:
+            if status.name == estimator:
                 self.estimator = key_values(status)
 
     def truck_line(self) -> str:
@@ -124,7 +132,7 @@ class MonitorNode(Node):
 
     def __init__(self, state: MonitorState | None = None, **kwargs: object) -> None:
         super().__init__('excavator_payload_monitor', **kwargs)
-        self.state = state if state is not None else MonitorState()
+        self.state = state if state is not None else MonitorState(namespace=self.get_namespace())
         self.create_subscription(Float64, OUR_TOPICS['topics.mass'], self._mass, MASS_QOS)
         self.create_subscription(Float64, OUR_TOPICS['topics.lift'], lambda m: self.state.on_lift(m.data), LIFT_QOS)
         self.create_subscription(Float64, OUR_TOPICS['topics.truck_total'], lambda m: self.state.on_total(m.data),
@@ -187,6 +195,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--lines', action='store_true', help='plain lines instead of an in-place ANSI view')
     p.add_argument('--duration', type=float, default=None, metavar='S', help='quit after S seconds')
     p.add_argument('--interval', type=float, default=1.0, metavar='S', help='status line period in --lines mode')
+    p.add_argument('--namespace', default='/', metavar='NS',
+                   help='the namespace the nodes run under (default: the root namespace)')
     p.set_defaults(run=run)
 
 
@@ -199,10 +209,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError('--duration must be a positive number of seconds', 2)
     if not (math.isfinite(args.interval) and args.interval > 0):
         raise UserError('--interval must be a positive number of seconds', 2)
+    namespace = checked_namespace(args.namespace)
     context = Context()
     rclpy.init(args=[], context=context)
     executor = SingleThreadedExecutor(context=context)
-    node = MonitorNode(context=context)
+    node = MonitorNode(context=context, namespace=namespace)
     executor.add_node(node)
     try:
         run_monitor(node, executor, sys.stdout, args.lines or not sys.stdout.isatty(), args.duration, args.interval)

@@ -49,14 +49,30 @@ RESTART = {
     'topics': 'topic names are fixed at start; restart the node (or remap) to change them',
 }
 
-INPUT_TOPICS: dict[str, str] = {f'topics.{n}': getattr(Topics(), n) for n in ('cabin', 'boom', 'stick', 'bucket',
-                                                                             'pressures')}
+
+
+def relative(name: str) -> str:
+    """A ROS name without its leading '/': resolved in the node's namespace (contract section 5)."""
+    return name.lstrip('/')
+
+
+def absolute(name: str, namespace: str = '/') -> str:
+    """The fully qualified name of a relative (or absolute) topic name under `namespace`."""
+    if name.startswith('/'):
+        return name
+    return f'{namespace.rstrip("/")}/{name}'
+
+
+INPUT_TOPICS: dict[str, str] = {f'topics.{n}': relative(getattr(Topics(), n))
+                                for n in ('cabin', 'boom', 'stick', 'bucket', 'pressures')}
+"""Default input names: the contract's, relative, so that a namespace moves them
+(`excavator/imu/cabin` is /excavator/imu/cabin in the root namespace)."""
 OUR_TOPICS: dict[str, str] = {
-    'topics.joint_states': '/excavator/payload/joint_states',
-    'topics.joint_torques': '/excavator/payload/joint_torques',
-    'topics.mass': '/excavator/payload/mass',
-    'topics.lift': '/excavator/payload/lift',
-    'topics.truck_total': '/excavator/payload/truck_total',
+    'topics.joint_states': 'excavator/payload/joint_states',
+    'topics.joint_torques': 'excavator/payload/joint_torques',
+    'topics.mass': 'excavator/payload/mass',
+    'topics.lift': 'excavator/payload/lift',
+    'topics.truck_total': 'excavator/payload/truck_total',
 }
 TOPIC_DESCRIPTIONS = {
     'topics.cabin': 'cabin IMU (sensor_msgs/Imu, contract section 2)',
@@ -251,7 +267,15 @@ def declare_topics(node: Node, names: Iterable[str]) -> dict[str, str]:
 
 
 def declare_number(node: Node, name: str, default: float, lo: float, hi: float, description: str) -> float:
-    """Declare a double in [lo, hi]; StartupError naming it if the files give something else."""
+    """Declare a double in [lo, hi]; StartupError naming it if the files give something else.
+
+    An integer given for it (`truck_target_kg:=30000`, `30000` in a file) is taken as that double,
+    as people write numbers; rclpy alone would refuse it as the wrong type.
+    """
+    overrides = getattr(node, '_parameter_overrides', None)  # rclpy's --params-file / -p values (see _overrides)
+    given = overrides.get(name) if isinstance(overrides, dict) else None
+    if given is not None and given.type_ == Parameter.Type.INTEGER:
+        overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
     desc = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
                                floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
                                additional_constraints=f'{lo:g} <= value <= {hi:g}')
@@ -296,6 +320,16 @@ def guard_changes(node: Node, live: Mapping[str, tuple[Check, Apply]]) -> None:
     parameter of the request is accepted.
     """
 
+    def integers_as_doubles(params: list[Parameter]) -> list[Parameter]:
+        # what `ros2 param set NODE truck_target_kg 30000` sends is an INTEGER; the parameter is a double
+        out = []
+        for p in params:
+            if p.type_ == Parameter.Type.INTEGER and node.has_parameter(p.name) and \
+                    node.describe_parameter(p.name).type == ParameterType.PARAMETER_DOUBLE:
+                p = Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+            out.append(p)
+        return out
+
     def on_set(params: list[Parameter]) -> SetParametersResult:
         for p in params:
             root = p.name.split('.', 1)[0]
@@ -312,5 +346,6 @@ def guard_changes(node: Node, live: Mapping[str, tuple[Check, Apply]]) -> None:
             if p.name in live:
                 live[p.name][1](p.value)
 
+    node.add_pre_set_parameters_callback(integers_as_doubles)
     node.add_on_set_parameters_callback(on_set)
     node.add_post_set_parameters_callback(after_set)

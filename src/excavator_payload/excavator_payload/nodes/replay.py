@@ -28,7 +28,8 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload.errors import UserError
-from excavator_payload.nodes.common import qos
+from excavator_payload.nodes.common import checked_namespace, qos
+from excavator_payload.nodes.params import relative
 from excavator_payload.topics import Topics
 
 PUBLISH_QOS = qos(1000, reliable=False)
@@ -96,7 +97,9 @@ class BagReplay:
         self.stop = threading.Event()
         self.publishers: dict[str, object] = {}
         for _, topic, msgtype in self.topics.streams():
-            self.publishers[topic] = node.create_publisher(MSG_TYPES[msgtype], topic, PUBLISH_QOS)
+            self.publishers[topic] = node.create_publisher(MSG_TYPES[msgtype], relative(topic), PUBLISH_QOS)
+        self.published_names = {p.topic_name for p in self.publishers.values()}
+        """The fully qualified names published on: the bag's topics under the node's namespace."""
         self.clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
         self.start_log: float | None = None
         self.end_log: float | None = None
@@ -139,7 +142,7 @@ class BagReplay:
                     return
                 if first is not None and time.monotonic() - first > 1.2:
                     counts = [int(kv.value) for s in statuses.values() for kv in s.values
-                              if kv.key.startswith('publishers ') and kv.key.split(' ', 1)[1] in self.publishers]
+                              if kv.key.startswith('publishers ') and kv.key.split(' ', 1)[1] in self.published_names]
                     if all(c >= 1 for c in counts):
                         return
                     seen[:] = seen[-10:]
@@ -219,6 +222,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='do not publish /clock (nodes then stamp with their wall clock)')
     p.add_argument('--wait', type=float, default=2.0, metavar='S',
                    help='wait up to S seconds for a subscriber on every topic before starting (default 2)')
+    p.add_argument('--namespace', default='/', metavar='NS',
+                   help='publish under this namespace, where the nodes run (default: the root namespace)')
     p.add_argument('--quiet', action='store_true', help='no summary on stderr')
     p.set_defaults(run=run)
 
@@ -238,9 +243,10 @@ def run(args: argparse.Namespace) -> int:
     import rclpy
     from rclpy.context import Context
 
+    namespace = checked_namespace(args.namespace)
     context = Context()
     rclpy.init(args=[], context=context)
-    node = rclpy.create_node('excavator_payload_replay', context=context)
+    node = rclpy.create_node('excavator_payload_replay', context=context, namespace=namespace)
     try:
         replay = BagReplay(node, args.bag, args.rate, args.clock)
         _check_bag(replay)
