@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TextIO
 
 from excavator_payload.nodes.diagnostics import key_values, statuses
-from excavator_payload.nodes.params import OUR_TOPICS
+from excavator_payload.nodes.params import OUR_TOPICS, absolute
 from excavator_payload.nodes.processes import NodeProcesses, private_domain
 
 SETTLE_S = 2.5
@@ -91,7 +91,7 @@ def _drain(executor, monitor, view, arrays: list) -> None:
         executor.spin_once(timeout_sec=0.05)
         view.update(monitor.state, time.monotonic())
         latest = statuses(arrays)
-        got = _received(latest, 'payload_estimator', OUR_TOPICS['topics.joint_torques'])
+        got = _received(latest, 'payload_estimator', absolute(OUR_TOPICS['topics.joint_torques']))
         if got != last:
             last, still_since = got, time.monotonic()
         elif time.monotonic() - still_since > SETTLE_S and got is not None:

@@ -8,7 +8,9 @@ and the node goes on) or when some inputs have had no message for
 have and the node warns (it lost a lift to it), STALE when every input is
 silent (nothing plays, or nothing yet), WARN when bad messages
 arrived since the last report (the message names their reasons) or the node
-itself warns (an overloaded truck, a fault: see `faults`), else OK. Rates and
+itself warns (an overloaded truck, a fault: see `faults`), else OK; a node may
+also report an ERROR of its own (a timer clock, a sample rate that is not the
+model's), which comes before everything but internal errors. Rates and
 staleness use the monotonic wall clock of reception, never header stamps.
 """
 from __future__ import annotations
@@ -34,7 +36,7 @@ LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 
 @dataclass
 class Extra:
-    """What a node adds to its status: a level (OK or WARN), a message and key/values."""
+    """What a node adds to its status: a level (OK, WARN or ERROR), a message and key/values."""
 
     level: int = OK
     message: str = ''
@@ -111,6 +113,8 @@ class Health:
         self._reported_reasons = Counter(self.bad)
         if new_errors:
             level, message = ERROR, f'{new_errors} internal error(s): {self.last_error}'
+        elif extra.level == ERROR:
+            level, message = ERROR, extra.message
         elif stale and (len(stale) < len(self.inputs) or extra.level == WARN):
             level, message = ERROR, f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}'
         elif stale:

@@ -21,11 +21,19 @@ wake-up of rclpy's executor costs far more than the message itself.
 `ReceiveClock` puts reception timestamps on the node's ROS time base: the
 system clock live, or, with `use_sim_time`, the `/clock` a replay publishes
 (each message gets the latest clock value received before it), so a bag
-replayed at any rate has the sample times it recorded.
+replayed at any rate has the sample times it recorded, provided /clock comes
+just before each pressure message: `ros2 bag play --clock-topics
+/excavator/hydraulics/pressures` or `excavator-payload replay`. A timer clock
+(`ros2 bag play --clock`, 40 Hz by default) gives most pressure messages no
+time of their own; `ClockCheck` tells the two apart and the ingest refuses the
+timer clock with an ERROR naming the fix (a clock that is not there at all too).
 """
 from __future__ import annotations
 
+import math
+import statistics
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +48,17 @@ from excavator_payload.nodes.conversions import BadMessage, decode_clock
 from excavator_payload.nodes.diagnostics import Health
 
 CLOCK_TOPIC = '/clock'
+CLOCK_FIX = '--clock-topics /excavator/hydraulics/pressures'
+"""How to play a bag for nodes in sim time (`ros2 bag play BAG --clock-topics ...`)."""
+CLOCK_WINDOW = 200
+"""Clocked messages (the pressures) over which `ClockCheck` judges the clock."""
+TIMER_UNCLOCKED = 0.2
+"""More than this fraction of them without a /clock of their own: a timer clock."""
+TIMER_LAG_S = 0.002
+"""A median wall time from the latest /clock to a clocked message above this: a timer clock
+(a per-message clock is published immediately before its message, microseconds ahead)."""
+CLOCK_SILENT_S = 2.0
+"""`ClockCheck` forgets its verdict when no clocked message came for this long (nothing plays)."""
 CLOCK_JUMP_S = 1.0
 """A /clock value this much older than the latest is a jump back of the clock, not a late message."""
 
@@ -69,6 +88,59 @@ class ReceiveClock:
         if not self.sim:
             return wall_ns * 1e-9
         return self._sim_last
+
+
+@dataclass
+class ClockCheck:
+    """In sim time, where the clock of the clocked messages comes from: 'per_message' (a /clock just
+    before each, as `--clock-topics` publishes it), 'timer' (`ros2 bag play --clock`: most get none of
+    their own, or the latest is milliseconds old), 'none' (nothing publishes /clock), 'unknown'."""
+
+    window: int = CLOCK_WINDOW
+    clocks: int = 0
+    _seen: deque = field(default_factory=deque)
+    _last_wall: float | None = None
+    _before_wall: float | None = None
+    _cached: tuple[float, str] = (-math.inf, 'unknown')
+
+    def observe(self, own_clock: bool, lag_s: float) -> None:
+        """A clocked message that had (or had not) a /clock of its own, lag_s after the latest one."""
+        self._seen.append((own_clock, lag_s))
+        if len(self._seen) > self.window:
+            self._seen.popleft()
+        self._last_wall = time.monotonic()
+
+    def before_clock(self) -> None:
+        """A message came before any /clock."""
+        self._before_wall = time.monotonic()
+
+    def verdict(self) -> str:
+        """The current verdict (worked out at most every 0.1 s)."""
+        now = time.monotonic()
+        if now - self._cached[0] > 0.1:
+            self._cached = (now, self._judge(now))
+        return self._cached[1]
+
+    def _judge(self, now: float) -> str:
+        if not self.clocks:
+            recent = self._before_wall is not None and now - self._before_wall <= CLOCK_SILENT_S
+            return 'none' if recent else 'unknown'
+        if self._last_wall is None or now - self._last_wall > CLOCK_SILENT_S or len(self._seen) < self.window // 4:
+            return 'unknown'
+        unclocked = sum(1 for own, _ in self._seen if not own) / len(self._seen)
+        lag = statistics.median(lag for own, lag in self._seen if own) if unclocked < 1.0 else math.inf
+        return 'timer' if unclocked > TIMER_UNCLOCKED or lag > TIMER_LAG_S else 'per_message'
+
+    def problem(self, topic: str) -> str | None:
+        """The one line naming what is wrong with the clock and the fix, or None."""
+        verdict = self.verdict()
+        if verdict == 'timer':
+            return (f'/clock comes from a timer (`ros2 bag play --clock`?), not before each message on {topic}: '
+                    f'samples have no time of their own and are not weighed; play the bag with {CLOCK_FIX}')
+        if verdict == 'none':
+            return (f'use_sim_time is true but nothing publishes /clock: play the bag with {CLOCK_FIX}, '
+                    'or start the nodes without use_sim_time')
+        return None
 
 
 Handler = Callable[[Any, float], None]
@@ -112,8 +184,12 @@ class InputMux:
     _held: list[list] = field(default_factory=list)
     _polled: Polled = field(default_factory=Polled)
     before_clock: int = 0
+    unclocked: int = 0
+    """Clocked messages skipped under a timer clock (they have no time of their own)."""
+    clock_check: ClockCheck = field(default_factory=ClockCheck)
     _clock_seq: int = 0
     _clocked_seq: int = 0
+    _clock_src_ns: int = 0
 
     def add(self, name: str, msg_type: type, topic: str, qos: QoSProfile, handler: Handler, raw: bool,
             priority: int = 1, clocked: bool = False, wakes: bool = True) -> None:
@@ -174,6 +250,8 @@ class InputMux:
             entry = self.inputs[k]
             if entry.handler is None:
                 self._clock_seq += 1
+                self.clock_check.clocks += 1
+                self._clock_src_ns = wall_ns
                 try:
                     self.clock.on_clock(decode_clock(m))
                 except BadMessage as exc:
@@ -183,10 +261,17 @@ class InputMux:
                 if self._clocked_seq == self._clock_seq and self._clock_seq and not held and i > last_clock:
                     self._held = [items[i][:4] + [True]] + items[i + 1:]
                     break
+                own = self._clocked_seq != self._clock_seq
                 self._clocked_seq = self._clock_seq
+                if self._clock_seq:
+                    self.clock_check.observe(own, (wall_ns - self._clock_src_ns) * 1e-9)
+                    if not own and self.clock_check.verdict() == 'timer':
+                        self.unclocked += 1
+                        continue
             t = self.clock.time(wall_ns)
             if t is None:
                 self.before_clock += 1
+                self.clock_check.before_clock()
                 continue
             try:
                 entry.handler(m, t)

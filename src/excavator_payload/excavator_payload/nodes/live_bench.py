@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from excavator_payload.nodes.diagnostics import key_values
-from excavator_payload.nodes.params import INPUT_TOPICS, OUR_TOPICS
+from excavator_payload.nodes.params import INPUT_TOPICS, OUR_TOPICS, absolute
 from excavator_payload.nodes.processes import NODE_EXECUTABLES, PIPELINE, NodeProcesses, private_domain
 from excavator_payload.nodes.session import Session
 
@@ -190,12 +190,13 @@ def _loss_figures(sent: dict[str, int], latest: dict, rate: float, played_s: flo
         got = int(ingest.get(f'received {topic}', 0))
         inputs[topic] = {'sent': n, 'received': got, 'lost': n - got}
     hops = {}
-    for topic, src, dst in ((OUR_TOPICS['topics.joint_states'], 'sensor_ingest', 'torque_computation'),
-                            (OUR_TOPICS['topics.joint_torques'], 'torque_computation', 'payload_estimator')):
+    for topic, src, dst in ((absolute(OUR_TOPICS['topics.joint_states']), 'sensor_ingest', 'torque_computation'),
+                            (absolute(OUR_TOPICS['topics.joint_torques']), 'torque_computation',
+                             'payload_estimator')):
         pub = int(kv.get(src, {}).get(f'published {topic}', 0))
         got = int(kv.get(dst, {}).get(f'received {topic}', 0))
         hops[topic] = {'published': pub, 'received': got, 'lost': pub - got}
-    pressures = INPUT_TOPICS['topics.pressures']
+    pressures = absolute(INPUT_TOPICS['topics.pressures'])
     torque_pressures = int(kv.get('torque_computation', {}).get(f'received {pressures}', 0))
     lost = sum(v['lost'] for v in inputs.values()) + sum(v['lost'] for v in hops.values())
     lost += sent.get(pressures, 0) - torque_pressures

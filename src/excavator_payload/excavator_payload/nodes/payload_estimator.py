@@ -30,9 +30,13 @@ Faults (each a WARN on /diagnostics naming it, see `faults.Faults`): a stamp
 equal to the previous one is skipped; one going back (a bag looped) restarts
 the stream; a gap of more than `GAP_FACTOR` periods restarts the filter and
 the short window; samples whose mean interval over the filter window is off
-the model's rate by more than `RATE_TOLERANCE` (a flood) are invalid; masses
+the model's rate by more than `RATE_TOLERANCE` (a flood, a bag played at another
+rate without sim time) are invalid, and while valid input keeps that rate the
+status is ERROR naming the fix, with one log line; masses
 of samples over `MAX_MASS_DELAY_S` behind the newest input (a backlog worked
-off at once) are not published. A lift in progress when its samples turn
+off at once) are not published. A hole in the input times that the next samples fill (a stall of the sender:
+a player or driver that sends in one burst what fell due meanwhile) is not a
+gap: `timing.SampleTimes` spreads those samples over it. A lift in progress when its samples turn
 invalid (any of these, or invalid samples from upstream), or whose input stays
 silent for `LIFT_TIMEOUT_S`, is dropped, not guessed: `lifts_dropped` and
 `fault lift_dropped` (the reason) on /diagnostics and a warning in the log;
@@ -42,6 +46,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -57,8 +62,10 @@ from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, S
                                             run_nodes)
 from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
                                                  raw_channels_from_joint_rows, rows_finite)
-from excavator_payload.nodes.diagnostics import WARN, Extra
+from excavator_payload.nodes.diagnostics import ERROR, WARN, Extra
 from excavator_payload.nodes.faults import Faults
+from excavator_payload.nodes.inputs import CLOCK_FIX
+from excavator_payload.nodes.timing import SampleTimes
 from excavator_payload.analytical import analytical_load_terms
 from excavator_payload.nodes.params import (StartupError, check_method, check_number, declare_analytical, declare_model,
                                             declare_number, declare_topics)
@@ -70,6 +77,11 @@ LIFT_TIMEOUT_S = 5.0
 MAX_MASS_DELAY_S = 0.5
 """A sample this much (beyond the filter lag) older than the newest input, as when a backlog is worked
 off at once (a node restarted, a busy moment), updates the estimate but is not published as the current mass."""
+RATE_ERROR_S = 2.0
+"""The rate ERROR holds this long (wall clock) after the last valid sample at a wrong rate."""
+RATE_PERSIST_S = 1.0
+"""A wrong rate is an ERROR once valid input has kept it this long (wall clock); shorter spells (a
+replay that starts late and catches up in a burst) only make their samples invalid."""
 RATE_TOLERANCE = 0.25
 """Samples are invalid while their mean interval over the filter window is off the model's rate by more
 than this fraction (a flood, a wrong rate): the filter's taps assume that rate."""
@@ -145,6 +157,9 @@ class PayloadEstimator(PayloadNode):
         self._last_stamp: float | None = None
         self._stamps: deque[float] = deque(maxlen=self.model.filter.length)
         self._rearm = False
+        self.sample_times: SampleTimes[JointRows] = SampleTimes(1.0 / self.model.filter.rate_hz, GAP_FACTOR)
+        self._rate_off: tuple[float, float, float] | None = None
+        self._rate_logged = False
 
     def connect(self) -> None:
         self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS, self._on_torques,
@@ -178,7 +193,8 @@ class PayloadEstimator(PayloadNode):
         rows = checked_rows(decode_joint_state(raw), need_effort=True)
         if not rows_finite(rows):
             self.invalid_inputs += 1
-        self._pending.append(rows)
+        for t, held in self.sample_times.push(rows.stamp, rows):
+            self._pending.append(held if t == held.stamp else replace(held, stamp=t))
 
     def on_batch(self) -> None:
         if not self._pending:
@@ -208,6 +224,7 @@ class PayloadEstimator(PayloadNode):
         """
         rate = self.model.filter.rate_hz
         last = self._last_stamp
+        valid_in = bool(np.all(np.isfinite(x)))
         if last is not None and t <= last:
             if t == last:
                 self.health.count_bad('joint_torques.duplicate_stamp')
@@ -219,21 +236,30 @@ class PayloadEstimator(PayloadNode):
         elif last is not None and t - last > GAP_FACTOR / rate:
             self._stamps.clear()
             self.window.clear()  # the short-window mass never spans a gap
-            self._invalid(f'gap of {t - last:.3f} s in the input (at {t:.2f} s)', 'gap')
+            self._invalid(f'gap of {t - last:.3f} s in the input (at {t:.2f} s)', 'gap', note=valid_in)
         self._last_stamp = t
         self._stamps.append(t)
         if len(self._stamps) == self._stamps.maxlen:
             mean_dt = (self._stamps[-1] - self._stamps[0]) / (len(self._stamps) - 1)
             if abs(mean_dt * rate - 1.0) > RATE_TOLERANCE:
-                self._invalid(f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz', 'sample_rate')
+                self._invalid(f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz', 'sample_rate',
+                              note=valid_in)
+                if valid_in:
+                    now, off = time.monotonic(), self._rate_off
+                    since = off[0] if off is not None and now - off[1] <= RATE_ERROR_S else now
+                    self._rate_off = (since, now, 1.0 / mean_dt)
                 return np.full_like(x, np.nan)
-        if not np.all(np.isfinite(x)):
+            self._rate_off = None
+        if not valid_in:
             self.reason = 'invalid samples from upstream (see sensor_ingest: stale or frozen input, unknown angles)'
         return x
 
-    def _invalid(self, reason: str, kind: str) -> None:
+    def _invalid(self, reason: str, kind: str, note: bool = True) -> None:
+        """Samples are invalid for `reason`: a fault of `kind` on /diagnostics, unless `note` is false
+        (the samples were invalid from upstream already, which the node upstream reports)."""
         self.reason = reason
-        self.faults.note(kind, reason)
+        if note:
+            self.faults.note(kind, reason)
 
     def _restart(self, reason: str) -> None:
         """Forget the stream (filter, windows, detector); a lift in progress is dropped and reported."""
@@ -327,10 +353,36 @@ class PayloadEstimator(PayloadNode):
         self.get_logger().info(response.message)
         return response
 
+    def _rate_problem(self) -> str | None:
+        """The ERROR line while valid input comes at a rate that is not the model's (None otherwise),
+        logged once when it starts."""
+        off = self._rate_off
+        if off is None or time.monotonic() - off[1] > RATE_ERROR_S:
+            self._rate_logged = False
+            return None
+        if off[1] - off[0] < RATE_PERSIST_S:
+            return None
+        rate = self.model.filter.rate_hz
+        if self.get_parameter('use_sim_time').value:
+            hint = 'the input is not at the rate the model was identified at'
+        else:
+            hint = (f'a bag played at another rate (`ros2 bag play -r`) without use_sim_time? Play it at rate 1, '
+                    f'or with {CLOCK_FIX} and use_sim_time:=true')
+        problem = f'sample_rate: {off[2]:.0f} Hz in, the model expects {rate:g} Hz, nothing is weighed; {hint}'
+        if not self._rate_logged:
+            self.get_logger().error(problem)
+            self._rate_logged = True
+        return problem
+
     def _check_stale(self) -> None:
         """Run with every /diagnostics report: a lift in progress whose input is silent for stale_timeout_s
         is reported at risk; silent for LIFT_TIMEOUT_S it is dropped. (Input that comes back late but whole,
-        a busy moment, loses nothing; input that comes back with a hole drops the lift then: a gap.)"""
+        a busy moment, loses nothing; input that comes back with a hole drops the lift then: a gap.)
+        Samples held for a hole (`timing`) whose input went silent are processed as they came."""
+        idle = self.sample_times.flush_idle()
+        if idle:
+            self._pending.extend(rows for _, rows in idle)
+            self._batch()
         if not self.detector.in_lift:
             return
         last = [e.last_wall for e in self.health.inputs if e.last_wall is not None]
@@ -361,8 +413,13 @@ class PayloadEstimator(PayloadNode):
             ('lifts_dropped', str(self.lifts_dropped)),
             ('last_invalid_reason', self.reason),
         ]
+        values += [('input_stalls_evened_out', str(self.sample_times.stalls)),
+                   ('input_gaps', str(self.sample_times.gaps))]
         extra = self.faults.extra(
             values, f'{state}, {"estimate valid" if self.mass_kg is not None else "no valid estimate"}')
+        rate_problem = self._rate_problem()
+        if rate_problem is not None:
+            return Extra(ERROR, rate_problem, extra.values)
         if truck.overloaded:
             faults = f'; {extra.message}' if extra.level == WARN else ''
             return Extra(WARN, f'truck overloaded: {truck.total_kg:.0f} kg > target {truck.target_kg:.0f} kg{faults}',

@@ -10,11 +10,20 @@ header.stamp = that receive time, names `conversions.JOINT_NAMES`, position
 no effort. Bad messages (NaN/inf, zero or non-unit quaternion, pressures not
 six values or outside -0.1..60 MPa, duplicate, late or frozen messages: see
 `faults`) are counted per reason on /diagnostics and skipped; a sample whose
-latest message of some IMU is older than `max_imu_age_s` (a silent IMU) is
-published invalid (NaN) and reported as the fault `stale_imu`. A pressure message
-before every IMU has spoken, or whose angles the kinematics cannot resolve,
-still gives a JointState, with NaN values (unknown): downstream it is an
-invalid sample, so the online sample sequence is the offline one exactly.
+latest message of some IMU came more than `max_imu_age_s` before the previous
+sample (a silent IMU) is published invalid (NaN) and reported as the fault
+`stale_imu`. The age is counted from the previous sample, not this one, and a
+message that came after the sample before that is never too old, because an
+interval between samples may be a stall of the sender rather than silence: in
+sim time the IMU messages of a sample are stamped with the /clock of the sample
+before it, a player that stalls (see `timing`) stretches just that interval, and
+an IMU message delivered a little after its pressure message is paired one
+sample late. A pressure message before every IMU has spoken, or whose angles the
+kinematics cannot resolve, still gives a JointState, with NaN values (unknown):
+downstream it is an invalid sample, so the online sample sequence is the
+offline one exactly. In sim time under a timer clock (`inputs.ClockCheck`)
+every sample is published invalid and the status is ERROR, naming the fix, with
+one log line; likewise when nothing publishes /clock.
 """
 from __future__ import annotations
 
@@ -27,7 +36,7 @@ from std_msgs.msg import Float64MultiArray
 from excavator_payload import kinematics
 from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import decode_imu, decode_pressures, encode_joint_state, joint_state_rows
-from excavator_payload.nodes.diagnostics import Extra
+from excavator_payload.nodes.diagnostics import ERROR, Extra
 from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
 from excavator_payload.nodes.params import declare_number, declare_topics
 from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples
@@ -57,6 +66,11 @@ class SensorIngest(PayloadNode):
         self._invalid: list[bool] = []
         self.waiting = 0
         self.unknown = 0
+        self.refused = 0
+        self._previous_t: float | None = None
+        self._pressures_seen = 0
+        self._imu_at: dict[str, int] = {}
+        self._clock_logged: str | None = None
 
     def connect(self) -> None:
         for name in IMU_NAMES:
@@ -64,6 +78,7 @@ class SensorIngest(PayloadNode):
                          wakes=False)
         self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
                      raw=True, priority=1, clocked=True)
+        self._pressure_topic = self.mux.inputs[-1].topic
         self.output = self.publisher(JointState, self.topics['joint_states'], STREAM_QOS)
 
     def _imu_handler(self, name: str):
@@ -71,6 +86,7 @@ class SensorIngest(PayloadNode):
             s = decode_imu(raw)
             self.imu_guards[name].check(s, t)
             self.pairer.on_imu(name, t, s.quat, s.gyro, s.accel)
+            self._imu_at[name] = self._pressures_seen
         return handle
 
     def _on_pressure(self, raw: bytes, t: float) -> None:
@@ -81,15 +97,22 @@ class SensorIngest(PayloadNode):
         row = self.pairer.pair(t, values)  # the guard has checked the values as on_pressure would
         if not row.valid[0]:
             self.waiting += 1
+        previous, self._previous_t = self._previous_t, t
+        since = t - previous if previous is not None and 0.0 < t - previous else 0.0
+        self._pressures_seen += 1
+        refused = self.mux.clock_check.verdict() == 'timer'
+        self.refused += refused
         self._rows.append(row)
-        self._invalid.append(self._stale_imu(row))
+        self._invalid.append(self._stale_imu(row, since) or refused)
 
-    def _stale_imu(self, row: Samples) -> bool:
-        """Whether the sample holds an IMU message older than max_imu_age_s (or received after it)."""
+    def _stale_imu(self, row: Samples, since: float) -> bool:
+        """Whether the sample holds an IMU message that came more than max_imu_age_s before the previous
+        sample (`since` s before this one), or after this one."""
         late = []
         for name in IMU_NAMES:
             age = float(row.imu_age[name][0])
-            if age == age and not 0.0 <= age <= self.max_imu_age_s:
+            behind = self._pressures_seen - 1 - self._imu_at.get(name, -2)
+            if age == age and (age < 0.0 or (behind >= 2 and age - since > self.max_imu_age_s)):
                 late.append(f'{name} {age:.3f} s old')
         if not late:
             self.faults.active.pop('stale_imu', None)
@@ -119,8 +142,22 @@ class SensorIngest(PayloadNode):
             self.count_published(topic)
 
     def extra_status(self) -> Extra:
-        return self.faults.extra([('samples_before_all_imus', str(self.waiting)),
-                                  ('samples_with_unknown_angles', str(self.unknown))])
+        extra = self.faults.extra([('samples_before_all_imus', str(self.waiting)),
+                                   ('samples_with_unknown_angles', str(self.unknown)),
+                                   *self._clock_values()])
+        problem = self.mux.clock_check.problem(self._pressure_topic) if self.mux.clock.sim else None
+        if problem != self._clock_logged and problem is not None:
+            self.get_logger().error(problem)
+        self._clock_logged = problem
+        if problem is not None:
+            return Extra(ERROR, problem, extra.values)
+        return extra
+
+    def _clock_values(self) -> list[tuple[str, str]]:
+        if not self.mux.clock.sim:
+            return []
+        return [('clock', self.mux.clock_check.verdict()), ('samples_refused_timer_clock', str(self.refused)),
+                ('pressures_without_own_clock', str(self.mux.unclocked))]
 
 
 def main(args: list[str] | None = None) -> int:
