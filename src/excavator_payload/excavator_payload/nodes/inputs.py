@@ -94,7 +94,11 @@ class ReceiveClock:
 class ClockCheck:
     """In sim time, where the clock of the clocked messages comes from: 'per_message' (a /clock just
     before each, as `--clock-topics` publishes it), 'timer' (`ros2 bag play --clock`: most get none of
-    their own, or the latest is milliseconds old), 'none' (nothing publishes /clock), 'unknown'."""
+    their own, or the latest is milliseconds old), 'none' (nothing publishes /clock), 'unknown'.
+
+    A timer whose ticks happen to fall less than TIMER_LAG_S before every message (100 Hz at rate
+    0.5, phase-locked) passes for per-message: it then does give each message a time of its own,
+    TIMER_LAG_S × rate early at most, and the samples weigh as they should."""
 
     window: int = CLOCK_WINDOW
     clocks: int = 0
