@@ -117,6 +117,16 @@ def test_every_file_it_names_is_installed(description) -> None:
 def test_arguments_machine_params_pipeline(description) -> None:
     _, made = description
     declared = {r.args[0]: r.kwargs for r in made if r.kind == 'DeclareLaunchArgument'}
-    assert {'machine', 'params', 'pipeline', 'use_sim_time'} <= set(declared)
+    assert {'machine', 'params', 'pipeline', 'use_sim_time', 'namespace'} <= set(declared)
     assert 'default_value' not in declared['params']
     assert declared['pipeline']['default_value'] == 'true'
+    assert declared['namespace']['default_value'] == ''
+
+
+def test_every_node_takes_the_namespace_argument(description) -> None:
+    _, made = description
+    nodes = [r for r in made if r.kind == 'Node']
+    assert len(nodes) == 4
+    for node in nodes:
+        ns = node.kwargs['namespace']
+        assert ns.kind == 'LaunchConfiguration' and ns.args == ('namespace',), node.kwargs

@@ -30,12 +30,13 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
 
-from excavator_payload.bags import ImuStream, PressureStream, Topics, read_bag, write_bag
+from excavator_payload.bags import Topics
 from excavator_payload.nodes.common import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.inputs import CLOCK_FIX
 from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain
 from excavator_payload.nodes.session import Session
+from bag_cuts import first_seconds
 from rosbag2_player import Rosbag2Player
 
 pytestmark = pytest.mark.dds
@@ -48,29 +49,16 @@ NODES = ('sensor_ingest', 'torque_computation', 'payload_estimator')
 TOLERANCE = 0.001
 
 
-def _cut(source: Path, target: Path, seconds: float) -> Path:
-    """The first `seconds` of a contract bag, as a new bag."""
-    data = read_bag(source)
-    t0 = data.pressures.t_log[0]
-
-    def cut(s):
-        keep = s.t_log < t0 + seconds
-        if isinstance(s, PressureStream):
-            return PressureStream(s.t_log[keep], s.data[keep])
-        return ImuStream(s.t_log[keep], s.t_stamp[keep], s.quat[keep], s.gyro[keep], s.accel[keep])
-    return write_bag(target, {k: cut(v) for k, v in data.imus.items()}, cut(data.pressures))
-
-
 @pytest.fixture(scope='module')
 def one_lift(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The cycles bag's first 20 s: its first lift, start to dump."""
-    return _cut(CYCLES, tmp_path_factory.mktemp('forms') / 'one_lift', 20.0)
+    return first_seconds(CYCLES, tmp_path_factory.mktemp('forms') / 'one_lift', 20.0)
 
 
 @pytest.fixture(scope='module')
 def short(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """6 s of the cycles bag, for the forms that must refuse."""
-    return _cut(CYCLES, tmp_path_factory.mktemp('forms') / 'short', 6.0)
+    return first_seconds(CYCLES, tmp_path_factory.mktemp('forms') / 'short', 6.0)
 
 
 @pytest.fixture(scope='module')

@@ -210,14 +210,6 @@ def _grant(policy: Policy, enclave: str, namespace: str, domain: int) -> securit
     return security.read_grant(document, enclave)
 
 
-def _relative_remaps(policy: Policy) -> list[str]:
-    """`-r /x:=x` for each relative name of the policy: the suite's defaults as they are to be
-    (relative) while they are still absolute in the code, so that a namespace moves them."""
-    names = {e.name for ps in policy.values() for p in ps for e in p.entries
-             if not e.name.startswith(('/', '~'))}
-    return [arg for name in sorted(names) for arg in ('-r', f'/{name}:={name}')]
-
-
 # --- (a) the permissions against the running executables --------------------------------------
 
 @pytest.fixture(scope='module')
@@ -245,9 +237,9 @@ def pipeline_run(policy: Policy, params_yaml: Path) -> Run:
 
 @pytest.fixture(scope='module')
 def namespaced_run(policy: Policy, params_yaml: Path) -> Run:
-    """payload_pipeline under NAMESPACE, its names relative (see _relative_remaps)."""
+    """payload_pipeline under NAMESPACE (its default names are relative: they move with it)."""
     return _run(own_domain(5), ('payload_pipeline',), {}, policy, params_yaml,
-                namespace=NAMESPACE, extra=['-r', f'__ns:={NAMESPACE}', *_relative_remaps(policy)])
+                namespace=NAMESPACE, extra=['-r', f'__ns:={NAMESPACE}'])
 
 
 @pytest.fixture(params=['nodes', 'pipeline', 'namespaced'])
