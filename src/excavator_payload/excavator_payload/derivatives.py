@@ -16,9 +16,9 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
+import math
+
 import numpy as np
-from scipy.interpolate import make_smoothing_spline
-from scipy.signal import savgol_coeffs
 
 GAP_FACTOR = 3.0
 """A spacing above this many nominal periods splits a stream into segments."""
@@ -50,8 +50,7 @@ class SavitzkyGolay:
 
     def coefficients(self, deriv: int) -> np.ndarray:
         """FIR taps (oldest sample first) for the deriv-th derivative at the window centre."""
-        dt = 1.0 / self.rate_hz
-        return savgol_coeffs(self.length, self.order, deriv=deriv, delta=dt, use='dot')
+        return savgol_taps(self.length, self.order, deriv, 1.0 / self.rate_hz)
 
     def apply(self, t: np.ndarray, x: np.ndarray, deriv: int) -> np.ndarray:
         """The deriv-th derivative of x (N,) or (N,k) at every sample; NaN near edges and gaps."""
@@ -111,12 +110,29 @@ class StreamingSavitzkyGolay:
         return self._taps @ np.stack(self._buf)
 
 
+def savgol_taps(length: int, order: int, deriv: int, delta: float) -> np.ndarray:
+    """Savitzky–Golay taps for the deriv-th derivative at the centre of an odd window (oldest first),
+    as `scipy.signal.savgol_coeffs(length, order, deriv, delta, use='dot')` makes them: the
+    minimum-norm solution of A·c = deriv!/delta^deriv·e_deriv with A the window's Vandermonde rows.
+    In numpy, because importing scipy.signal loads most of scipy (optimize, stats, sparse) into every node.
+    """
+    if deriv > order:
+        return np.zeros(length)
+    half = length // 2
+    a = np.arange(-half, length - half, dtype=float) ** np.arange(order + 1, dtype=float)[:, None]
+    y = np.zeros(order + 1)
+    y[deriv] = math.factorial(deriv) / delta ** deriv
+    return np.linalg.lstsq(a, y, rcond=None)[0]
+
+
 def smoothing_spline(t: np.ndarray, x: np.ndarray, lam: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's method (section 5.1): a smoothing spline of x(t) and its first two derivatives.
 
     lam None picks the smoothing by generalised cross-validation. Each gap-free
     segment is fitted on its own.
     """
+    from scipy.interpolate import make_smoothing_spline  # offline only: the nodes never load scipy
+
     t = np.asarray(t, dtype=float)
     x = np.asarray(x, dtype=float)
     out = [np.full_like(x, np.nan) for _ in range(3)]

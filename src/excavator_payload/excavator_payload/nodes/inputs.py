@@ -31,7 +31,6 @@ timer clock with an ERROR naming the fix (a clock that is not there at all too).
 from __future__ import annotations
 
 import math
-import statistics
 import time
 from collections import deque
 from collections.abc import Callable
@@ -132,7 +131,8 @@ class ClockCheck:
         if self._last_wall is None or now - self._last_wall > CLOCK_SILENT_S or len(self._seen) < self.window // 4:
             return 'unknown'
         unclocked = sum(1 for own, _ in self._seen if not own) / len(self._seen)
-        lag = statistics.median(lag for own, lag in self._seen if own) if unclocked < 1.0 else math.inf
+        lags = sorted(lag for own, lag in self._seen if own)
+        lag = lags[len(lags) // 2] if lags else math.inf
         return 'timer' if unclocked > TIMER_UNCLOCKED or lag > TIMER_LAG_S else 'per_message'
 
     def problem(self, topic: str) -> str | None:
