@@ -1,4 +1,11 @@
-"""ament_python package definition: `colcon build` and `pip install` both use it."""
+"""ament_python package definition: `colcon build` and `pip install` both use it.
+
+The console scripts go to lib/excavator_payload (setup.cfg), where `ros2 run` looks;
+bin/excavator-payload calls the CLI from there, so that it is on PATH once the workspace
+is sourced. The reference bags (about 20 MB) are installed into share only when
+EXCAVATOR_PAYLOAD_INSTALL_BAGS=1 is set for the build; `excavator-payload demo` also finds
+them in the source tree (see commands/demo.py).
+"""
 from glob import glob
 import os
 
@@ -18,7 +25,13 @@ def tree(src: str, dst: str) -> list[tuple[str, list[str]]]:
     return entries
 
 
+def flag(name: str) -> bool:
+    """Whether the environment variable `name` is set to a true value (1, true, yes, on)."""
+    return os.environ.get(name, '').strip().lower() in ('1', 'true', 'yes', 'on')
+
+
 share = os.path.join('share', package_name)
+bags = tree('bags', os.path.join(share, 'bags')) if flag('EXCAVATOR_PAYLOAD_INSTALL_BAGS') else []
 setup(
     name=package_name,
     version='0.1.0',
@@ -28,9 +41,10 @@ setup(
         (share, ['package.xml']),
         (os.path.join(share, 'config'), sorted(glob('config/*.yaml'))),
         (os.path.join(share, 'launch'), sorted(glob('launch/*.launch.py'))),
-        *tree('bags', os.path.join(share, 'bags')),
+        *bags,
         *tree('security', os.path.join(share, 'security')),
         (os.path.join('lib', package_name), ['tools/make_keystore']),
+        ('bin', ['scripts/excavator-payload']),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -37,22 +38,53 @@ PAPER = {'static': '9.4–14 % (Table 3)', 'windowed': '1.24 % mean, 4.62 % max 
          'analytical': 'second seed: ~2.5 % on one run, < 5 % claimed'}
 
 
-def shipped_root() -> Path:
-    """Where config/ and bags/ are: the installed share folder, else the source tree."""
+BAGS_ENV = 'EXCAVATOR_PAYLOAD_BAGS'
+"""A folder holding the shipped bags (static_empty, ..., cycles), looked at first."""
+
+
+def _bag_folders() -> list[tuple[Path, str]]:
+    """Where the shipped bags may be, in order, with what each place is."""
+    out = []
+    if os.environ.get(BAGS_ENV):
+        out.append((Path(os.environ[BAGS_ENV]), f'${BAGS_ENV}'))
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         try:
-            share = Path(get_package_share_directory('excavator_payload'))
-            if (share / 'bags').is_dir():
-                return share
-        except (PackageNotFoundError, OSError, ValueError):
+            out.append((Path(get_package_share_directory('excavator_payload')) / 'bags', 'the installed share'))
+        except (PackageNotFoundError, OSError, ValueError, KeyError):
             pass
     except ImportError:
         pass
-    root = Path(__file__).resolve().parents[2]
-    if (root / 'bags').is_dir() and (root / 'config').is_dir():
-        return root
-    raise UserError('the shipped bags were not found (neither an installed share/excavator_payload nor a source tree)')
+    out.append((Path(__file__).resolve().parents[2] / 'bags', 'the source tree'))
+    out.append((Path.cwd() / 'src' / 'excavator_payload' / 'bags', 'the workspace in the current folder'))
+    return out
+
+
+def shipped_paths() -> tuple[Path, Path]:
+    """The default machine file and the folder of the shipped bags.
+
+    The bags are in the source tree, and in an installed share only when the package was built
+    with EXCAVATOR_PAYLOAD_INSTALL_BAGS=1; UserError naming every place looked at otherwise.
+    """
+    looked = []
+    for folder, what in _bag_folders():
+        if all((folder / name).is_dir() for name in (*IDENTIFY_STATIC, *IDENTIFY_DYNAMIC, *WEIGH)):
+            machine = next((p for p in (folder.parent / 'config' / 'machine.yaml', *_installed_machine())
+                            if p.is_file()), None)
+            if machine is not None:
+                return machine, folder
+        looked.append(f'{folder} ({what})')
+    raise UserError(f'the shipped bags were not found; looked in {"; ".join(looked)}. Set {BAGS_ENV} to the '
+                    'source tree\'s src/excavator_payload/bags, run from the workspace, or build with '
+                    'EXCAVATOR_PAYLOAD_INSTALL_BAGS=1 to install them')
+
+
+def _installed_machine() -> list[Path]:
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return [Path(get_package_share_directory('excavator_payload')) / 'config' / 'machine.yaml']
+    except Exception:  # noqa: BLE001 - no ament index: no installed machine file
+        return []
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -104,13 +136,11 @@ def plot_cycles(path: Path, machine, model, record, result, truth: dict) -> None
 
 def run(args: argparse.Namespace) -> int:
     progress = Progress()
-    root = shipped_root()
+    machine_path, bags = shipped_paths()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    machine_path = root / 'config' / 'machine.yaml'
     machine = machine_arg(str(machine_path))
     filt = SavitzkyGolay()
-    bags = root / 'bags'
     progress(f'machine {machine.name} from {machine_path}; bags from {bags}')
     static = [load_record(machine, bags / n, filt) for n in IDENTIFY_STATIC]
     dynamic = [load_record(machine, bags / n, filt) for n in IDENTIFY_DYNAMIC]

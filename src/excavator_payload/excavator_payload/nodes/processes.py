@@ -36,14 +36,39 @@ def ros_env(domain: int) -> dict[str, str]:
     return env
 
 
+PACKAGE = 'excavator_payload'
+
+
+def installed_prefix() -> Path | None:
+    """The install prefix of excavator_payload in the ament index (a sourced workspace), if any."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    except ImportError:
+        return None
+    try:
+        return Path(get_package_prefix(PACKAGE))
+    except (PackageNotFoundError, OSError, ValueError, KeyError):
+        return None
+
+
 def executable(name: str) -> str:
-    """The installed console script `name`: beside this Python, else on PATH."""
+    """The installed console script `name`, found as `ros2 run` finds it: <prefix>/lib/excavator_payload
+    of the package in the ament index (a colcon workspace, `colcon test`); else beside this Python
+    (the development venv's editable install); else on PATH."""
+    prefix = installed_prefix()
+    looked = []
+    if prefix is not None:
+        candidate = prefix / 'lib' / PACKAGE / name
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return str(candidate)
+        looked.append(str(candidate))
     beside = Path(sys.executable).with_name(name)
     if beside.exists():
         return str(beside)
+    looked.append(str(beside))
     found = shutil.which(name)
     if found is None:
-        raise FileNotFoundError(f'{name}: not installed (no {beside}, not on PATH)')
+        raise FileNotFoundError(f'{name}: not installed (not in {", ".join(looked)}, not on PATH)')
     return found
 
 
