@@ -111,10 +111,11 @@ class StreamingSavitzkyGolay:
 
 
 def savgol_taps(length: int, order: int, deriv: int, delta: float) -> np.ndarray:
-    """Savitzky–Golay taps for the deriv-th derivative at the centre of an odd window (oldest first),
-    as `scipy.signal.savgol_coeffs(length, order, deriv, delta, use='dot')` makes them: the
-    minimum-norm solution of A·c = deriv!/delta^deriv·e_deriv with A the window's Vandermonde rows.
-    In numpy, because importing scipy.signal loads most of scipy (optimize, stats, sparse) into every node.
+    """Savitzky–Golay taps for the deriv-th derivative at the centre of an odd window (oldest
+    first), as `scipy.signal.savgol_coeffs(length, order, deriv, delta, use='dot')` makes them:
+    the minimum-norm solution of A·c = deriv!/delta^deriv·e_deriv, A the window's Vandermonde
+    rows. In numpy, because importing scipy.signal loads most of scipy (optimize, stats,
+    sparse) into every node.
     """
     if deriv > order:
         return np.zeros(length)

@@ -1,4 +1,5 @@
 """Short test bags cut from the shipped ones."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,4 +17,5 @@ def first_seconds(source: Path, target: Path, seconds: float) -> Path:
         if isinstance(s, PressureStream):
             return PressureStream(s.t_log[keep], s.data[keep])
         return ImuStream(s.t_log[keep], s.t_stamp[keep], s.quat[keep], s.gyro[keep], s.accel[keep])
+
     return write_bag(target, {k: cut(v) for k, v in data.imus.items()}, cut(data.pressures))

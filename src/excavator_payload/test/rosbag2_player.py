@@ -19,6 +19,7 @@ Written from rosbag2_transport's `player.cpp` and rosbag2_cpp's `TimeControllerC
 Every topic of the bag is played (as `ros2 bag play` does), each message as its recorded
 serialized bytes. `lateness_ns` keeps how late each message went out (wall ns after its due time).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -33,8 +34,12 @@ from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 
 CLOCK_TOPIC = '/clock'
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
-                       durability=DurabilityPolicy.VOLATILE)
+CLOCK_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.BEST_EFFORT,
+    durability=DurabilityPolicy.VOLATILE,
+)
 """rclcpp::ClockQoS."""
 DEFAULT_CLOCK_HZ = 40.0
 """`ros2 bag play --clock` without a value."""
@@ -47,22 +52,34 @@ def message_class(msgtype: str) -> type:
 
 
 def recorded_qos(offered: list) -> QoSProfile:
-    """The profile rosbag2 offers for a topic: the recorded one if every recorded publisher agreed."""
+    """The profile rosbag2 offers for a topic: the recorded one if every recorded publisher
+    agreed (keep last 10), else the default."""
     default = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10)
     if not offered:
         return default
     first = offered[0]
-    if any((q.reliability, q.durability) != (first.reliability, first.durability) for q in offered[1:]):
+    if any(
+        (q.reliability, q.durability) != (first.reliability, first.durability) for q in offered[1:]
+    ):
         return default
-    reliability = (ReliabilityPolicy.BEST_EFFORT if first.reliability.name.lower() == 'best_effort'
-                   else ReliabilityPolicy.RELIABLE)
-    durability = (DurabilityPolicy.TRANSIENT_LOCAL if first.durability.name.lower() == 'transient_local'
-                  else DurabilityPolicy.VOLATILE)
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=reliability, durability=durability)
+    reliability = (
+        ReliabilityPolicy.BEST_EFFORT
+        if first.reliability.name.lower() == 'best_effort'
+        else ReliabilityPolicy.RELIABLE
+    )
+    durability = (
+        DurabilityPolicy.TRANSIENT_LOCAL
+        if first.durability.name.lower() == 'transient_local'
+        else DurabilityPolicy.VOLATILE
+    )
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=10, reliability=reliability, durability=durability
+    )
 
 
 class TimeController:
-    """Bag time [ns] against the steady clock at `rate` (rosbag2_cpp's TimeControllerClock, unpaused)."""
+    """Bag time [ns] against the steady clock at `rate` (rosbag2_cpp's TimeControllerClock,
+    never paused)."""
 
     def __init__(self, start_ns: int, rate: float) -> None:
         self.rate = rate
@@ -92,11 +109,19 @@ class TimeController:
 
 
 class Rosbag2Player:
-    """Plays `bag` through `node` as `ros2 bag play` would with the given options (see the module)."""
+    """Plays `bag` through `node` as `ros2 bag play` would with these options (see the module)."""
 
-    def __init__(self, node: Node, bag: str | Path, rate: float = 1.0, clock_hz: float = 0.0,
-                 clock_topics: tuple[str, ...] = (), clock_all: bool = False, delay_s: float = 0.0,
-                 remap: dict[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        node: Node,
+        bag: str | Path,
+        rate: float = 1.0,
+        clock_hz: float = 0.0,
+        clock_topics: tuple[str, ...] = (),
+        clock_all: bool = False,
+        delay_s: float = 0.0,
+        remap: dict[str, str] | None = None,
+    ) -> None:
         if sum((clock_hz > 0, bool(clock_topics), clock_all)) > 1:
             raise ValueError('--clock, --clock-topics and --clock-topics-all exclude each other')
         if not rate > 0:
@@ -110,20 +135,30 @@ class Rosbag2Player:
         self.stop = threading.Event()
         with Reader(self.bag) as reader:
             self.start_ns = reader.start_time
-            self.connections = [(c.topic, c.msgtype, list(c.ext.offered_qos_profiles)) for c in reader.connections]
+            self.connections = [
+                (c.topic, c.msgtype, list(c.ext.offered_qos_profiles)) for c in reader.connections
+            ]
         self.publishers = {}
         for topic, msgtype, offered in self.connections:
             if topic not in self.publishers:
                 name = (remap or {}).get(topic, topic)
-                self.publishers[topic] = node.create_publisher(message_class(msgtype), name, recorded_qos(offered))
+                self.publishers[topic] = node.create_publisher(
+                    message_class(msgtype), name, recorded_qos(offered)
+                )
         per_message = bool(clock_topics) or clock_all
-        self.clock_pub = node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS) if clock_hz > 0 or per_message \
+        self.clock_pub = (
+            node.create_publisher(Clock, CLOCK_TOPIC, CLOCK_QOS)
+            if clock_hz > 0 or per_message
             else None
+        )
         self.controller = TimeController(self.start_ns, rate)
         self._clock_lock = threading.Lock()
 
-    def wait_for_subscribers(self, topics: list[str], timeout_s: float, settle_s: float = 1.0) -> bool:
-        """Until each of `topics` has a subscriber (a user starts the nodes, then plays), then settle_s more."""
+    def wait_for_subscribers(
+        self, topics: list[str], timeout_s: float, settle_s: float = 1.0
+    ) -> bool:
+        """Until each of `topics` has a subscriber (a user starts the nodes, then plays), then
+        settle_s more; False after timeout_s."""
         end = time.monotonic() + timeout_s
         while not all(self.publishers[t].get_subscription_count() > 0 for t in topics):
             if time.monotonic() > end:

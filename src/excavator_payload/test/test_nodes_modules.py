@@ -10,6 +10,7 @@ test and tooling packages, and the offline layers of the suite (the bag reader a
 verbs, identification, reports, the simulator, the production log). The loaded third-party
 packages are printed, each with the chain of imports that first brought it in.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,18 +36,47 @@ REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'
 EXECUTABLES = ('sensor_ingest', 'torque_computation', 'payload_estimator', 'payload_pipeline')
 PRESSURES = Topics().pressures
-FED = {'sensor_ingest': [t for _, t, _ in Topics().streams()], 'torque_computation': [PRESSURES],
-       'payload_estimator': [], 'payload_pipeline': [t for _, t, _ in Topics().streams()]}
+FED = {
+    'sensor_ingest': [t for _, t, _ in Topics().streams()],
+    'torque_computation': [PRESSURES],
+    'payload_estimator': [],
+    'payload_pipeline': [t for _, t, _ in Topics().streams()],
+}
 """The bag topics each executable subscribes (the estimator alone takes joint torques, which no bag
 holds: its data path runs in payload_pipeline, the same modules)."""
-FORBIDDEN_PACKAGES = ('rosbags', 'mcap', 'zstandard', 'lz4', 'matplotlib', 'scipy', 'pandas', 'sympy',
-                      'pinocchio', 'pytest', 'psutil', 'xmlschema', 'colcon_core')
-OFFLINE_MODULES = ('excavator_payload.bags.reader', 'excavator_payload.bags.writer',
-                   'excavator_payload.bags.typestore', 'excavator_payload.commands', 'excavator_payload.cli',
-                   'excavator_payload.identification', 'excavator_payload.report', 'excavator_payload.bench',
-                   'excavator_payload.simulation', 'excavator_payload.production', 'excavator_payload.records',
-                   'excavator_payload.security', 'excavator_payload.nodes.replay', 'excavator_payload.nodes.soak',
-                   'excavator_payload.nodes.live_bench', 'excavator_payload.nodes.monitor')
+FORBIDDEN_PACKAGES = (
+    'rosbags',
+    'mcap',
+    'zstandard',
+    'lz4',
+    'matplotlib',
+    'scipy',
+    'pandas',
+    'sympy',
+    'pinocchio',
+    'pytest',
+    'psutil',
+    'xmlschema',
+    'colcon_core',
+)
+OFFLINE_MODULES = (
+    'excavator_payload.bags.reader',
+    'excavator_payload.bags.writer',
+    'excavator_payload.bags.typestore',
+    'excavator_payload.commands',
+    'excavator_payload.cli',
+    'excavator_payload.identification',
+    'excavator_payload.report',
+    'excavator_payload.bench',
+    'excavator_payload.simulation',
+    'excavator_payload.production',
+    'excavator_payload.records',
+    'excavator_payload.security',
+    'excavator_payload.nodes.replay',
+    'excavator_payload.nodes.soak',
+    'excavator_payload.nodes.live_bench',
+    'excavator_payload.nodes.monitor',
+)
 
 
 def import_tree(stderr: str) -> tuple[list[str], dict[str, str]]:
@@ -81,7 +111,9 @@ def chain(module: str, parent: dict[str, str]) -> str:
 
 @pytest.fixture(scope='module')
 def two_seconds(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return first_seconds(REPO / 'bags' / 'cycles', tmp_path_factory.mktemp('modules') / 'two_s', 2.0)
+    return first_seconds(
+        REPO / 'bags' / 'cycles', tmp_path_factory.mktemp('modules') / 'two_s', 2.0
+    )
 
 
 @pytest.fixture(scope='module')
@@ -94,17 +126,27 @@ def loaded(params_yaml: Path, two_seconds: Path) -> dict[str, tuple[list[str], d
         env.pop('PYTHONDONTWRITEBYTECODE', None)
         session = Session(domain, 'modules_listener')
         seen: list[str] = []
-        session.node.create_subscription(DiagnosticArray, '/diagnostics',
-                                         lambda m: seen.extend(s.name for s in m.status), DIAGNOSTICS_QOS)
+        session.node.create_subscription(
+            DiagnosticArray,
+            '/diagnostics',
+            lambda m: seen.extend(s.name for s in m.status),
+            DIAGNOSTICS_QOS,
+        )
         with tempfile.TemporaryFile('w+') as log:
-            proc = subprocess.Popen(node_command(name, MACHINE, params_yaml, sim_time=True), env=env,
-                                    stdout=subprocess.DEVNULL, stderr=log)
+            proc = subprocess.Popen(
+                node_command(name, MACHINE, params_yaml, sim_time=True),
+                env=env,
+                stdout=subprocess.DEVNULL,
+                stderr=log,
+            )
             try:
                 session.start()
                 end = time.monotonic() + 60.0
                 while not seen and time.monotonic() < end and proc.poll() is None:
                     time.sleep(0.1)
-                player = Rosbag2Player(session.node, two_seconds, rate=2.0, clock_topics=(Topics().pressures,))
+                player = Rosbag2Player(
+                    session.node, two_seconds, rate=2.0, clock_topics=(Topics().pressures,)
+                )
                 assert player.wait_for_subscribers(FED[name], 30.0, settle_s=0.5)
                 player.play()
                 time.sleep(1.5)
@@ -132,15 +174,21 @@ def _loaded(modules: list[str], package: str) -> list[str]:
 @pytest.mark.parametrize('name', EXECUTABLES)
 def test_no_bag_plot_or_scipy_library_is_loaded(loaded, name: str) -> None:
     modules, parent = loaded[name]
-    assert 'excavator_payload.nodes.common' in modules and 'rclpy' in modules  # the record is there
-    found = {p: chain(_loaded(modules, p)[0], parent) for p in FORBIDDEN_PACKAGES if _loaded(modules, p)}
+    assert (
+        'excavator_payload.nodes.common' in modules and 'rclpy' in modules
+    )  # the record is there
+    found = {
+        p: chain(_loaded(modules, p)[0], parent) for p in FORBIDDEN_PACKAGES if _loaded(modules, p)
+    }
     assert not found, found
 
 
 @pytest.mark.parametrize('name', EXECUTABLES)
 def test_no_offline_layer_is_loaded(loaded, name: str) -> None:
     modules, parent = loaded[name]
-    found = {p: chain(_loaded(modules, p)[0], parent) for p in OFFLINE_MODULES if _loaded(modules, p)}
+    found = {
+        p: chain(_loaded(modules, p)[0], parent) for p in OFFLINE_MODULES if _loaded(modules, p)
+    }
     assert not found, found
     ours = sorted(m for m in modules if m.startswith('excavator_payload'))
     assert 'excavator_payload.bags.codec' in ours  # the one CDR codec, without rosbags
@@ -154,9 +202,18 @@ def test_what_is_loaded_and_why(loaded) -> None:
         tops: dict[str, str] = {}
         for m in modules:
             top = m.split('.')[0]
-            if top not in stdlib and not top.startswith('_') and top != 'excavator_payload' and top not in tops:
+            if (
+                top not in stdlib
+                and not top.startswith('_')
+                and top != 'excavator_payload'
+                and top not in tops
+            ):
                 tops[top] = chain(m, parent)
-        print(f'--- {name}: {len(modules)} modules, third-party packages: {", ".join(sorted(tops))}')
+        print(
+            f'--- {name}: {len(modules)} modules, third-party packages: {", ".join(sorted(tops))}'
+        )
         for top, why in sorted(tops.items()):
             print(f'    {top}: {why}')
-    assert os.environ.get('PYTHONPROFILEIMPORTTIME') is None  # the children had it, not this process
+    assert (
+        os.environ.get('PYTHONPROFILEIMPORTTIME') is None
+    )  # the children had it, not this process

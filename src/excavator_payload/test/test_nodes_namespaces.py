@@ -8,6 +8,7 @@ time; the first 20 s of the cycles bag (a lift) is played into /site_a while 20 
 400 kg dynamic bag is played into /site_b, each by a rosbag2-like player remapping the bag's
 topics as `ros2 bag play --remap` does. Each suite weighs its own bag only.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,7 +24,13 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload.bags import Topics
-from excavator_payload.nodes.common import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, TOTAL_QOS, status_name
+from excavator_payload.nodes.common import (
+    DIAGNOSTICS_QOS,
+    LIFT_QOS,
+    MASS_QOS,
+    TOTAL_QOS,
+    status_name,
+)
 from excavator_payload.nodes.diagnostics import key_values
 from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain
 from excavator_payload.nodes.session import Session
@@ -47,8 +54,10 @@ def _remap(namespace: str) -> dict[str, str]:
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp('namespaces')
-    return {'/site_a': first_seconds(BAGS / 'cycles', d / 'cycles', 20.0),
-            '/site_b': first_seconds(BAGS / 'dynamic_loaded_400', d / 'loaded_400', 20.0)}
+    return {
+        '/site_a': first_seconds(BAGS / 'cycles', d / 'cycles', 20.0),
+        '/site_b': first_seconds(BAGS / 'dynamic_loaded_400', d / 'loaded_400', 20.0),
+    }
 
 
 @pytest.fixture(scope='module')
@@ -60,22 +69,37 @@ def two_sites(bags: dict[str, Path], params_yaml: Path) -> dict:
     for ns in got:
         for output, qos in zip(OUTPUTS, (MASS_QOS, LIFT_QOS, TOTAL_QOS)):
             topic = f'{ns.rstrip("/")}/excavator/payload/{output}'
-            session.node.create_subscription(Float64, topic, lambda m, ns=ns, o=output: got[ns][o].append(m.data),
-                                             qos)
+            session.node.create_subscription(
+                Float64, topic, lambda m, ns=ns, o=output: got[ns][o].append(m.data), qos
+            )
 
     def on_diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
             statuses[status.name] = status
-    session.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, DIAGNOSTICS_QOS)
-    sites = {ns: NodeProcesses(MACHINE, params_yaml, domain, pipeline=True, sim_time=False,
-                               extra=['-r', f'__ns:={ns}']) for ns in SITES}
+
+    session.node.create_subscription(
+        DiagnosticArray, '/diagnostics', on_diagnostics, DIAGNOSTICS_QOS
+    )
+    sites = {
+        ns: NodeProcesses(
+            MACHINE,
+            params_yaml,
+            domain,
+            pipeline=True,
+            sim_time=False,
+            extra=['-r', f'__ns:={ns}'],
+        )
+        for ns in SITES
+    }
     try:
         for nodes in sites.values():
             nodes.start()
         session.start()
         players = {ns: Rosbag2Player(session.node, bags[ns], remap=_remap(ns)) for ns in SITES}
         for ns, player in players.items():
-            assert player.wait_for_subscribers(list(player.publishers), 60.0, settle_s=0.0), sites[ns].output()
+            assert player.wait_for_subscribers(list(player.publishers), 60.0, settle_s=0.0), sites[
+                ns
+            ].output()
         end = time.monotonic() + 60.0
         wanted = {status_name(n, ns) for n in NODES for ns in SITES}
         while not wanted <= set(statuses) and time.monotonic() < end:
@@ -96,9 +120,15 @@ def two_sites(bags: dict[str, Path], params_yaml: Path) -> dict:
             time.sleep(0.05)
         time.sleep(1.5)
         alive = all(nodes.alive() for nodes in sites.values())
-        result = dict(got=got, statuses=dict(statuses), sent={ns: dict(p.sent) for ns, p in players.items()},
-                      before_reset=before_reset, reset=future.result() if future.done() else None, alive=alive,
-                      output={ns: nodes.output() for ns, nodes in sites.items()})
+        result = dict(
+            got=got,
+            statuses=dict(statuses),
+            sent={ns: dict(p.sent) for ns, p in players.items()},
+            before_reset=before_reset,
+            reset=future.result() if future.done() else None,
+            alive=alive,
+            output={ns: nodes.output() for ns, nodes in sites.items()},
+        )
     finally:
         for nodes in sites.values():
             nodes.close()
@@ -108,9 +138,23 @@ def two_sites(bags: dict[str, Path], params_yaml: Path) -> dict:
 
 @pytest.fixture(scope='module')
 def offline_a(bags: dict[str, Path], params_yaml: Path) -> list[float]:
-    r = subprocess.run([executable('excavator-payload'), 'estimate', '--machine', str(MACHINE), '--params',
-                        str(params_yaml), str(bags['/site_a']), '--json', '--quiet'], capture_output=True,
-                       text=True, check=True, timeout=300)
+    r = subprocess.run(
+        [
+            executable('excavator-payload'),
+            'estimate',
+            '--machine',
+            str(MACHINE),
+            '--params',
+            str(params_yaml),
+            str(bags['/site_a']),
+            '--json',
+            '--quiet',
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
     return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
 
 
@@ -131,14 +175,20 @@ def test_each_suite_weighs_its_own_bag(two_sites: dict, offline_a: list[float]) 
     masses_b = np.array(got['/site_b']['mass'])
     assert len(masses_b) > 1000 and got['/site_b']['lift'] == []
     assert abs(np.median(masses_b) - 400.0) < 60.0, np.median(masses_b)
-    assert got['/']['mass'] == got['/']['lift'] == got['/']['truck_total'] == []  # nothing in the root namespace
+    assert (
+        got['/']['mass'] == got['/']['lift'] == got['/']['truck_total'] == []
+    )  # nothing in the root namespace
 
 
 def test_the_reset_service_moves_with_the_namespace(two_sites: dict) -> None:
     assert two_sites['reset'] is not None and two_sites['reset'].success
     got = two_sites['got']
-    assert two_sites['before_reset']['/site_a'][-1] > 0.0 and got['/site_a']['truck_total'][-1] == 0.0
-    assert got['/site_b']['truck_total'] == two_sites['before_reset']['/site_b']  # untouched: no new message
+    assert (
+        two_sites['before_reset']['/site_a'][-1] > 0.0 and got['/site_a']['truck_total'][-1] == 0.0
+    )
+    assert (
+        got['/site_b']['truck_total'] == two_sites['before_reset']['/site_b']
+    )  # untouched: no new message
 
 
 def test_diagnostics_stay_absolute_with_the_namespace_in_the_status_name(two_sites: dict) -> None:
@@ -146,7 +196,10 @@ def test_diagnostics_stay_absolute_with_the_namespace_in_the_status_name(two_sit
     for ns in SITES:
         for node in NODES:
             status = two_sites['statuses'][status_name(node, ns)]
-            assert status.name == f'excavator_payload{ns}/{node}' and status.hardware_id == 'generic-14t'
+            assert (
+                status.name == f'excavator_payload{ns}/{node}'
+                and status.hardware_id == 'generic-14t'
+            )
     assert not {f'excavator_payload/{n}' for n in NODES} & names
     estimator = key_values(two_sites['statuses'][status_name('payload_estimator', '/site_a')])
     assert 'received /site_a/excavator/payload/joint_torques' in estimator

@@ -182,13 +182,15 @@ def test_ingest_declares_only_the_machine(context: Context) -> None:
     node = SensorIngest(context=context, cli_args=['--ros-args', '--params-file', str(MACHINE)])
     try:
         assert not any(n.startswith('payload_model.') for n in node._parameters)
-        assert node.topics['pressures'] == 'excavator/hydraulics/pressures'  # relative: moves with a namespace
-        assert node.resolve_topic_name(node.topics['pressures']) == '/excavator/hydraulics/pressures'
+        pressures = node.topics['pressures']
+        assert pressures == 'excavator/hydraulics/pressures'  # relative: moves with a namespace
+        assert node.resolve_topic_name(pressures) == '/excavator/hydraulics/pressures'
     finally:
         node.destroy_node()
 
 
 # --- integers where doubles are meant, as people write them ------------------------------------
+
 
 def _call(executor, client, request, timeout: float = 10.0):
     future = client.call_async(request)
@@ -200,10 +202,12 @@ def _call(executor, client, request, timeout: float = 10.0):
 
 
 @pytest.mark.dds
-def test_integers_for_doubles_at_start_and_through_the_parameter_service(files: dict[str, Path],
-                                                                          tmp_path: Path) -> None:
-    """`truck_target_kg:=30000` at start, then what `ros2 param set /payload_estimator truck_target_kg
-    12000` sends (an INTEGER) to the running node's set_parameters service: both taken as doubles."""
+def test_integers_for_doubles_at_start_and_through_the_parameter_service(
+    files: dict[str, Path], tmp_path: Path
+) -> None:
+    """`truck_target_kg:=30000` at start, then what `ros2 param set /payload_estimator
+    truck_target_kg 12000` sends (an INTEGER) to the running node's set_parameters service:
+    both taken as doubles."""
     from rcl_interfaces.msg import Parameter as ParameterMsg
     from rcl_interfaces.msg import ParameterValue
     from rcl_interfaces.srv import GetParameters, SetParameters
@@ -211,9 +215,21 @@ def test_integers_for_doubles_at_start_and_through_the_parameter_service(files: 
     extra = tmp_path / 'integers.yaml'
     extra.write_text('/**:\n  ros__parameters:\n    stale_timeout_s: 2\n')
     domain = private_domain(98)
-    cmd = [executable('payload_estimator'), '--ros-args', '--params-file', str(MACHINE), '--params-file',
-           str(files['model']), '--params-file', str(extra), '-p', 'truck_target_kg:=30000']
-    p = subprocess.Popen(cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [
+        executable('payload_estimator'),
+        '--ros-args',
+        '--params-file',
+        str(MACHINE),
+        '--params-file',
+        str(files['model']),
+        '--params-file',
+        str(extra),
+        '-p',
+        'truck_target_kg:=30000',
+    ]
+    p = subprocess.Popen(
+        cmd, env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     ctx = Context()
     rclpy.init(args=[], context=ctx, domain_id=domain)
     node = rclpy.create_node('param_client', context=ctx)
@@ -222,17 +238,25 @@ def test_integers_for_doubles_at_start_and_through_the_parameter_service(files: 
     try:
         get = node.create_client(GetParameters, '/payload_estimator/get_parameters')
         put = node.create_client(SetParameters, '/payload_estimator/set_parameters')
-        assert get.wait_for_service(timeout_sec=30.0) and put.wait_for_service(timeout_sec=10.0), \
+        assert get.wait_for_service(timeout_sec=30.0) and put.wait_for_service(timeout_sec=10.0), (
             p.poll() is None or p.communicate()
+        )
         names = ['truck_target_kg', 'stale_timeout_s']
         started = _call(executor, get, GetParameters.Request(names=names)).values
         assert [v.type for v in started] == [ParameterType.PARAMETER_DOUBLE] * 2
         assert [v.double_value for v in started] == [30000.0, 2.0]
 
         def set_integer(value: int):
-            request = SetParameters.Request(parameters=[ParameterMsg(
-                name='truck_target_kg', value=ParameterValue(type=ParameterType.PARAMETER_INTEGER,
-                                                             integer_value=value))])
+            request = SetParameters.Request(
+                parameters=[
+                    ParameterMsg(
+                        name='truck_target_kg',
+                        value=ParameterValue(
+                            type=ParameterType.PARAMETER_INTEGER, integer_value=value
+                        ),
+                    )
+                ]
+            )
             return _call(executor, put, request).results[0]
 
         ok = set_integer(12000)

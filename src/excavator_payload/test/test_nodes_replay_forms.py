@@ -16,6 +16,7 @@ the shipped cycles bag (one lift) in each form, and what it publishes is compare
 - `-r 2` without use_sim_time (the estimator sees 400 Hz): payload_estimator ERROR and one
   log line naming the rate and the fix; no mass, no lift.
 """
+
 from __future__ import annotations
 
 import json
@@ -63,9 +64,23 @@ def short(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope='module')
 def offline(one_lift: Path, params_yaml: Path) -> list[float]:
-    r = subprocess.run([executable('excavator-payload'), 'estimate', '--machine', str(MACHINE), '--params',
-                        str(params_yaml), str(one_lift), '--json', '--quiet'], capture_output=True, text=True,
-                       check=True, timeout=300)
+    r = subprocess.run(
+        [
+            executable('excavator-payload'),
+            'estimate',
+            '--machine',
+            str(MACHINE),
+            '--params',
+            str(params_yaml),
+            str(one_lift),
+            '--json',
+            '--quiet',
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=300,
+    )
     lifts = [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
     assert len(lifts) == 1, lifts
     return lifts
@@ -90,13 +105,19 @@ class Played:
         return {level_name(s) for s in self.statuses.get(f'excavator_payload/{node}', [])}
 
     def errors(self, node: str) -> list[str]:
-        return [s.message for s in self.statuses.get(f'excavator_payload/{node}', []) if level_name(s) == 'ERROR']
+        return [
+            s.message
+            for s in self.statuses.get(f'excavator_payload/{node}', [])
+            if level_name(s) == 'ERROR'
+        ]
 
     def log_lines(self, words: str) -> list[str]:
         return [line for line in self.output.splitlines() if words in line]
 
 
-def play(bag: Path, params_yaml: Path, salt: int, sim_time: bool, pipeline: bool = True, **options) -> Played:
+def play(
+    bag: Path, params_yaml: Path, salt: int, sim_time: bool, pipeline: bool = True, **options
+) -> Played:
     """Start the nodes, play `bag` with the player `options`, wait until the nodes are done."""
     domain = private_domain(salt)
     session = Session(domain, 'replay_forms_listener')
@@ -111,9 +132,13 @@ def play(bag: Path, params_yaml: Path, salt: int, sim_time: bool, pipeline: bool
     def on_mass(_msg: Float64) -> None:
         masses[0] += 1
 
-    session.node.create_subscription(Float64, '/excavator/payload/lift', lambda m: lifts.append(m.data), LIFT_QOS)
+    session.node.create_subscription(
+        Float64, '/excavator/payload/lift', lambda m: lifts.append(m.data), LIFT_QOS
+    )
     session.node.create_subscription(Float64, '/excavator/payload/mass', on_mass, MASS_QOS)
-    session.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, DIAGNOSTICS_QOS)
+    session.node.create_subscription(
+        DiagnosticArray, '/diagnostics', on_diagnostics, DIAGNOSTICS_QOS
+    )
     nodes = NodeProcesses(MACHINE, params_yaml, domain, pipeline=pipeline, sim_time=sim_time)
     try:
         nodes.start()
@@ -121,14 +146,19 @@ def play(bag: Path, params_yaml: Path, salt: int, sim_time: bool, pipeline: bool
         player = Rosbag2Player(session.node, bag, **options)
         assert player.wait_for_subscribers(list(player.publishers), 60.0), nodes.output()
         end = time.monotonic() + 60.0
-        while not all(f'excavator_payload/{n}' in statuses for n in NODES) and time.monotonic() < end:
+        while (
+            not all(f'excavator_payload/{n}' in statuses for n in NODES) and time.monotonic() < end
+        ):
             time.sleep(0.1)
         sent = dict(player.play())
         _settle(statuses)
         assert nodes.alive(), nodes.output()
         late = np.array(player.lateness_ns) * 1e-6
-        lateness = {'median': float(np.median(late)), 'p99': float(np.percentile(late, 99)),
-                    'max': float(late.max())}
+        lateness = {
+            'median': float(np.median(late)),
+            'p99': float(np.percentile(late, 99)),
+            'max': float(late.max()),
+        }
     finally:
         nodes.stop()
         output = nodes.output()
@@ -143,7 +173,11 @@ def _settle(statuses: dict[str, list], quiet_s: float = 2.5, timeout_s: float = 
     last, since = None, time.monotonic()
     while time.monotonic() < end:
         history = statuses.get('excavator_payload/payload_estimator', [])
-        got = key_values(history[-1]).get('received /excavator/payload/joint_torques') if history else None
+        got = (
+            key_values(history[-1]).get('received /excavator/payload/joint_torques')
+            if history
+            else None
+        )
         if got != last:
             last, since = got, time.monotonic()
         elif time.monotonic() - since > quiet_s:
@@ -155,14 +189,24 @@ def _assert_weighed_as_offline(run: Played, offline: list[float]) -> None:
     print(f'lifts {run.lifts} (offline {offline}), player lateness ms {run.lateness_ms}')
     for node in NODES:
         values = key_values(run.latest(node))
-        print(node, {k: v for k, v in values.items() if k.startswith(('bad', 'received', 'fault', 'input_'))})
+        print(
+            node,
+            {
+                k: v
+                for k, v in values.items()
+                if k.startswith(('bad', 'received', 'fault', 'input_'))
+            },
+        )
     assert len(run.lifts) == len(offline), (run.lifts, offline, run.output[-3000:])
     for live, off in zip(run.lifts, offline):
         assert abs(live - off) <= TOLERANCE * off, (run.lifts, offline)
     assert run.masses > 1000
     assert not run.log_lines(CLOCK_FIX), run.log_lines(CLOCK_FIX)
     for node in NODES:
-        assert not [m for m in run.errors(node) if CLOCK_FIX in m or 'sample_rate' in m], (node, run.errors(node))
+        assert not [m for m in run.errors(node) if CLOCK_FIX in m or 'sample_rate' in m], (
+            node,
+            run.errors(node),
+        )
 
 
 PER_MESSAGE = {
@@ -176,29 +220,40 @@ PER_MESSAGE = {
 
 
 @pytest.mark.parametrize('form', list(PER_MESSAGE))
-def test_per_message_clock_weighs_as_offline(form: str, one_lift: Path, params_yaml: Path,
-                                             offline: list[float]) -> None:
-    """`ros2 bag play BAG --clock-topics /excavator/hydraulics/pressures [-r R]`, use_sim_time:=true."""
+def test_per_message_clock_weighs_as_offline(
+    form: str, one_lift: Path, params_yaml: Path, offline: list[float]
+) -> None:
+    """`ros2 bag play BAG --clock-topics /excavator/hydraulics/pressures [-r R]`, use_sim_time."""
     options = dict(PER_MESSAGE[form])
     pipeline = options.pop('pipeline', True)
     if not options.get('clock_all'):
         options['clock_topics'] = (PRESSURES,)
-    run = play(one_lift, params_yaml, 11 + list(PER_MESSAGE).index(form), sim_time=True, pipeline=pipeline,
-               **options)
+    run = play(
+        one_lift,
+        params_yaml,
+        11 + list(PER_MESSAGE).index(form),
+        sim_time=True,
+        pipeline=pipeline,
+        **options,
+    )
     _assert_weighed_as_offline(run, offline)
     values = key_values(run.latest('sensor_ingest'))
-    assert values['clock'] in ('per_message', 'unknown') and values['samples_refused_timer_clock'] == '0'
+    assert (
+        values['clock'] in ('per_message', 'unknown')
+        and values['samples_refused_timer_clock'] == '0'
+    )
 
 
-def test_plain_play_without_sim_time_weighs_as_offline(one_lift: Path, params_yaml: Path,
-                                                       offline: list[float]) -> None:
+def test_plain_play_without_sim_time_weighs_as_offline(
+    one_lift: Path, params_yaml: Path, offline: list[float]
+) -> None:
     """`ros2 bag play BAG` at 1x, nodes on the wall clock: receive-time pairing."""
     run = play(one_lift, params_yaml, 21, sim_time=False, rate=1.0)
     _assert_weighed_as_offline(run, offline)
 
 
 def _assert_refused(run: Played, node: str, words: list[str], others_quiet: bool = True) -> str:
-    """`node`'s status ERROR naming the fix, one log line, nothing weighed; its last ERROR message."""
+    """`node`'s status ERROR naming the fix, one log line, nothing weighed; its last ERROR."""
     print({n: sorted(run.levels(n)) for n in NODES}, run.errors(node)[:1])
     errors = run.errors(node)
     assert errors and all(w in errors[-1] for w in words), (errors, run.output[-3000:])
@@ -215,7 +270,9 @@ def _assert_refused(run: Played, node: str, words: list[str], others_quiet: bool
 
 
 @pytest.mark.parametrize('hz, rate', [(40.0, 1.0), (100.0, 0.5)])
-def test_timer_clock_is_refused_naming_the_fix(hz: float, rate: float, short: Path, params_yaml: Path) -> None:
+def test_timer_clock_is_refused_naming_the_fix(
+    hz: float, rate: float, short: Path, params_yaml: Path
+) -> None:
     """`ros2 bag play BAG --clock [HZ] [-r R]`, use_sim_time:=true: no sample has its own time."""
     run = play(short, params_yaml, 31 if hz == 40.0 else 32, sim_time=True, rate=rate, clock_hz=hz)
     _assert_refused(run, 'sensor_ingest', ['timer', '--clock'])
@@ -223,7 +280,9 @@ def test_timer_clock_is_refused_naming_the_fix(hz: float, rate: float, short: Pa
     assert int(values['samples_refused_timer_clock']) > 0
 
 
-def test_sim_time_without_any_clock_is_refused_naming_the_fix(short: Path, params_yaml: Path) -> None:
+def test_sim_time_without_any_clock_is_refused_naming_the_fix(
+    short: Path, params_yaml: Path
+) -> None:
     """`ros2 bag play BAG` (no clock at all) while the nodes run with use_sim_time:=true."""
     run = play(short, params_yaml, 33, sim_time=True, rate=1.0)
     # no sample can be stamped, so downstream nothing arrives: torque_computation reports its

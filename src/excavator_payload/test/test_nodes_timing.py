@@ -1,7 +1,8 @@
-"""Sample times that see through sender stalls (`nodes.timing`), and the clock check (`nodes.inputs`).
+"""Sample times that see through sender stalls (`nodes.timing`); the clock check (`nodes.inputs`).
 
 No DDS: the streams are built here, as a stalling player or a real gap makes them.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -23,7 +24,7 @@ def _run(times: np.ndarray, **kwargs) -> tuple[np.ndarray, np.ndarray, SampleTim
 
 
 def _stalled(recorded: np.ndarray, at: int, stall_s: float, burst_dt: float = 1e-4) -> np.ndarray:
-    """The clock a per-message player gives: samples due during a stall of stall_s after sample `at`
+    """The clock a per-message player gives: samples due in a stall of stall_s after sample `at`
     go out in one burst when it ends, each with the player's time then."""
     t = recorded.copy()
     resume = recorded[at] + stall_s
@@ -85,7 +86,9 @@ def test_a_sender_a_little_slow_still_catches_up() -> None:
 
 def test_time_going_back_while_holding_releases_and_goes_on() -> None:
     recorded = 100.0 + T * np.arange(300)
-    times = np.concatenate([recorded[:100], [recorded[99] + 0.05], recorded[:50]])  # a hole, then a loop
+    times = np.concatenate(
+        [recorded[:100], [recorded[99] + 0.05], recorded[:50]]
+    )  # a hole, then a loop
     out, items, st = _run(times)
     np.testing.assert_array_equal(items, np.arange(len(times)))
     np.testing.assert_array_equal(out, times)
@@ -115,6 +118,7 @@ def test_resume_count_intervals_end_the_wait() -> None:
 
 # --- the clock check ---------------------------------------------------------------------------
 
+
 def _judged(observations: list[tuple[bool, float]]) -> str:
     check = ClockCheck()
     check.clocks = 1
@@ -129,8 +133,10 @@ def test_a_clock_before_each_message_is_per_message() -> None:
     assert _judged(seen) == 'per_message'
 
 
-def _timer_seen(clock_hz: float, rate: float, phase_s: float, jitter_s: float) -> list[tuple[bool, float]]:
-    """What the check sees of pressures at 200 Hz x rate (wall, starting at phase_s, each late by up to
+def _timer_seen(
+    clock_hz: float, rate: float, phase_s: float, jitter_s: float
+) -> list[tuple[bool, float]]:
+    """What the check sees of pressures at 200 Hz x rate (wall, from phase_s, each late by up to
     jitter_s as a player is) under a /clock timer at clock_hz: own clock or not, and the lag."""
     rng = np.random.default_rng(3)
     ticks = np.arange(0.0, 12.0, 1.0 / clock_hz)
@@ -141,18 +147,29 @@ def _timer_seen(clock_hz: float, rate: float, phase_s: float, jitter_s: float) -
         k = int(np.searchsorted(ticks, t, side='right')) - 1
         seen.append((k != last, float(t - ticks[k])))
         last = k
-    return seen[-inputs.CLOCK_WINDOW:]
+    return seen[-inputs.CLOCK_WINDOW :]
 
 
-@pytest.mark.parametrize('clock_hz, rate', [(40.0, 1.0), (100.0, 1.0), (40.0, 4.0), (100.0, 4.0), (100.0, 0.5),
-                                            (100.0, 0.25), (1.0, 1.0), (10.0, 0.1)])
+@pytest.mark.parametrize(
+    'clock_hz, rate',
+    [
+        (40.0, 1.0),
+        (100.0, 1.0),
+        (40.0, 4.0),
+        (100.0, 4.0),
+        (100.0, 0.5),
+        (100.0, 0.25),
+        (1.0, 1.0),
+        (10.0, 0.1),
+    ],
+)
 @pytest.mark.parametrize('phase_s', [0.0033, 0.0071])
 def test_a_timer_clock_is_a_timer(clock_hz: float, rate: float, phase_s: float) -> None:
     assert _judged(_timer_seen(clock_hz, rate, phase_s, jitter_s=0.004)) == 'timer'
 
 
 def test_a_timer_locked_just_ahead_of_each_message_gives_it_its_time() -> None:
-    """The one case the check cannot tell (a 100 Hz timer at rate 0.5, its ticks a fixed 1 ms ahead of
+    """The one case the check cannot tell (a 100 Hz timer at rate 0.5, ticks a fixed 1 ms before
     every message): then each message does get a /clock of its own, 1 ms x 0.5 before its time."""
     seen = _timer_seen(100.0, 0.5, phase_s=0.001, jitter_s=0.0)
     assert all(own for own, _ in seen) and max(lag for _, lag in seen) < inputs.TIMER_LAG_S

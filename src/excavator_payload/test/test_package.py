@@ -139,40 +139,71 @@ def test_installed_messages_serialize_from_that_install(colcon_workspace: Path) 
 
 
 def _sourced(ws_install: Path, command: str, cwd: Path) -> subprocess.CompletedProcess:
-    """`command` in bash after sourcing the workspace (`source install/setup.bash`), as a ROS user runs it."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(('AMENT_', 'COLCON_', 'CMAKE_PREFIX'))}
+    """`command` in bash after sourcing the workspace (`source install/setup.bash`), as a ROS
+    user runs it."""
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith(('AMENT_', 'COLCON_', 'CMAKE_PREFIX'))
+    }
     env.pop('PYTHONPATH', None)
-    env['PATH'] = os.pathsep.join([str(Path(sys.executable).parent.parent / 'no-such-dir'),
-                                   *[p for p in env.get('PATH', '').split(os.pathsep)
-                                     if Path(p).resolve() != Path(sys.executable).parent.resolve()]])
-    # setup.bash where colcon-bash made one (a ROS machine's colcon-common-extensions), else setup.sh
-    setup = ws_install / 'setup.bash' if (ws_install / 'setup.bash').is_file() else ws_install / 'setup.sh'
+    env['PATH'] = os.pathsep.join(
+        [
+            str(Path(sys.executable).parent.parent / 'no-such-dir'),
+            *[
+                p
+                for p in env.get('PATH', '').split(os.pathsep)
+                if Path(p).resolve() != Path(sys.executable).parent.resolve()
+            ],
+        ]
+    )
+    # setup.bash where colcon-bash made one (colcon-common-extensions), else setup.sh
+    setup = (
+        ws_install / 'setup.bash'
+        if (ws_install / 'setup.bash').is_file()
+        else ws_install / 'setup.sh'
+    )
     script = f'. {setup} && {command}'
-    return subprocess.run(['bash', '-c', script], env=env, cwd=cwd, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        ['bash', '-c', script], env=env, cwd=cwd, capture_output=True, text=True, timeout=120
+    )
 
 
-def test_excavator_payload_is_on_path_after_sourcing(colcon_workspace: Path, tmp_path: Path) -> None:
-    """`source install/setup.bash` puts bin/excavator-payload on PATH (the venv's own bin taken off it)."""
-    result = _sourced(colcon_workspace, 'command -v excavator-payload && excavator-payload --help', tmp_path)
+def test_excavator_payload_is_on_path_after_sourcing(
+    colcon_workspace: Path, tmp_path: Path
+) -> None:
+    """`source install/setup.bash` puts bin/excavator-payload on PATH (the venv's own bin
+    taken off it)."""
+    result = _sourced(
+        colcon_workspace, 'command -v excavator-payload && excavator-payload --help', tmp_path
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     where, *help_text = result.stdout.splitlines()
     assert where == str(colcon_workspace / 'excavator_payload' / 'bin' / 'excavator-payload')
     assert any('example:' in line for line in help_text)
 
 
-def test_ros2_run_finds_every_executable_through_the_ament_index(colcon_workspace: Path, tmp_path: Path) -> None:
+def test_ros2_run_finds_every_executable_through_the_ament_index(
+    colcon_workspace: Path, tmp_path: Path
+) -> None:
     """What `ros2 run excavator_payload NAME` does: <prefix of the package in the ament index>/lib/
-    excavator_payload/NAME, executable; and `processes.executable`, which the tests use, finds the same."""
-    code = ('import os, sys\n'
-            'from ament_index_python.packages import get_package_prefix\n'
-            'from excavator_payload.nodes.processes import executable\n'
-            'lib = os.path.join(get_package_prefix("excavator_payload"), "lib", "excavator_payload")\n'
-            'for name in sys.argv[1:]:\n'
-            '    path = os.path.join(lib, name)\n'
-            '    assert os.access(path, os.X_OK), path\n'
-            '    assert executable(name) == path, (executable(name), path)\n'
-            '    print(path)\n')
-    result = _sourced(colcon_workspace, f'{sys.executable} -c \'{code}\' {" ".join(EXECUTABLES)}', tmp_path)
+    excavator_payload/NAME, executable; and `processes.executable`, which the tests use, finds
+    the same.
+    """
+    code = (
+        'import os, sys\n'
+        'from ament_index_python.packages import get_package_prefix\n'
+        'from excavator_payload.nodes.processes import executable\n'
+        'lib = os.path.join(get_package_prefix("excavator_payload"), "lib", "excavator_payload")\n'
+        'for name in sys.argv[1:]:\n'
+        '    path = os.path.join(lib, name)\n'
+        '    assert os.access(path, os.X_OK), path\n'
+        '    assert executable(name) == path, (executable(name), path)\n'
+        '    print(path)\n'
+    )
+    result = _sourced(
+        colcon_workspace, f'{sys.executable} -c \'{code}\' {" ".join(EXECUTABLES)}', tmp_path
+    )
     assert result.returncode == 0, result.stderr
     assert len(result.stdout.split()) == len(EXECUTABLES)
     run = _sourced(colcon_workspace, f'"{result.stdout.split()[0]}" estimate --help', tmp_path)
@@ -184,6 +215,7 @@ def test_bags_are_not_installed_unless_asked(colcon_install: Path, tmp_path: Pat
     assert (share / 'config' / 'machine.yaml').is_file() and not (share / 'bags').exists()
     import runpy
     import setuptools
+
     for value, expected in (('', False), ('1', True)):
         captured: dict = {}
         saved, cwd = setuptools.setup, os.getcwd()
@@ -200,18 +232,27 @@ def test_bags_are_not_installed_unless_asked(colcon_install: Path, tmp_path: Pat
         assert ('share/excavator_payload/bags/cycles' in targets) == expected, targets
 
 
-def test_demo_without_installed_bags_says_where_it_looked(colcon_workspace: Path, tmp_path: Path) -> None:
+def test_demo_without_installed_bags_says_where_it_looked(
+    colcon_workspace: Path, tmp_path: Path
+) -> None:
     """From an install without the bags and outside the workspace: one line naming each place; with
     EXCAVATOR_PAYLOAD_BAGS it finds them (the check is `demo`'s own finder, not a whole demo)."""
     result = _sourced(colcon_workspace, 'excavator-payload demo --offline --out out', tmp_path)
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert result.returncode == 1 and len(lines) == 1, result.stderr
-    for words in ('EXCAVATOR_PAYLOAD_BAGS', 'share/excavator_payload/bags', 'EXCAVATOR_PAYLOAD_INSTALL_BAGS',
-                  str(tmp_path / 'src' / 'excavator_payload' / 'bags')):
+    for words in (
+        'EXCAVATOR_PAYLOAD_BAGS',
+        'share/excavator_payload/bags',
+        'EXCAVATOR_PAYLOAD_INSTALL_BAGS',
+        str(tmp_path / 'src' / 'excavator_payload' / 'bags'),
+    ):
         assert words in lines[0], lines[0]
     code = 'from excavator_payload.commands.demo import shipped_paths; print(*shipped_paths())'
-    found = _sourced(colcon_workspace, f'EXCAVATOR_PAYLOAD_BAGS={REPO / "bags"} {sys.executable} -c "{code}"',
-                     tmp_path)
+    found = _sourced(
+        colcon_workspace,
+        f'EXCAVATOR_PAYLOAD_BAGS={REPO / "bags"} {sys.executable} -c "{code}"',
+        tmp_path,
+    )
     assert found.returncode == 0, found.stderr
     machine, bags = found.stdout.split()
     assert bags == str(REPO / 'bags') and Path(machine).is_file()

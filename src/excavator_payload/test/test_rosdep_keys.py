@@ -8,6 +8,7 @@ The rosdistro files are read from a git snapshot of github:ros/rosdistro (the se
 `fetch`, or a clone) at EXCAVATOR_PAYLOAD_ROSDISTRO (default /work/.mirror/ros+rosdistro/repo),
 not shipped; the check skips without one.
 """
+
 from __future__ import annotations
 
 import os
@@ -29,9 +30,13 @@ unless PIP_BREAK_SYSTEM_PACKAGES=1 (docs/machine.md says so)."""
 
 
 def _show(path: str) -> str:
-    r = subprocess.run(['git', '-C', str(SNAPSHOT), 'show', f'HEAD:{path}'], capture_output=True, check=False)
+    r = subprocess.run(
+        ['git', '-C', str(SNAPSHOT), 'show', f'HEAD:{path}'], capture_output=True, check=False
+    )
     if r.returncode != 0:
-        pytest.skip(f'no rosdistro snapshot with {path} at {SNAPSHOT} (EXCAVATOR_PAYLOAD_ROSDISTRO)')
+        pytest.skip(
+            f'no rosdistro snapshot with {path} at {SNAPSHOT} (EXCAVATOR_PAYLOAD_ROSDISTRO)'
+        )
     return r.stdout.decode()
 
 
@@ -64,7 +69,7 @@ def _keys(package_xml: Path, tags: tuple[str, ...]) -> list[str]:
 
 
 def noble_rule(rules: dict, key: str) -> object:
-    """What rosdep installs for `key` on ubuntu noble (a list of apt packages or an installer dict),
+    """What rosdep installs for `key` on ubuntu noble (apt packages, or an installer dict),
     None if it has no rule there."""
     ubuntu = (rules.get(key) or {}).get('ubuntu')
     if isinstance(ubuntu, dict) and not set(ubuntu) & {'pip', 'apt', 'source'}:
@@ -74,7 +79,9 @@ def noble_rule(rules: dict, key: str) -> object:
 
 def _unresolved(keys: list[str], rules: dict, released: set[str]) -> list[str]:
     ours = set(_workspace_packages())
-    return [k for k in keys if k not in ours and k not in released and noble_rule(rules, k) is None]
+    return [
+        k for k in keys if k not in ours and k not in released and noble_rule(rules, k) is None
+    ]
 
 
 def test_the_workspace_holds_both_packages() -> None:
@@ -82,9 +89,10 @@ def test_the_workspace_holds_both_packages() -> None:
 
 
 @pytest.mark.parametrize('package', ['excavator_payload', 'excavator_payload_msgs'])
-def test_every_run_and_build_key_resolves_on_noble(package: str, rosdep_rules: dict,
-                                                   jazzy_packages: set[str]) -> None:
-    """`rosdep install --from-paths src --ignore-src -t exec` (and the build keys of the msgs package)."""
+def test_every_run_and_build_key_resolves_on_noble(
+    package: str, rosdep_rules: dict, jazzy_packages: set[str]
+) -> None:
+    """`rosdep install --from-paths src --ignore-src -t exec`, and the build keys of the msgs."""
     keys = _keys(_workspace_packages()[package], RUN_TAGS)
     assert keys
     assert _unresolved(keys, rosdep_rules, jazzy_packages) == []
@@ -96,14 +104,21 @@ def test_every_test_key_resolves_on_noble(rosdep_rules: dict, jazzy_packages: se
 
 
 def test_rosbags_resolves_to_pip_and_nothing_else_does(rosdep_rules: dict) -> None:
-    """rosbags is on PyPI only: its key installs with pip; every other system key is an apt package."""
+    """rosbags is on PyPI only: its key installs with pip; every other system key is apt's."""
     keys = _keys(_workspace_packages()['excavator_payload'], RUN_TAGS + TEST_TAGS)
-    pip = {k: noble_rule(rosdep_rules, k) for k in keys if isinstance(noble_rule(rosdep_rules, k), dict)}
+    pip = {
+        k: noble_rule(rosdep_rules, k)
+        for k in keys
+        if isinstance(noble_rule(rosdep_rules, k), dict)
+    }
     assert set(pip) == set(PIP_ONLY), pip
     for key, package in PIP_ONLY.items():
         assert pip[key] == {'pip': {'packages': [package]}}
 
 
-def test_the_check_fails_for_a_key_that_does_not_exist(rosdep_rules: dict, jazzy_packages: set[str]) -> None:
-    assert _unresolved(['python3-rosbags', 'python3-no-such-thing', 'rclpy'], rosdep_rules, jazzy_packages) == [
-        'python3-rosbags', 'python3-no-such-thing']
+def test_the_check_fails_for_a_key_that_does_not_exist(
+    rosdep_rules: dict, jazzy_packages: set[str]
+) -> None:
+    assert _unresolved(
+        ['python3-rosbags', 'python3-no-such-thing', 'rclpy'], rosdep_rules, jazzy_packages
+    ) == ['python3-rosbags', 'python3-no-such-thing']

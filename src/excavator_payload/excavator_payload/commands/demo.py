@@ -50,13 +50,14 @@ def _bag_folders() -> list[tuple[Path, str]]:
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         try:
-            out.append((Path(get_package_share_directory('excavator_payload')) / 'bags', 'the installed share'))
+            share = Path(get_package_share_directory('excavator_payload'))
+            out.append((share / 'bags', 'the installed share'))
         except (PackageNotFoundError, OSError, ValueError, KeyError):
             pass
     except ImportError:
         pass
     out.append((Path(__file__).resolve().parents[2] / 'bags', 'the source tree'))
-    out.append((Path.cwd() / 'src' / 'excavator_payload' / 'bags', 'the workspace in the current folder'))
+    out.append((Path.cwd() / 'src' / 'excavator_payload' / 'bags', 'the workspace here'))
     return out
 
 
@@ -69,14 +70,14 @@ def shipped_paths() -> tuple[Path, Path]:
     looked = []
     for folder, what in _bag_folders():
         if all((folder / name).is_dir() for name in (*IDENTIFY_STATIC, *IDENTIFY_DYNAMIC, *WEIGH)):
-            machine = next((p for p in (folder.parent / 'config' / 'machine.yaml', *_installed_machine())
-                            if p.is_file()), None)
+            files = (folder.parent / 'config' / 'machine.yaml', *_installed_machine())
+            machine = next((p for p in files if p.is_file()), None)
             if machine is not None:
                 return machine, folder
         looked.append(f'{folder} ({what})')
-    raise UserError(f'the shipped bags were not found; looked in {"; ".join(looked)}. Set {BAGS_ENV} to the '
-                    'source tree\'s src/excavator_payload/bags, run from the workspace, or build with '
-                    'EXCAVATOR_PAYLOAD_INSTALL_BAGS=1 to install them')
+    raise UserError(f'the shipped bags were not found; looked in {"; ".join(looked)}. Set '
+                    f'{BAGS_ENV} to the source tree\'s src/excavator_payload/bags, run from the '
+                    'workspace, or build with EXCAVATOR_PAYLOAD_INSTALL_BAGS=1 to install them')
 
 
 def _installed_machine() -> list[Path]:

@@ -65,14 +65,15 @@ def checked_namespace(text: str) -> str:
     UserError (usage) naming the rule if it is not one."""
     namespace = '/' + text.strip().strip('/') if text.strip() not in ('', '/') else '/'
     if not _NAMESPACE.match(namespace):
-        raise UserError(f'--namespace: {text!r} is not a ROS namespace (names of letters, digits and _ '
-                        'separated by /, none starting with a digit)', 2)
+        raise UserError(f'--namespace: {text!r} is not a ROS namespace (names of letters, '
+                        'digits and _ separated by /, none starting with a digit)', 2)
     return namespace
 
 
 def status_name(node: str, namespace: str = '/') -> str:
-    """The /diagnostics status name of one of the suite's nodes: `excavator_payload/<node>` in the root
-    namespace, `excavator_payload/site1/<node>` under /site1 (/diagnostics is shared by every suite)."""
+    """The /diagnostics status name of one of the suite's nodes: `excavator_payload/<node>` in
+    the root namespace, `excavator_payload/site1/<node>` under /site1 (/diagnostics is shared
+    by every suite)."""
     inner = namespace.strip('/')
     return f'excavator_payload/{inner}/{node}' if inner else f'excavator_payload/{node}'
 
@@ -103,8 +104,9 @@ class PayloadNode(Node):
             self.destroy_node()
             raise
         sim = bool(self.get_parameter('use_sim_time').value)
-        self.health = Health(status_name(name, self.get_namespace()).removeprefix('excavator_payload/'),
-                             self.machine.name, self.stale_timeout_s, extra=self.extra_status)
+        status = status_name(name, self.get_namespace()).removeprefix('excavator_payload/')
+        self.health = Health(status, self.machine.name, self.stale_timeout_s,
+                             extra=self.extra_status)
         self.mux = InputMux(self, ReceiveClock(sim and self.receive_times), self._batch, self.health)
         if sim and self.receive_times:
             self.mux.add_clock(CLOCK_QOS)

@@ -91,9 +91,10 @@ class ReceiveClock:
 
 @dataclass
 class ClockCheck:
-    """In sim time, where the clock of the clocked messages comes from: 'per_message' (a /clock just
-    before each, as `--clock-topics` publishes it), 'timer' (`ros2 bag play --clock`: most get none of
-    their own, or the latest is milliseconds old), 'none' (nothing publishes /clock), 'unknown'.
+    """In sim time, where the clock of the clocked messages comes from: 'per_message' (a /clock
+    just before each, as `--clock-topics` publishes it), 'timer' (`ros2 bag play --clock`: most
+    get none of their own, or the latest is milliseconds old), 'none' (nothing publishes
+    /clock), 'unknown'.
 
     A timer whose ticks happen to fall less than TIMER_LAG_S before every message (100 Hz at rate
     0.5, phase-locked) passes for per-message: it then does give each message a time of its own,
@@ -107,7 +108,7 @@ class ClockCheck:
     _cached: tuple[float, str] = (-math.inf, 'unknown')
 
     def observe(self, own_clock: bool, lag_s: float) -> None:
-        """A clocked message that had (or had not) a /clock of its own, lag_s after the latest one."""
+        """A clocked message that had (or had not) a /clock of its own, lag_s after the latest."""
         self._seen.append((own_clock, lag_s))
         if len(self._seen) > self.window:
             self._seen.popleft()
@@ -128,7 +129,8 @@ class ClockCheck:
         if not self.clocks:
             recent = self._before_wall is not None and now - self._before_wall <= CLOCK_SILENT_S
             return 'none' if recent else 'unknown'
-        if self._last_wall is None or now - self._last_wall > CLOCK_SILENT_S or len(self._seen) < self.window // 4:
+        silent = self._last_wall is None or now - self._last_wall > CLOCK_SILENT_S
+        if silent or len(self._seen) < self.window // 4:
             return 'unknown'
         unclocked = sum(1 for own, _ in self._seen if not own) / len(self._seen)
         lags = sorted(lag for own, lag in self._seen if own)
@@ -139,11 +141,12 @@ class ClockCheck:
         """The one line naming what is wrong with the clock and the fix, or None."""
         verdict = self.verdict()
         if verdict == 'timer':
-            return (f'/clock comes from a timer (`ros2 bag play --clock`?), not before each message on {topic}: '
-                    f'samples have no time of their own and are not weighed; play the bag with {CLOCK_FIX}')
+            return (f'/clock comes from a timer (`ros2 bag play --clock`?), not before each '
+                    f'message on {topic}: samples have no time of their own and are not weighed; '
+                    f'play the bag with {CLOCK_FIX}')
         if verdict == 'none':
-            return (f'use_sim_time is true but nothing publishes /clock: play the bag with {CLOCK_FIX}, '
-                    'or start the nodes without use_sim_time')
+            return (f'use_sim_time is true but nothing publishes /clock: play the bag with '
+                    f'{CLOCK_FIX}, or start the nodes without use_sim_time')
         return None
 
 

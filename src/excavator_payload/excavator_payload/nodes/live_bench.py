@@ -190,9 +190,10 @@ def _loss_figures(sent: dict[str, int], latest: dict, rate: float, played_s: flo
         got = int(ingest.get(f'received {topic}', 0))
         inputs[topic] = {'sent': n, 'received': got, 'lost': n - got}
     hops = {}
-    for topic, src, dst in ((absolute(OUR_TOPICS['topics.joint_states']), 'sensor_ingest', 'torque_computation'),
-                            (absolute(OUR_TOPICS['topics.joint_torques']), 'torque_computation',
-                             'payload_estimator')):
+    hop_names = (('topics.joint_states', 'sensor_ingest', 'torque_computation'),
+                 ('topics.joint_torques', 'torque_computation', 'payload_estimator'))
+    for name, src, dst in hop_names:
+        topic = absolute(OUR_TOPICS[name])
         pub = int(kv.get(src, {}).get(f'published {topic}', 0))
         got = int(kv.get(dst, {}).get(f'received {topic}', 0))
         hops[topic] = {'published': pub, 'received': got, 'lost': pub - got}

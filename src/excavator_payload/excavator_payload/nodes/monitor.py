@@ -24,8 +24,8 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from excavator_payload.errors import UserError
-from excavator_payload.nodes.common import (DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, LIFT_QOS, MASS_QOS, TOTAL_QOS,
-                                            checked_namespace, status_name)
+from excavator_payload.nodes.common import (DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, LIFT_QOS, MASS_QOS,
+                                            TOTAL_QOS, checked_namespace, status_name)
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.params import OUR_TOPICS
 
@@ -57,7 +57,7 @@ class MonitorState:
     estimator: dict[str, str] = field(default_factory=dict)
     events: list[str] = field(default_factory=list)
     namespace: str = '/'
-    """Only the statuses of the suite under this namespace are shown ('/': the root one's and any)."""
+    """Only the statuses of the suite under this namespace are shown ('/': every status)."""
 
     @property
     def target_kg(self) -> float | None:

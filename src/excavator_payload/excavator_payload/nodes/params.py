@@ -52,7 +52,7 @@ RESTART = {
 
 
 def relative(name: str) -> str:
-    """A ROS name without its leading '/': resolved in the node's namespace (contract section 5)."""
+    """A ROS name without its leading '/': resolved in the node's namespace (contract sec. 5)."""
     return name.lstrip('/')
 
 
@@ -272,7 +272,7 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float, 
     An integer given for it (`truck_target_kg:=30000`, `30000` in a file) is taken as that double,
     as people write numbers; rclpy alone would refuse it as the wrong type.
     """
-    overrides = getattr(node, '_parameter_overrides', None)  # rclpy's --params-file / -p values (see _overrides)
+    overrides = getattr(node, '_parameter_overrides', None)  # the files' and -p values: _overrides
     given = overrides.get(name) if isinstance(overrides, dict) else None
     if given is not None and given.type_ == Parameter.Type.INTEGER:
         overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
@@ -321,7 +321,7 @@ def guard_changes(node: Node, live: Mapping[str, tuple[Check, Apply]]) -> None:
     """
 
     def integers_as_doubles(params: list[Parameter]) -> list[Parameter]:
-        # what `ros2 param set NODE truck_target_kg 30000` sends is an INTEGER; the parameter is a double
+        # `ros2 param set NODE truck_target_kg 30000` sends an INTEGER; the parameter is a double
         out = []
         for p in params:
             if p.type_ == Parameter.Type.INTEGER and node.has_parameter(p.name) and \

@@ -34,9 +34,10 @@ the model's rate by more than `RATE_TOLERANCE` (a flood, a bag played at another
 rate without sim time) are invalid, and while valid input keeps that rate the
 status is ERROR naming the fix, with one log line; masses
 of samples over `MAX_MASS_DELAY_S` behind the newest input (a backlog worked
-off at once) are not published. A hole in the input times that the next samples fill (a stall of the sender:
-a player or driver that sends in one burst what fell due meanwhile) is not a
-gap: `timing.SampleTimes` spreads those samples over it. A lift in progress when its samples turn
+off at once) are not published. A hole in the input times that the next samples
+fill (a stall of the sender: a player or driver that sends in one burst what
+fell due meanwhile) is not a gap: `timing.SampleTimes` spreads those samples
+over it. A lift in progress when its samples turn
 invalid (any of these, or invalid samples from upstream), or whose input stays
 silent for `LIFT_TIMEOUT_S`, is dropped, not guessed: `lifts_dropped` and
 `fault lift_dropped` (the reason) on /diagnostics and a warning in the log;
@@ -157,7 +158,8 @@ class PayloadEstimator(PayloadNode):
         self._last_stamp: float | None = None
         self._stamps: deque[float] = deque(maxlen=self.model.filter.length)
         self._rearm = False
-        self.sample_times: SampleTimes[JointRows] = SampleTimes(1.0 / self.model.filter.rate_hz, GAP_FACTOR)
+        period = 1.0 / self.model.filter.rate_hz
+        self.sample_times: SampleTimes[JointRows] = SampleTimes(period, GAP_FACTOR)
         self._rate_off: tuple[float, float, float] | None = None
         self._rate_logged = False
 
@@ -236,14 +238,15 @@ class PayloadEstimator(PayloadNode):
         elif last is not None and t - last > GAP_FACTOR / rate:
             self._stamps.clear()
             self.window.clear()  # the short-window mass never spans a gap
-            self._invalid(f'gap of {t - last:.3f} s in the input (at {t:.2f} s)', 'gap', note=valid_in)
+            gap = f'gap of {t - last:.3f} s in the input (at {t:.2f} s)'
+            self._invalid(gap, 'gap', note=valid_in)
         self._last_stamp = t
         self._stamps.append(t)
         if len(self._stamps) == self._stamps.maxlen:
             mean_dt = (self._stamps[-1] - self._stamps[0]) / (len(self._stamps) - 1)
             if abs(mean_dt * rate - 1.0) > RATE_TOLERANCE:
-                self._invalid(f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz', 'sample_rate',
-                              note=valid_in)
+                off = f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz'
+                self._invalid(off, 'sample_rate', note=valid_in)
                 if valid_in:
                     now, off = time.monotonic(), self._rate_off
                     since = off[0] if off is not None and now - off[1] <= RATE_ERROR_S else now
@@ -255,8 +258,8 @@ class PayloadEstimator(PayloadNode):
         return x
 
     def _invalid(self, reason: str, kind: str, note: bool = True) -> None:
-        """Samples are invalid for `reason`: a fault of `kind` on /diagnostics, unless `note` is false
-        (the samples were invalid from upstream already, which the node upstream reports)."""
+        """Samples are invalid for `reason`: a fault of `kind` on /diagnostics, unless `note` is
+        false (the samples were invalid from upstream already, which that node reports)."""
         self.reason = reason
         if note:
             self.faults.note(kind, reason)
@@ -354,8 +357,8 @@ class PayloadEstimator(PayloadNode):
         return response
 
     def _rate_problem(self) -> str | None:
-        """The ERROR line while valid input comes at a rate that is not the model's (None otherwise),
-        logged once when it starts."""
+        """The ERROR line while valid input comes at a rate that is not the model's (None
+        otherwise), logged once when it starts."""
         off = self._rate_off
         if off is None or time.monotonic() - off[1] > RATE_ERROR_S:
             self._rate_logged = False
@@ -366,9 +369,10 @@ class PayloadEstimator(PayloadNode):
         if self.get_parameter('use_sim_time').value:
             hint = 'the input is not at the rate the model was identified at'
         else:
-            hint = (f'a bag played at another rate (`ros2 bag play -r`) without use_sim_time? Play it at rate 1, '
-                    f'or with {CLOCK_FIX} and use_sim_time:=true')
-        problem = f'sample_rate: {off[2]:.0f} Hz in, the model expects {rate:g} Hz, nothing is weighed; {hint}'
+            hint = ('a bag played at another rate (`ros2 bag play -r`) without use_sim_time? '
+                    f'Play it at rate 1, or with {CLOCK_FIX} and use_sim_time:=true')
+        problem = (f'sample_rate: {off[2]:.0f} Hz in, the model expects {rate:g} Hz, nothing is '
+                   f'weighed; {hint}')
         if not self._rate_logged:
             self.get_logger().error(problem)
             self._rate_logged = True
@@ -378,7 +382,8 @@ class PayloadEstimator(PayloadNode):
         """Run with every /diagnostics report: a lift in progress whose input is silent for stale_timeout_s
         is reported at risk; silent for LIFT_TIMEOUT_S it is dropped. (Input that comes back late but whole,
         a busy moment, loses nothing; input that comes back with a hole drops the lift then: a gap.)
-        Samples held for a hole (`timing`) whose input went silent are processed as they came."""
+        Samples held for a hole (`timing`) whose input went silent are processed as they came.
+        """
         idle = self.sample_times.flush_idle()
         if idle:
             self._pending.extend(rows for _, rows in idle)

@@ -52,9 +52,10 @@ def installed_prefix() -> Path | None:
 
 
 def executable(name: str) -> str:
-    """The installed console script `name`, found as `ros2 run` finds it: <prefix>/lib/excavator_payload
-    of the package in the ament index (a colcon workspace, `colcon test`); else beside this Python
-    (the development venv's editable install); else on PATH."""
+    """The installed console script `name`, found as `ros2 run` finds it:
+    <prefix>/lib/excavator_payload of the package in the ament index (a colcon workspace,
+    `colcon test`); else beside this Python (the development venv's editable install); else on
+    PATH."""
     prefix = installed_prefix()
     looked = []
     if prefix is not None:

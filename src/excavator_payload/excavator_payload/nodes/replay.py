@@ -97,7 +97,8 @@ class BagReplay:
         self.stop = threading.Event()
         self.publishers: dict[str, object] = {}
         for _, topic, msgtype in self.topics.streams():
-            self.publishers[topic] = node.create_publisher(MSG_TYPES[msgtype], relative(topic), PUBLISH_QOS)
+            msg_type = MSG_TYPES[msgtype]
+            self.publishers[topic] = node.create_publisher(msg_type, relative(topic), PUBLISH_QOS)
         self.published_names = {p.topic_name for p in self.publishers.values()}
         """The fully qualified names published on: the bag's topics under the node's namespace."""
         self.clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
@@ -142,7 +143,8 @@ class BagReplay:
                     return
                 if first is not None and time.monotonic() - first > 1.2:
                     counts = [int(kv.value) for s in statuses.values() for kv in s.values
-                              if kv.key.startswith('publishers ') and kv.key.split(' ', 1)[1] in self.published_names]
+                              if kv.key.startswith('publishers ')
+                              and kv.key.split(' ', 1)[1] in self.published_names]
                     if all(c >= 1 for c in counts):
                         return
                     seen[:] = seen[-10:]
@@ -223,7 +225,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--wait', type=float, default=2.0, metavar='S',
                    help='wait up to S seconds for a subscriber on every topic before starting (default 2)')
     p.add_argument('--namespace', default='/', metavar='NS',
-                   help='publish under this namespace, where the nodes run (default: the root namespace)')
+                   help='publish under this namespace, where the nodes run (default: root)')
     p.add_argument('--quiet', action='store_true', help='no summary on stderr')
     p.set_defaults(run=run)
 

@@ -106,8 +106,8 @@ class SensorIngest(PayloadNode):
         self._invalid.append(self._stale_imu(row, since) or refused)
 
     def _stale_imu(self, row: Samples, since: float) -> bool:
-        """Whether the sample holds an IMU message that came more than max_imu_age_s before the previous
-        sample (`since` s before this one), or after this one."""
+        """Whether the sample holds an IMU message that came more than max_imu_age_s before the
+        previous sample (`since` s before this one), or after this one."""
         late = []
         for name in IMU_NAMES:
             age = float(row.imu_age[name][0])
@@ -145,7 +145,8 @@ class SensorIngest(PayloadNode):
         extra = self.faults.extra([('samples_before_all_imus', str(self.waiting)),
                                    ('samples_with_unknown_angles', str(self.unknown)),
                                    *self._clock_values()])
-        problem = self.mux.clock_check.problem(self._pressure_topic) if self.mux.clock.sim else None
+        sim = self.mux.clock.sim
+        problem = self.mux.clock_check.problem(self._pressure_topic) if sim else None
         if problem != self._clock_logged and problem is not None:
             self.get_logger().error(problem)
         self._clock_logged = problem
@@ -156,7 +157,8 @@ class SensorIngest(PayloadNode):
     def _clock_values(self) -> list[tuple[str, str]]:
         if not self.mux.clock.sim:
             return []
-        return [('clock', self.mux.clock_check.verdict()), ('samples_refused_timer_clock', str(self.refused)),
+        return [('clock', self.mux.clock_check.verdict()),
+                ('samples_refused_timer_clock', str(self.refused)),
                 ('pressures_without_own_clock', str(self.mux.unclocked))]
 
 

@@ -19,8 +19,10 @@ pace), or the normal pace has resumed for `resume_count` intervals without catch
 (a real gap: the samples go on with their own times, and downstream sees the gap as
 before). Counting uses the nominal period (the model's), with `RATE_SLACK` per sample
 for a sender a little off it; an estimate from the times themselves is biased by
-the very bursts it should see through (a replay that starts late begins with one). In the normal course, nothing is held and every time is passed as is.
+the very bursts it should see through (a replay that starts late begins with one).
+In the normal course nothing is held and every time is passed on as it came.
 """
+
 from __future__ import annotations
 
 import time
@@ -31,7 +33,8 @@ from typing import Generic, TypeVar
 Item = TypeVar('Item')
 
 RESUME_COUNT = 5
-"""Intervals of normal pace (each at least half a period) after which a hole not caught up is a gap."""
+"""Intervals of normal pace (each at least half a period) after which a hole not caught up
+is a gap."""
 MAX_HELD = 4000
 """The most samples held while waiting for a hole to be caught up (20 s at 200 Hz)."""
 RATE_SLACK = 0.02
@@ -96,8 +99,11 @@ class SampleTimes(Generic[Item]):
             self._held = []
             self._last = t
             return out
-        last = [tt for tt, _ in self._held[-self.resume_count - 1:]]
-        resumed = len(last) > self.resume_count and min(b - a for a, b in zip(last, last[1:])) >= 0.5 * period
+        last = [tt for tt, _ in self._held[-self.resume_count - 1 :]]
+        resumed = (
+            len(last) > self.resume_count
+            and min(b - a for a, b in zip(last, last[1:])) >= 0.5 * period
+        )
         if resumed or n >= MAX_HELD:
             self.gaps += 1
             return self._release()
