@@ -66,7 +66,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from excavator_payload.estimation import LoadTerms
+from excavator_payload.estimation import TAU23, LoadTerms
+from excavator_payload.model import PayloadModel
 from excavator_payload.noise import N_EFFECTS, SLIDING
 
 Array = NDArray[np.float64]
@@ -128,6 +129,11 @@ class Uncertainty:
 
     covariance: Array | None = None
     correlation_s: float = 0.0
+
+
+def model_uncertainty(model: PayloadModel) -> Uncertainty:
+    """What a lift's 1σ needs of the identified model: its covariance and the τ23 residuals' correlation."""
+    return Uncertainty(model.covariance, float(model.noise.correlation_s[TAU23]))
 
 
 @dataclass(frozen=True)

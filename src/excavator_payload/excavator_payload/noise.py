@@ -40,7 +40,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import nnls
 
 Array = NDArray[np.float64]
 N_FEATURES = 10
@@ -121,6 +120,8 @@ def features(jac: Array, ldot: Array, v_hold: float) -> Array:
 
 def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> NoiseModel:
     """The coefficients from residuals (N,3) of an empty-arm fit at levers and rod speeds (N,3)."""
+    from scipy.optimize import nnls  # offline only: the nodes load no scipy
+
     f = features(jac, ldot, v_hold)
     coef = np.zeros((3, N_FEATURES))
     for r in range(3):

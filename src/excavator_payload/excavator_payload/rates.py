@@ -13,8 +13,9 @@ rate's noise averages away, the bias, which drifts over minutes, stays.
 The mean counts only valid samples and is bias-corrected at the start (the
 weight of the mean is tracked along with it), so the first seconds fall back
 smoothly on what has been seen. Offline and online run the same first-order
-recursion (scipy.signal.lfilter, state carried between calls), so a node gets
-the very numbers an offline run gets.
+recursion, in closed form over stretches of at most STRETCH samples with the
+state carried between calls, so a node gets the numbers an offline run gets
+(to rounding) and no node loads scipy for it.
 """
 from __future__ import annotations
 
@@ -22,9 +23,21 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 Array = NDArray[np.float64]
+STRETCH = 2048
+"""Samples per closed-form step of the recursion ((1 − α)^−k stays near 1 over it)."""
+
+
+def exponential_mean(x: Array, state: Array, alpha: float) -> tuple[Array, Array]:
+    """y_n = (1 − α) y_{n−1} + α x_n over the rows of x (m, k) from y_0 = state (k,); also the last y."""
+    out = np.empty_like(x)
+    for lo in range(0, len(x), STRETCH):
+        part = x[lo:lo + STRETCH]
+        decay = (1.0 - alpha) ** np.arange(1, len(part) + 1)[:, None]
+        out[lo:lo + STRETCH] = decay * (state + alpha * np.cumsum(part / decay, axis=0))
+        state = out[lo + len(part) - 1]
+    return out, state
 
 
 @dataclass
@@ -33,7 +46,7 @@ class GyroBias:
 
     tau_s: float = 30.0
     rate_hz: float = 200.0
-    _state: Array = field(default_factory=lambda: np.zeros((1, 4)), repr=False)
+    _state: Array = field(default_factory=lambda: np.zeros(4), repr=False)
     _last: Array = field(default_factory=lambda: np.full(3, np.nan), repr=False)
 
     @property
@@ -41,7 +54,7 @@ class GyroBias:
         return 1.0 - float(np.exp(-1.0 / (self.tau_s * self.rate_hz)))
 
     def reset(self) -> None:
-        self._state = np.zeros((1, 4))
+        self._state = np.zeros(4)
         self._last = np.full(3, np.nan)
 
     def update(self, difference: Array, valid: Array) -> Array:
@@ -52,9 +65,7 @@ class GyroBias:
         out = np.empty(difference.shape)
         x = np.column_stack([difference[valid], np.ones(int(valid.sum()))])
         if len(x):
-            a = self.alpha
-            y, zf = lfilter([a], [1.0, a - 1.0], x, axis=0, zi=self._state)
-            self._state = zf
+            y, self._state = exponential_mean(x, self._state, self.alpha)
             means = y[:, :3] / y[:, 3:4]
         else:
             means = np.zeros((0, 3))

@@ -4,8 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from excavator_payload.analytical import AnalyticalParameters, analytical_load_terms
-from excavator_payload.estimation import TAU23, LoadTerms, MethodResult, best_estimate, load_terms, weigh_methods
-from excavator_payload.lifts import Lift, LiftConfig, Uncertainty, detect_lifts
+from excavator_payload.estimation import LoadTerms, MethodResult, best_estimate, load_terms, weigh_methods
+from excavator_payload.lifts import Lift, LiftConfig, Uncertainty, detect_lifts, model_uncertainty
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
 from excavator_payload.records import Record
@@ -50,11 +50,6 @@ def weigh_terms(sig, terms: LoadTerms, lift_config: LiftConfig,
     lifts = detect_lifts(sig.t, terms, lift_config, uncertainty)
     single = best_estimate(methods) if not lifts else None
     return WeighResult(methods=methods, estimate_kg=single, lifts=lifts)
-
-
-def model_uncertainty(model: PayloadModel) -> Uncertainty:
-    """What a lift's 1σ needs of the identified model: its covariance and the τ23 residuals' correlation."""
-    return Uncertainty(model.covariance, float(model.noise.correlation_s[TAU23]))
 
 
 def weigh_record(machine: Machine, model: PayloadModel, record: Record, lift_config: LiftConfig | None = None,

@@ -55,7 +55,7 @@ def _remap(namespace: str) -> dict[str, str]:
 def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp('namespaces')
     return {
-        '/site_a': first_seconds(BAGS / 'cycles', d / 'cycles', 20.0),
+        '/site_a': first_seconds(BAGS / 'cycles', d / 'cycles', 23.0),
         '/site_b': first_seconds(BAGS / 'dynamic_loaded_400', d / 'loaded_400', 20.0),
     }
 

@@ -2,7 +2,7 @@
 
 `rosbag2_player.Rosbag2Player` plays a bag as rosbag2's player does (its clock is the
 player's own time, so a late player's /clock is late too). payload_pipeline (the
-installed executable, a child process on a private ROS domain) is fed the first 20 s of
+installed executable, a child process on a private ROS domain) is fed the first 23 s of
 the shipped cycles bag (one lift) in each form, and what it publishes is compared with
 `excavator-payload estimate --json` of that same bag:
 
@@ -52,8 +52,8 @@ TOLERANCE = 0.001
 
 @pytest.fixture(scope='module')
 def one_lift(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The cycles bag's first 20 s: its first lift, start to dump."""
-    return first_seconds(CYCLES, tmp_path_factory.mktemp('forms') / 'one_lift', 20.0)
+    """The cycles bag's first 23 s: its first lift, from the dig to its tare after the dump."""
+    return first_seconds(CYCLES, tmp_path_factory.mktemp('forms') / 'one_lift', 23.0)
 
 
 @pytest.fixture(scope='module')

@@ -36,7 +36,7 @@ def test_streaming_equals_one_pass():
     whole = fused(gyro, angle, valid, GyroBias(rate_hz=RATE))
     streaming = GyroBias(rate_hz=RATE)
     parts = [fused(gyro[a:a + 37], angle[a:a + 37], valid[a:a + 37], streaming) for a in range(0, len(t), 37)]
-    np.testing.assert_array_equal(np.concatenate(parts), whole)
+    np.testing.assert_allclose(np.concatenate(parts), whole, rtol=1e-12, atol=1e-15)
 
 
 def test_invalid_samples_are_skipped_and_nothing_is_known_before_the_first():

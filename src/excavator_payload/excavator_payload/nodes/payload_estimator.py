@@ -74,9 +74,8 @@ from std_srvs.srv import Trigger
 from excavator_payload import estimation, lifts, signals
 from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
-from excavator_payload.lifts import Uncertainty
+from excavator_payload.lifts import Uncertainty, model_uncertainty
 from excavator_payload.rates import GyroBias
-from excavator_payload.weighing import model_uncertainty
 from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, STREAM_QOS, TOTAL_QOS, PayloadNode,
                                             run_nodes)
 from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
