@@ -622,10 +622,18 @@ def test_the_pipeline_survives_every_fault(run_a: RunA) -> None:
     assert np.all(np.isfinite(masses)) and np.all(np.abs(masses) < PLAUSIBLE_KG), masses[np.abs(masses) >= 6000]
 
 
-def test_every_fault_leaves_the_memory_as_it_was(run_a: RunA) -> None:
-    """payload_pipeline's resident memory after 2 s of bag, before the loop, and at the end."""
+def test_after_the_faults_memory_stays_flat(run_a: RunA) -> None:
+    """payload_pipeline's resident memory at 1.5 s of bag, when the loop pass starts (every fault
+    behind it) and at the end: that last pass, a whole clean bag of some 25 000 messages and four
+    lifts, adds under 2 MiB, so nothing any fault left behind keeps growing.
+
+    The faults themselves may raise the high-water mark once: a flood fills the 2000-deep DDS
+    histories, and glibc keeps what it gave numpy. Fed in-process (no DDS) the same schedule
+    leaves Python's traced heap within 2.3 MiB of its start, the test's own recordings included,
+    while RSS grows by 8 MiB, so an RSS difference across the faults is no leak measure."""
     print(f'payload_pipeline RSS {", ".join(f"{m:.1f}" for m in run_a.rss_mib)} MiB')
-    assert run_a.rss_mib[-1] - run_a.rss_mib[0] < 20.0, run_a.rss_mib
+    assert len(run_a.rss_mib) == 3
+    assert run_a.rss_mib[2] - run_a.rss_mib[1] < 2.0, run_a.rss_mib
 
 
 @pytest.mark.parametrize('name', [n for n in NAMES if n != 'bursts'])

@@ -227,7 +227,7 @@ def nodes_run(policy: Policy, params_yaml: Path) -> Run:
 @pytest.fixture(scope='module')
 def pipeline_run(policy: Policy, params_yaml: Path) -> Run:
     """payload_pipeline with the monitor watching and a replay feeding it (to its end, so that
-    the replay's short-lived /diagnostics subscription is seen too)."""
+    the replay's /diagnostics subscription, held while it plays, is seen too)."""
     cli = executable('excavator-payload')
     tools = {'monitor': [cli, 'monitor', '--lines', '--duration', '300'],
              'replay': [cli, 'replay', str(BAGS / 'static_empty'), '--rate', '10', '--wait', '90']}

@@ -21,6 +21,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -104,6 +105,7 @@ class BagReplay:
         self.clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
         self.start_log: float | None = None
         self.end_log: float | None = None
+        self.status_sub: Any = None
 
     def wait_for_subscribers(self, timeout_s: float, clock_s: float = 2.0) -> bool:
         """Wait up to timeout_s until every topic has a subscriber, up to clock_s more for one on /clock
@@ -125,32 +127,32 @@ class BagReplay:
 
     def _wait_matched(self, deadline: float, first_status_s: float = 5.0) -> None:
         """Until every excavator_payload status seen lists >= 1 publisher on each replayed topic
-        (at once if none appears within first_status_s: no node of this suite is listening)."""
+        (at once if none appears within first_status_s: no node of this suite is listening).
+        The /diagnostics subscription stays until the play ends: one graph for the whole replay."""
         from diagnostic_msgs.msg import DiagnosticArray
 
         from excavator_payload.nodes.inputs import drain
 
         seen: list = []
         sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
-        try:
-            first, started = None, time.monotonic()
-            while time.monotonic() < deadline and not self.stop.is_set():
-                seen.extend(m for m, _ in drain(sub))
-                statuses = {s.name: s for m in seen for s in m.status if s.name.startswith('excavator_payload/')}
-                if statuses and first is None:
-                    first = time.monotonic()
-                if first is None and time.monotonic() - started > first_status_s:
+        self.status_sub = sub
+        first, started = None, time.monotonic()
+        while time.monotonic() < deadline and not self.stop.is_set():
+            seen.extend(m for m, _ in drain(sub))
+            statuses = {s.name: s for m in seen for s in m.status
+                        if s.name.startswith('excavator_payload/')}
+            if statuses and first is None:
+                first = time.monotonic()
+            if first is None and time.monotonic() - started > first_status_s:
+                return
+            if first is not None and time.monotonic() - first > 1.2:
+                counts = [int(kv.value) for s in statuses.values() for kv in s.values
+                          if kv.key.startswith('publishers ')
+                          and kv.key.split(' ', 1)[1] in self.published_names]
+                if all(c >= 1 for c in counts):
                     return
-                if first is not None and time.monotonic() - first > 1.2:
-                    counts = [int(kv.value) for s in statuses.values() for kv in s.values
-                              if kv.key.startswith('publishers ')
-                              and kv.key.split(' ', 1)[1] in self.published_names]
-                    if all(c >= 1 for c in counts):
-                        return
-                    seen[:] = seen[-10:]
-                time.sleep(0.05)
-        finally:
-            self.node.destroy_subscription(sub)
+                seen[:] = seen[-10:]
+            time.sleep(0.05)
 
     def play(self, progress: Callable[[float], None] | None = None,
              on_sent: Callable[[str, int], None] | None = None) -> Counter[str]:
@@ -179,6 +181,9 @@ class BagReplay:
                                 f'{" ".join(str(exc).split()) or type(exc).__name__}') from None
         finally:
             reader.close()
+            if self.status_sub is not None:
+                self.node.destroy_subscription(self.status_sub)
+                self.status_sub = None
         return self.sent
 
     def _play(self, reader, conns, progress: Callable[[float], None] | None,
