@@ -21,6 +21,8 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+from excavator_payload_msgs.msg import Lift, PayloadState, TruckStatus
+
 from excavator_payload.bags import TYPESTORE, Topics
 from excavator_payload.nodes import live_bench
 from excavator_payload.nodes.common import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, RESET_SERVICE, SENSOR_QOS, TOTAL_QOS
@@ -173,6 +175,15 @@ class Listener(Session):
         self.totals: list[float] = []
         self.masses = 0
         self.latest: dict[str, object] = {}
+        self.reports: list[Lift] = []
+        self.statuses: list[TruckStatus] = []
+        self.states: list[PayloadState] = []
+        self.node.create_subscription(Lift, '/excavator/payload/lift_report', self.reports.append,
+                                      LIFT_QOS)
+        self.node.create_subscription(TruckStatus, '/excavator/payload/truck_status',
+                                      self.statuses.append, TOTAL_QOS)
+        self.node.create_subscription(PayloadState, '/excavator/payload/state', self.states.append,
+                                      MASS_QOS)
         self.node.create_subscription(Float64, '/excavator/payload/lift', lambda m: self.lifts.append(m.data),
                                       LIFT_QOS)
         self.node.create_subscription(Float64, '/excavator/payload/truck_total',
@@ -248,13 +259,16 @@ def _live(params_yaml: Path, pipeline: bool, salt: int, replay_cli: bool) -> dic
         assert nodes.alive(), nodes.output()
         listener.wait_settled(sent[Topics().pressures])
         before_reset = list(listener.totals)
+        reports, statuses, states = list(listener.reports), list(listener.statuses), list(listener.states)
         response = listener.call_reset()
         time.sleep(1.0)
         diagnostics = dict(listener.latest)
         received = {t: listener.received('sensor_ingest', t) for t in sent}
         result = dict(lifts=list(listener.lifts), totals=before_reset, after_reset=list(listener.totals),
                       reset=response, diagnostics=diagnostics, sent=sent, received=received,
-                      masses=listener.masses, alive=nodes.alive())
+                      masses=listener.masses, alive=nodes.alive(), reports=reports,
+                      statuses=statuses, states=states,
+                      statuses_after_reset=list(listener.statuses[len(statuses):]))
     finally:
         codes = nodes.stop()
         listener.close()
@@ -289,6 +303,52 @@ def test_online_lifts_agree_with_estimate_json(run: dict, offline_lifts: list[fl
     assert len(run['lifts']) == len(offline_lifts)
     for online, offline in zip(run['lifts'], offline_lifts):
         assert abs(online - offline) <= 0.01 * offline, (run['lifts'], offline_lifts)
+
+
+def _s(t) -> float:
+    return t.sec + 1e-9 * t.nanosec
+
+
+def test_each_lift_report_is_the_lift_with_its_numbers_interval_and_sigma(run: dict) -> None:
+    """One excavator_payload_msgs/Lift per Float64 lift, the same net mass, numbered 1, 2, ...
+    in truck 1, stamped at the end of its weighed interval, net = gross - tare, a positive 1σ."""
+    reports = run['reports']
+    assert [r.mass_kg for r in reports] == run['lifts']
+    assert [r.lift_number for r in reports] == list(range(1, len(reports) + 1))
+    for r in reports:
+        assert r.truck_number == 1 and r.method == 'least_squares'
+        assert _s(r.start) < _s(r.end) == pytest.approx(_s(r.header.stamp))
+        assert r.tared and r.mass_kg == pytest.approx(r.gross_kg - r.tare_kg, abs=0.01)
+        assert 0.0 < r.sigma_kg < 0.05 * r.mass_kg and not r.partial
+    assert all(_s(a.end) < _s(b.start) for a, b in zip(reports, reports[1:]))
+
+
+def test_truck_status_follows_the_lifts_and_the_reset(run: dict) -> None:
+    statuses = run['statuses']
+    last = statuses[-1]
+    assert (last.truck_number, last.lifts) == (1, len(run['lifts']))
+    assert last.total_kg == pytest.approx(sum(run['lifts']), abs=1e-6)
+    assert last.sigma_kg >= max(r.sigma_kg for r in run['reports'])
+    expected_remaining = last.target_kg - last.total_kg if last.target_kg > 0 else 0.0
+    assert last.remaining_kg == pytest.approx(expected_remaining)
+    assert last.overloaded == (last.target_kg > 0 and last.total_kg > last.target_kg)
+    assert [s.lifts for s in statuses] == sorted(s.lifts for s in statuses)
+    after = run['statuses_after_reset']
+    assert after and (after[-1].truck_number, after[-1].lifts, after[-1].total_kg) == (2, 0, 0.0)
+
+
+def test_payload_state_at_a_display_rate_through_every_phase(run: dict) -> None:
+    """PayloadState at the default state_rate_hz (20 Hz of sample time), its phase passing
+    empty, digging, loaded and dumping, NaN exactly when not valid."""
+    states = run['states']
+    stamps = np.array([_s(m.header.stamp) for m in states])
+    assert np.all(np.diff(stamps) > 0)
+    assert np.median(np.diff(stamps)) == pytest.approx(0.05, rel=0.05)
+    assert {m.phase for m in states} == {PayloadState.PHASE_EMPTY, PayloadState.PHASE_DIGGING,
+                                         PayloadState.PHASE_LOADED, PayloadState.PHASE_DUMPING}
+    assert all(m.valid == np.isfinite(m.mass_kg) for m in states)
+    loaded = [m.mass_kg for m in states if m.valid and m.phase == PayloadState.PHASE_LOADED]
+    assert loaded and min(run['lifts']) * 0.8 < np.median(loaded) < max(run['lifts']) * 1.2
 
 
 def test_truck_total_is_the_sum_of_the_lifts_and_resets(run: dict) -> None:

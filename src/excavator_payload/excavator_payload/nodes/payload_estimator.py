@@ -6,9 +6,12 @@ model file, half the Savitzky–Golay window: 0.125 s for the default 0.25 s
 window); nothing else looks ahead. Every published figure is therefore
 `lag_s` (plus processing time) behind the sensors.
 
-Filtered samples are processed a block (`lifts.BLOCK` samples, 50 ms) at a
-time, which costs the operator nothing beside the filter's lag and the core
-one numpy pass per block instead of per message.
+Filtered samples are processed `PROCESS_S` (20 ms) of samples at a time: one
+numpy pass per few samples instead of one per message (at 1x the torque
+messages come one by one), each sample's mass published in it; the lift
+detector steps over whole blocks of `lifts.BLOCK` samples (50 ms). Measured
+with the cycles bag at 1x, the pipeline's latency pressure → mass: 24 ms mean,
+49 ms p99 processing 50 ms at a time; 6 ms mean, 19 ms p99 at 20 ms.
 
 Per joint-torque message: `conversions.raw_channels_from_joint_rows` rebuilds
 the raw channels of `signals.raw_channels`; `derivatives.StreamingSavitzkyGolay`
@@ -92,6 +95,8 @@ NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6
 LIFT_TIMEOUT_S = 5.0
 """A lift in progress whose input stays silent this long (wall clock) is dropped without waiting for it."""
+PROCESS_S = 0.02
+"""Filtered samples are processed this much sample time at a time (see the module docstring)."""
 MAX_MASS_DELAY_S = 0.5
 """A sample this much (beyond the filter lag) older than the newest input, as when a backlog is worked
 off at once (a node restarted, a busy moment), updates the estimate but is not published as the current mass."""
@@ -168,8 +173,9 @@ class PayloadEstimator(PayloadNode):
         self.filter = StreamingSavitzkyGolay(self.model.filter)
         self.bias = GyroBias(rate_hz=self.model.filter.rate_hz)
         self.truck_number = 1
-        self._state_t = -np.inf
+        self._state_t = -np.inf  # sample time the next PayloadState is due
         self.lag = self.model.filter.half
+        self.process_every = max(int(round(PROCESS_S * self.model.filter.rate_hz)), 1)
         self._times: deque[float] = deque(maxlen=self.lag + 1)
         self._nan_row = np.full((2, signals.N_CHANNELS), np.nan)
         self.directions = np.zeros(3)
@@ -258,7 +264,7 @@ class PayloadEstimator(PayloadNode):
             if len(self._times) > self.lag:
                 times.append(self._times[0])
                 outputs.append(self._nan_row if out is None else out)
-        if len(times) >= lifts.BLOCK:
+        if len(times) >= self.process_every:
             self._process(times, outputs)
             times.clear()
             outputs.clear()
@@ -379,8 +385,9 @@ class PayloadEstimator(PayloadNode):
         elif mass is not None:
             self.mass_pub.publish(Float64(data=float(mass)))
             self.count_published(self.topics['mass'])
-        if not late and t - self._state_t >= self.state_period_s:
-            self._state_t = t
+        due, period = self._state_t, self.state_period_s
+        if not late and t >= due - 0.5 / self.model.filter.rate_hz:
+            self._state_t = due + period if t - due < period else t + period
             self._publish_state(t)
 
     def _publish_state(self, t: float) -> None:
