@@ -113,6 +113,8 @@ def match(lifts: list, truth: list[dict]) -> Cell:
 
 
 class Simulator:
+    """Bags of one simulated machine (`arm_seed`) written under `tmp`."""
+
     def __init__(self, tmp: Path, machine: Machine, arm_seed: int) -> None:
         self.tmp, self.machine, self.arm_seed = tmp, machine, arm_seed
 
@@ -213,7 +215,7 @@ def summarize(results: list[dict]) -> tuple[str, dict]:
                   ', '.join(f'{k}: {v}' for k, v in r['provenance'][c].items()))
                  for r in results for c in CALIBRATIONS]
     text = ['# Generalisation matrix', '',
-            'Four machines with arm proportions away from the simulator\'s nominal ones, two calibrations, '
+            "Four machines with arm proportions away from the simulator's nominal ones, two calibrations, "
             'cycles at three swing rates, level and sloped (with carry-back), operators mixed, load CoG up to '
             '15 cm off. Errors are of the net weight against the mass delivered to the truck.', '',
             '## Totals', '',
@@ -227,7 +229,7 @@ def summarize(results: list[dict]) -> tuple[str, dict]:
                             'analytical figures', 'windowed mean |err| [%] (dynamic)'), constant_rows), '',
             f'Windowed mean |error| over every dynamic bag: {_fmt(figures["windowed_mean_abs_pct"])} % '
             '(target ≤ 0.35 %).', '',
-            '## What the slew terms\' uncertainty costs (identify\'s own statement)', '',
+            "## What the slew terms' uncertainty costs (identify's own statement)", '',
             markdown_table(('machine', 'calibration', '1σ at 20 deg/s [kg]', '40 deg/s', '60 deg/s',
                             'provenance of π_w'), slew_rows), '']
     return '\n'.join(text), figures

@@ -6,8 +6,8 @@ is sourced. The reference bags (about 20 MB) are installed into share only when
 EXCAVATOR_PAYLOAD_INSTALL_BAGS=1 is set for the build; `excavator-payload demo` also finds
 them in the source tree (see commands/demo.py).
 """
-from glob import glob
 import os
+from glob import glob
 
 from setuptools import find_packages, setup
 

@@ -57,8 +57,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from excavator_payload import __version__, segmentation
-from excavator_payload.dynamics import (PARAM_NAMES, ArmGeometry, Motion, decouple, decoupled_torques,
-                                        point_load_regressor, regressor)
+from excavator_payload.dynamics import (
+    PARAM_NAMES,
+    ArmGeometry,
+    Motion,
+    decouple,
+    decoupled_torques,
+    point_load_regressor,
+    regressor,
+)
 from excavator_payload.errors import UserError
 from excavator_payload.estimation import LoadTerms, geometry
 from excavator_payload.machine import Machine
@@ -214,7 +221,7 @@ def _regressor_parameters(geom: ArmGeometry, moments: Array, inertia: Array, mas
     outboard masses add their a² (dynamics.PARAM_NAMES).
     """
     pi = np.zeros(len(PARAM_NAMES))
-    m2, m3, m4 = (float(m) for m in masses)
+    _, m3, m4 = (float(m) for m in masses)
     outboard = ((m3 + m4) * geom.a2, m4 * geom.a3, 0.0)
     outboard_sq = ((m3 + m4) * geom.a2 ** 2, m4 * geom.a3 ** 2, 0.0)
     for k in range(3):
@@ -482,7 +489,7 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record], dyna
     names = [str(r.path) for r in records]
     poses, pose_counts = _poses(static_records, geom)
     log(f'analytical: {len(poses.tau)} rest poses in {n_static} static bag(s)')
-    for name, n in zip(names, pose_counts):
+    for name, n in zip(names, pose_counts, strict=True):
         if n < config.min_poses:
             warn(f'{name}: {n} rest poses of 1 s or more (want {config.min_poses}): '
                  'the weight moments rest on the other bags')
@@ -556,7 +563,7 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record], dyna
         log(f'analytical: {joint}: weight moment ({px:.1f}, {pz:.1f}) kg·m, damping {b:.4g} N·m·s/rad '
             f'({sum(cv_counts)} segments), inertia {j:.4g} kg·m² ({sum(ca_counts)} segments)')
 
-    quality['static_poses'] = int(len(poses.tau))
+    quality['static_poses'] = len(poses.tau)
     quality['warnings'] = list(warnings)
     params = AnalyticalParameters(
         machine_name=machine.name, weight_moments=moments, damping=damping, inertia=inertia,
@@ -582,6 +589,6 @@ def _residual_noise(machine: Machine, params: AnalyticalParameters, records: Seq
 
 def _warn_counts(warn: Callable[[str], None], names: Sequence[str], counts: Sequence[int], minimum: int,
                  joint: str, kind: str) -> None:
-    for name, n in zip(names, counts):
+    for name, n in zip(names, counts, strict=True):
         if n < minimum:
             warn(f'{name}: {n} {kind} segments of the {joint} joint (want {minimum})')

@@ -27,7 +27,7 @@ VERBS: tuple[tuple[str, str], ...] = (
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage mistakes in one line and exits 2."""
 
-    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+    def error(self, message: str) -> None:
         sys.stderr.write(f'{self.prog}: error: {message}\n')
         raise SystemExit(2)
 

@@ -94,7 +94,7 @@ def cylinder_lengths(machine: Machine, theta: ArrayLike, theta_r: ArrayLike | No
     """
     t = _theta(theta)
     angles = _driving_angles(machine, t, theta_r)
-    return np.stack([cylinder_length(pin_geometry(machine, n), a) for n, a in zip(CYLINDERS, angles)], axis=-1)
+    return np.stack([cylinder_length(pin_geometry(machine, n), a) for n, a in zip(CYLINDERS, angles, strict=True)], axis=-1)
 
 
 def length_jacobians(machine: Machine, theta: ArrayLike) -> FloatArray:
@@ -109,7 +109,7 @@ def length_jacobians(machine: Machine, theta: ArrayLike) -> FloatArray:
         assert machine.linkage is not None
         angles[2], ratio = rocker_and_ratio(machine.linkage, machine.a3, t[..., 2])
     out = np.empty(t.shape)
-    for k, (name, angle) in enumerate(zip(CYLINDERS, angles)):
+    for k, (name, angle) in enumerate(zip(CYLINDERS, angles, strict=True)):
         g = pin_geometry(machine, name)
         arm = rotate(angle, g.rod_end)
         q = g.pivot + arm

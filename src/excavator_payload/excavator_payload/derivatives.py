@@ -13,10 +13,10 @@ rates (their constant bias drops out), rates from differentiating the angles
 """
 from __future__ import annotations
 
+import itertools
+import math
 from collections import deque
 from dataclasses import dataclass, field
-
-import math
 
 import numpy as np
 
@@ -38,7 +38,7 @@ class SavitzkyGolay:
 
     @property
     def half(self) -> int:
-        return max(int(round(self.window_s * self.rate_hz / 2.0)), (self.order + 2) // 2)
+        return max(round(self.window_s * self.rate_hz / 2.0), (self.order + 2) // 2)
 
     @property
     def length(self) -> int:
@@ -75,7 +75,7 @@ def segments(t: np.ndarray, rate_hz: float) -> list[tuple[int, int]]:
         return []
     breaks = np.flatnonzero(np.diff(t) > GAP_FACTOR / rate_hz) + 1
     edges = np.concatenate(([0], breaks, [t.size]))
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
 
 
 @dataclass

@@ -154,7 +154,7 @@ class Motion:
         return self.eps.shape[0]
 
     @staticmethod
-    def static(eps: np.ndarray, phi: np.ndarray | float, g_plane: np.ndarray | float) -> 'Motion':
+    def static(eps: np.ndarray, phi: np.ndarray | float, g_plane: np.ndarray | float) -> Motion:
         """A resting arm (eq. 4–6): zero rates, accelerations and slew rate."""
         eps = _as_samples(eps, 'eps', None, 3)
         zeros = np.zeros_like(eps)

@@ -29,8 +29,19 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from excavator_payload import segmentation
-from excavator_payload.dynamics import (D1, N_PARAMS, S1, S2, W1, W2, ArmGeometry, decouple, decoupled_torques,
-                                        point_mass_delta, regressor)
+from excavator_payload.dynamics import (
+    D1,
+    N_PARAMS,
+    S1,
+    S2,
+    W1,
+    W2,
+    ArmGeometry,
+    decouple,
+    decoupled_torques,
+    point_mass_delta,
+    regressor,
+)
 from excavator_payload.friction import TERMS, friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
@@ -194,6 +205,8 @@ def _finite(sig: ArmSignals) -> ArmSignals:
 
 @dataclass(frozen=True)
 class MethodResult:
+    """One method's mass estimate (None: no estimate) and the samples it used."""
+
     mass_kg: float | None
     samples: int
 

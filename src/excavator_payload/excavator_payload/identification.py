@@ -31,12 +31,23 @@ import numpy as np
 from excavator_payload import noise as noise_model
 from excavator_payload import segmentation
 from excavator_payload.derivatives import SavitzkyGolay, smoothing_spline
-from excavator_payload.dynamics import PARAM_NAMES, Motion, point_load_regressor, regressor, static_regressor
+from excavator_payload.dynamics import (
+    PARAM_NAMES,
+    Motion,
+    point_load_regressor,
+    regressor,
+    static_regressor,
+)
 from excavator_payload.errors import UserError
 from excavator_payload.estimation import geometry, motion_directions, rest_friction_regressor
-from excavator_payload.friction import FRICTION_NAMES, SHAPE_GRID, FrictionShape, friction_regressor
+from excavator_payload.friction import (
+    FRICTION_NAMES,
+    SHAPE_GRID,
+    FrictionShape,
+    friction_regressor,
+)
 from excavator_payload.machine import Machine
-from excavator_payload.model import ALL_NAMES, HELD_NAMES, STATIC_NAMES, PayloadModel
+from excavator_payload.model import ALL_NAMES, STATIC_NAMES, PayloadModel
 from excavator_payload.noise import NoiseModel
 from excavator_payload.priors import Prior, arm_prior
 from excavator_payload.records import Record
@@ -261,7 +272,7 @@ def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray, amp
         held = resting[:, k] >= noise_model.SLIDING
         for run in segmentation.runs(held):
             split = np.flatnonzero(np.diff(bag_index[run.start:run.stop])) + 1 + run.start
-            for lo, hi in zip(np.concatenate(([run.start], split)), np.concatenate((split, [run.stop]))):
+            for lo, hi in zip(np.concatenate(([run.start], split)), np.concatenate((split, [run.stop])), strict=True):
                 index[lo:hi, k] = count
                 count += 1
     picked = index[rows]
@@ -356,7 +367,7 @@ def fit_friction_shape(data: DynamicData, grid: Sequence[FrictionShape] = SHAPE_
 
     def cost(shape: FrictionShape) -> float:
         a = np.concatenate([data.y[rows], data.friction(shape)[rows]], axis=2)
-        x, _, _, resid = weighted_lstsq(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
+        _, _, _, resid = weighted_lstsq(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
     return min(grid, key=cost)
@@ -373,7 +384,7 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     a_all = np.concatenate([data.y, data.friction(shape)], axis=2)
     a, b = a_all[rows], data.tau[rows]
     x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
-    estimate = dict(zip(STATIC_NAMES, static_pi_s))
+    estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
     noise = noise_model.fit(data.tau - a_all @ x0, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
     prior = arm_prior(machine, names, estimate)
     for _ in range(3):
@@ -383,12 +394,12 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         rests = find_rests(noise.resting(data.ldot), data.bag_index, rows, effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
         x, cov, cond = posterior(a, b, q, prior, rests)
-        estimate = dict(zip(names, x))
+        estimate = dict(zip(names, x, strict=True))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
     share = data_share(a, b, q, prior, rests, cov)
     cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), q, rests, cov, prior,
                          data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
-    provenance = dict(zip(names, provenance_of(share)))
+    provenance = dict(zip(names, provenance_of(share), strict=True))
     resid = b - np.einsum('mrp,p->mr', a, x)
     rms = np.sqrt(np.mean(resid ** 2, axis=0))
     std = np.sqrt(np.diag(cov))
@@ -509,7 +520,7 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
         alpha4=alpha4, friction_shape=shape, filter=filt, covariance=full.covariance, noise=noise,
         quality={'residual_rms_tau4': float(full.residual_rms[0]), 'residual_rms_tau34': float(full.residual_rms[1]),
                  'residual_rms_tau23': float(full.residual_rms[2]), 'condition_number': float(full.condition),
-                 'fit_samples': int(full.samples), 'static_poses': int(len(poses.g_plane)),
+                 'fit_samples': int(full.samples), 'static_poses': len(poses.g_plane),
                  'provenance': dict(full.provenance),
                  'slew_lift_error_kg': {f'{rate:g}_deg_s': kg for rate, kg in slew_error.items()},
                  'warnings': list(warnings)},

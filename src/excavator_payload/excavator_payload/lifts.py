@@ -119,7 +119,7 @@ class LiftConfig:
         return self.settle_abs_fraction * self.load_scale_kg
 
     def blocks_for(self, seconds: float) -> int:
-        return int(round(seconds / self.block_s))
+        return round(seconds / self.block_s)
 
 
 @dataclass(frozen=True)
@@ -280,9 +280,9 @@ def _noise_var(body: list[Block], ids: list[list[int]], z: Array, den: float, co
     """Var(Σ c_i ε_i) of the independent noise ε (σ² = noise) with autocorrelation exp(−Δt / T), T half
     the correlation time: within a block from the sums and squares of c_i e_i, between blocks from
     their sums at the blocks' centres."""
-    sums = np.array([(blk.r0 - float(z[j] @ blk.rk)) / den for blk, j in zip(body, ids)])
+    sums = np.array([(blk.r0 - float(z[j] @ blk.rk)) / den for blk, j in zip(body, ids, strict=True)])
     squares = np.array([(blk.w0 - 2.0 * float(z[j] @ blk.w1) + float(z[j] @ blk.w2 @ z[j])) / den ** 2
-                        for blk, j in zip(body, ids)])
+                        for blk, j in zip(body, ids, strict=True)])
     if correlation_s <= 0.0:
         return float(np.sum(squares))
     scale = 0.5 * correlation_s
@@ -310,7 +310,7 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     big_u, big_v, gram = np.zeros(k), np.zeros(k), np.zeros((k, k))
     a = sum(blk.a for blk in body)
     b = sum(blk.b for blk in body)
-    for blk, j in zip(body, ids):
+    for blk, j in zip(body, ids, strict=True):
         np.add.at(big_u, j, blk.u)
         np.add.at(big_v, j, blk.v)
         np.add.at(gram, (np.repeat(j, N_EFFECTS), np.tile(j, N_EFFECTS)), blk.gram.reshape(-1))
@@ -324,10 +324,10 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     sensitivity = None
     if all(blk.gy is not None for blk in body):
         gy = np.sum([blk.gy for blk in body], axis=0)
-        gz = sum(z[j] @ blk.gs for blk, j in zip(body, ids)) if k else 0.0
+        gz = sum(z[j] @ blk.gs for blk, j in zip(body, ids, strict=True)) if k else 0.0
         sensitivity = (gy - gz) / den
     hy = np.sum([blk.hy for blk in body], axis=0)
-    hz = sum(z[j] @ blk.hs for blk, j in zip(body, ids)) if k else 0.0
+    hz = sum(z[j] @ blk.hs for blk, j in zip(body, ids, strict=True)) if k else 0.0
     return Weighing(mass, random_var, sensitivity, (hy - hz) / den, body[0].t0, body[-1].t1)
 
 
@@ -588,13 +588,13 @@ class Truck:
 
     @property
     def total_kg(self) -> float:
-        return float(sum(l.mass_kg for l in self.lifts))
+        return float(sum(lift.mass_kg for lift in self.lifts))
 
     @property
     def sigma_kg(self) -> float:
         """1σ of the total: random parts independent, systematic parts (the model's) fully correlated."""
-        random = sum(l.sigma_random_kg ** 2 for l in self.lifts)
-        systematic = sum(l.sigma_systematic_kg for l in self.lifts)
+        random = sum(lift.sigma_random_kg ** 2 for lift in self.lifts)
+        systematic = sum(lift.sigma_systematic_kg for lift in self.lifts)
         return math.sqrt(random + systematic * systematic)
 
     @property

@@ -36,6 +36,7 @@ lost.
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
@@ -91,7 +92,7 @@ _SCHEMA = (
     + ', '.join(f'{n} {d}' for n, d in _COLUMNS) + ', hash TEXT NOT NULL)',
     "CREATE UNIQUE INDEX lift_key ON record (truck, CAST(round(start_s * 1e6) AS INTEGER), "
     "CAST(round(end_s * 1e6) AS INTEGER), method) WHERE kind = 'lift'",
-    "CREATE INDEX record_truck ON record (truck, kind)",
+    'CREATE INDEX record_truck ON record (truck, kind)',
     "CREATE VIEW lifts AS SELECT truck, lift, start_s, end_s, mass_kg, gross_kg, tare_kg, "
     "sigma_kg, method, partial, flags, wall_time AS written_at, version, params_sha256, seq "
     "FROM record WHERE kind = 'lift'",
@@ -367,7 +368,7 @@ class ProductionReader:
         where: list[str] = []
         args: list[object] = []
         if numbers is not None:
-            wanted = sorted(set(int(n) for n in numbers))
+            wanted = sorted({int(n) for n in numbers})
             if not wanted:
                 return []
             where.append(f'truck IN ({",".join("?" * len(wanted))})')
@@ -673,14 +674,12 @@ class ProductionLog(ProductionReader):
 
     def _rollback(self) -> None:
         if self._db.in_transaction:
-            try:
+            with contextlib.suppress(sqlite3.Error):
                 self._db.execute('ROLLBACK')
-            except sqlite3.Error:
-                pass
 
     def _insert(self, values: dict[str, object]) -> sqlite3.Row:
         """Append one chained record inside the open transaction; the row as stored."""
-        full: dict[str, object] = {name: None for name in _NAMES}
+        full: dict[str, object] = dict.fromkeys(_NAMES)
         full.update(values)
         full.update(wall_time=float(self._clock()), version=self.version,
                     params_sha256=self.params_sha256, prev_hash=self._head)

@@ -15,7 +15,13 @@ from excavator_payload.bags import BagData, BagError, read_bag
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine
-from excavator_payload.samples import PRESSURE_MAX_PA, PRESSURE_MIN_PA, Samples, pair_latest, pressures_in_range
+from excavator_payload.samples import (
+    PRESSURE_MAX_PA,
+    PRESSURE_MIN_PA,
+    Samples,
+    pair_latest,
+    pressures_in_range,
+)
 from excavator_payload.signals import ArmSignals, arm_signals, raw_channels
 from excavator_payload.topics import Topics
 

@@ -21,7 +21,7 @@ import sys
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 from excavator_payload.errors import UserError
@@ -282,13 +282,13 @@ def grant_rules(profiles: Iterable[Profile], namespace: str = '/') -> list[Rule]
 
 def default_validity(now: datetime | None = None, days: int = 3650) -> tuple[datetime, datetime]:
     """From a day ago (clocks of a machine network differ) to `days` from now, in UTC."""
-    now = now or datetime.now(timezone.utc)
+    now = now or datetime.now(UTC)
     return now - timedelta(days=1), now + timedelta(days=days)
 
 
 def _utc(t: datetime) -> datetime:
     """`t` in UTC; a time without a zone is taken as UTC."""
-    return t.replace(tzinfo=timezone.utc) if t.tzinfo is None else t.astimezone(timezone.utc)
+    return t.replace(tzinfo=UTC) if t.tzinfo is None else t.astimezone(UTC)
 
 
 def _utc_text(t: datetime) -> str:
@@ -517,7 +517,7 @@ tools/make_keystore runs these and signs their output.
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage mistakes in one line and exits 2."""
 
-    def error(self, message: str) -> None:  # noqa: D102 - argparse hook
+    def error(self, message: str) -> None:
         sys.stderr.write(f'{self.prog}: error: {message}\n')
         raise SystemExit(2)
 
@@ -528,7 +528,7 @@ def _time(text: str) -> datetime:
     except ValueError:
         raise argparse.ArgumentTypeError(
             f'{text!r} is not an ISO time like 2030-01-31T12:00:00') from None
-    return t if t.tzinfo is not None else t.replace(tzinfo=timezone.utc)
+    return t if t.tzinfo is not None else t.replace(tzinfo=UTC)
 
 
 def _env_domain() -> int:
@@ -543,16 +543,16 @@ def _env_domain() -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog='python -m excavator_payload.security',
                      description='DDS-Security documents of excavator_payload from its policy '
-                     '(security/policy.xml): the enclaves, an enclave\'s permissions, the '
+                     "(security/policy.xml): the enclaves, an enclave's permissions, the "
                      'governance.',
                      epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
     sub.required = True
-    policy_help = 'policy file (default: the package\'s security/policy.xml)'
+    policy_help = "policy file (default: the package's security/policy.xml)"
     domain_help = 'ROS_DOMAIN_ID the documents are for (default: $ROS_DOMAIN_ID, else 0)'
-    p = sub.add_parser('enclaves', help='list the policy\'s enclaves, one a line')
+    p = sub.add_parser('enclaves', help="list the policy's enclaves, one a line")
     p.add_argument('--policy', metavar='FILE', help=policy_help)
-    p = sub.add_parser('permissions', help='write one enclave\'s permissions.xml')
+    p = sub.add_parser('permissions', help="write one enclave's permissions.xml")
     p.add_argument('enclave', metavar='ENCLAVE',
                    help='enclave path, e.g. /excavator_payload/payload_pipeline')
     p.add_argument('--policy', metavar='FILE', help=policy_help)
@@ -564,12 +564,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help='start of validity, ISO, UTC unless a zone is given (default: a day ago)')
     p.add_argument('--not-after', type=_time, metavar='TIME',
                    help='end of validity (default: 3650 days from now); give the enclave '
-                   'certificate\'s')
+                   "certificate's")
     p.add_argument('-o', '--output', metavar='FILE', help='write here instead of stdout')
     p = sub.add_parser('governance', help='write the governance.xml for a domain')
     p.add_argument('--domain', type=int, metavar='N', help=domain_help)
     p.add_argument('--template', metavar='FILE',
-                   help='governance template (default: the package\'s security/governance.xml)')
+                   help="governance template (default: the package's security/governance.xml)")
     p.add_argument('-o', '--output', metavar='FILE', help='write here instead of stdout')
     return parser
 

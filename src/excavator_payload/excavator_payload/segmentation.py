@@ -35,7 +35,7 @@ def runs(mask: np.ndarray) -> list[Interval]:
     d = np.diff(m.astype(np.int8))
     starts = np.flatnonzero(d == 1)
     stops = np.flatnonzero(d == -1)
-    return [Interval(int(a), int(b)) for a, b in zip(starts, stops)]
+    return [Interval(int(a), int(b)) for a, b in zip(starts, stops, strict=True)]
 
 
 def link_speed(deps: np.ndarray) -> np.ndarray:

@@ -23,9 +23,9 @@ import numpy as np
 
 from excavator_payload import cylinders, kinematics
 from excavator_payload.derivatives import SavitzkyGolay
-from excavator_payload.rates import GyroBias, fused
 from excavator_payload.dynamics import Motion, decouple
 from excavator_payload.machine import Machine
+from excavator_payload.rates import GyroBias, fused
 
 EPS = slice(0, 3)
 PHI, G_PLANE, OMEGA_S = 3, 4, 5

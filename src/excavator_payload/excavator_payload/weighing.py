@@ -4,7 +4,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from excavator_payload.analytical import AnalyticalParameters, analytical_load_terms
-from excavator_payload.estimation import LoadTerms, MethodResult, best_estimate, load_terms, weigh_methods
+from excavator_payload.estimation import (
+    LoadTerms,
+    MethodResult,
+    best_estimate,
+    load_terms,
+    weigh_methods,
+)
 from excavator_payload.lifts import Lift, LiftConfig, Uncertainty, detect_lifts, model_uncertainty
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
@@ -24,14 +30,14 @@ class WeighResult:
         out = {'bag': bag,
                'estimate_kg': _round(self.estimate_kg),
                'methods': {k: v.as_json() for k, v in self.methods.items()},
-               'lifts': [l.as_json() for l in self.lifts]}
+               'lifts': [lift.as_json() for lift in self.lifts]}
         if self.analytical is not None:
             a = self.analytical
             out['methods']['analytical'] = {'mass_kg': _round(a.estimate_kg),
                                             'samples': max((m.samples for m in a.methods.values()), default=0)}
             out['analytical'] = {'estimate_kg': _round(a.estimate_kg),
                                  'methods': {k: v.as_json() for k, v in a.methods.items()},
-                                 'lifts': [l.as_json() for l in a.lifts]}
+                                 'lifts': [lift.as_json() for lift in a.lifts]}
         return out
 
 

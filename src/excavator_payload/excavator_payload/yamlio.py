@@ -11,8 +11,9 @@ from __future__ import annotations
 import array
 import os
 import tempfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 from ruamel.yaml import YAML

@@ -11,12 +11,13 @@ renamed: a `name` would rename all three nodes inside payload_pipeline.
 excavator/payload/...) under it; /diagnostics and /clock stay where ROS tools
 expect them.
 """
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
 from launch.conditions import IfCondition, UnlessCondition
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
+
+from launch import LaunchDescription
 
 PACKAGE = 'excavator_payload'
 NODES = ('sensor_ingest', 'torque_computation', 'payload_estimator')

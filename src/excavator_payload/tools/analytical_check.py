@@ -116,7 +116,7 @@ def markdown(report: dict) -> str:
         return '—' if e['est_kg'] is None else f"{e['est_kg']:.1f} ({e['error_pct']:+.2f})"
     every = {'least_squares': [], 'analytical': []}
     for row in report['cycles']:
-        for i, (a, b) in enumerate(zip(row['least_squares']['lifts'], row['analytical']['lifts'])):
+        for i, (a, b) in enumerate(zip(row['least_squares']['lifts'], row['analytical']['lifts'], strict=False)):
             lines.append(f"| {row['bag']} | {i + 1} | {a['true_kg']:.1f} | {cell(a)} | {cell(b)} |")
         for m in every:
             every[m] += [abs(e['error_pct']) for e in row[m]['lifts'] if e['error_pct'] is not None]

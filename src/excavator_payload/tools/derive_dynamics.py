@@ -61,7 +61,7 @@ def derive() -> dict:
     for name in LINKS:
         mom[name] = dict(zip(
             ('m', 'mx', 'mz', 'xx', 'zz', 'xz', 'yy'),
-            sp.symbols(f'm_{name} mx_{name} mz_{name} Sxx_{name} Szz_{name} Sxz_{name} Syy_{name}')))
+            sp.symbols(f'm_{name} mx_{name} mz_{name} Sxx_{name} Szz_{name} Sxz_{name} Syy_{name}'), strict=True))
 
     def integrate(expr: sp.Expr, name: str) -> sp.Expr:
         """∫ expr dm over the link, expr polynomial in the element's (ξ, η, ζ)."""
@@ -109,7 +109,7 @@ def derive() -> dict:
 
     # π in terms of the link moments (the names of PARAM_NAMES).
     pi = sp.symbols(' '.join(PARAM_NAMES))
-    P = dict(zip(PARAM_NAMES, pi))
+    P = dict(zip(PARAM_NAMES, pi, strict=True))
     bo, st, bu = mom['boom'], mom['stick'], mom['bucket']
     m3, m4 = st['m'], bu['m']
     pi_def = {

@@ -16,15 +16,29 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from excavator_payload.bags.codec import encode_clock, encode_imus, encode_pressures
-from excavator_payload.bags.streams import (BagData, BagError, ImuStream, PressureStream, ns_to_s,
-                                            s_to_ns, stamp_seconds, stamp_to_s)
+from excavator_payload.bags.streams import (
+    BagData,
+    BagError,
+    ImuStream,
+    PressureStream,
+    ns_to_s,
+    s_to_ns,
+    stamp_seconds,
+    stamp_to_s,
+)
 from excavator_payload.topics import IMU_TYPE, PRESSURE_TYPE, Topics
 
 if TYPE_CHECKING:
     from excavator_payload.bags.reader import read_bag
     from excavator_payload.bags.typestore import TYPESTORE
-    from excavator_payload.bags.writer import (SENSOR_QOS, BagWriter, Compression, ExtraMessage,
-                                               Storage, write_bag)
+    from excavator_payload.bags.writer import (
+        SENSOR_QOS,
+        BagWriter,
+        Compression,
+        ExtraMessage,
+        Storage,
+        write_bag,
+    )
 
 _LAZY = {
     'read_bag': 'reader', 'TYPESTORE': 'typestore', 'SENSOR_QOS': 'writer', 'BagWriter': 'writer',

@@ -19,6 +19,7 @@ shorter stream.
 """
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -31,8 +32,14 @@ from rosbags.rosbag2.storage_mcap import McapReader
 
 from excavator_payload.bags import codec
 from excavator_payload.bags.codec import ImuColumns, PressureColumns, Serialized
-from excavator_payload.bags.streams import (BagData, BagError, ImuStream, PressureStream, ns_to_s,
-                                            stamp_to_s)
+from excavator_payload.bags.streams import (
+    BagData,
+    BagError,
+    ImuStream,
+    PressureStream,
+    ns_to_s,
+    stamp_to_s,
+)
 from excavator_payload.bags.typestore import definition_hash, jazzy, own_typestore
 from excavator_payload.samples import IMU_NAMES, PRESSURE_COUNT
 from excavator_payload.topics import IMU_TYPE, Topics
@@ -104,10 +111,9 @@ def read_bag(path: str | Path, topics: Topics = Topics(), progress: Progress | N
     except Exception as exc:  # noqa: BLE001 - damage found while reading is one line too
         raise BagError(f'{p}: cannot read bag: {_one_line(exc)}') from None
     finally:
-        try:
+        # closing a damaged bag must not hide the reason
+        with contextlib.suppress(Exception):
             reader.close()
-        except Exception:  # noqa: BLE001, S110 - closing a damaged bag must not hide the reason
-            pass
 
 
 def _one_line(exc: BaseException) -> str:

@@ -11,7 +11,7 @@ cannot parse).
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rosbags.interfaces import Connection, MessageDefinitionFormat
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
@@ -25,6 +25,11 @@ def jazzy() -> Typestore:
     """The ROS 2 Jazzy message definitions (`TYPESTORE`): bags are written with them, the codec's
     layouts are theirs."""
     return get_typestore(Stores.ROS2_JAZZY)
+
+
+if TYPE_CHECKING:
+    TYPESTORE: Typestore
+    """`jazzy()`, built on first use (the module's `__getattr__`)."""
 
 
 def __getattr__(name: str) -> Any:
@@ -44,7 +49,7 @@ def own_typestore(connection: Connection, where: str) -> Typestore:
     msgdef = connection.msgdef
     what = f'{where}: topic {connection.topic}: its definition of {connection.msgtype}'
     if msgdef.format == MessageDefinitionFormat.NONE or not msgdef.data:
-        raise BagError(f'{what} differs from ROS 2 Jazzy\'s and the bag does not hold it')
+        raise BagError(f"{what} differs from ROS 2 Jazzy's and the bag does not hold it")
     try:
         if msgdef.format == MessageDefinitionFormat.MSG:
             types = get_types_from_msg(msgdef.data, connection.msgtype)

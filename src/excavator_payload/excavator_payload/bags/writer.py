@@ -10,12 +10,19 @@ from __future__ import annotations
 import shutil
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Literal, Union
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from rosbags.interfaces import (Connection, Qos, QosDurability, QosHistory, QosLiveliness,
-                               QosReliability, QosTime)
+from rosbags.interfaces import (
+    Connection,
+    Qos,
+    QosDurability,
+    QosHistory,
+    QosLiveliness,
+    QosReliability,
+    QosTime,
+)
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
 from excavator_payload.bags.codec import encode_imus, encode_pressures
@@ -39,7 +46,7 @@ SENSOR_QOS = Qos(
 """The offered QoS `ros2 bag record` stores for a sensor-data publisher (history and depth are
 not discovered)."""
 
-ExtraMessage = tuple[str, str, float, Union[object, bytes]]
+ExtraMessage = tuple[str, str, float, object | bytes]
 """An extra message to write: (topic, message type, log time [s], rosbags message object or CDR
 bytes)."""
 

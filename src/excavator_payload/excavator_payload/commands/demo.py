@@ -76,7 +76,7 @@ def shipped_paths() -> tuple[Path, Path]:
                 return machine, folder
         looked.append(f'{folder} ({what})')
     raise UserError(f'the shipped bags were not found; looked in {"; ".join(looked)}. Set '
-                    f'{BAGS_ENV} to the source tree\'s src/excavator_payload/bags, run from the '
+                    f"{BAGS_ENV} to the source tree's src/excavator_payload/bags, run from the "
                     'workspace, or build with EXCAVATOR_PAYLOAD_INSTALL_BAGS=1 to install them')
 
 
@@ -125,7 +125,7 @@ def plot_cycles(path: Path, machine, model, record, result, truth: dict) -> None
     for k, lift in enumerate(result.lifts):
         ax.hlines(lift.mass_kg, lift.start - t0, lift.end - t0, colors='C3', lw=3,
                   label='weighed lift' if k == 0 else None)
-    ax.set_ylim(-300, 1.6 * max([1.0] + [l['mass_kg'] for l in truth['lifts']]))
+    ax.set_ylim(-300, 1.6 * max([1.0] + [lift['mass_kg'] for lift in truth['lifts']]))
     ax.set_xlabel('time [s]')
     ax.set_ylabel('load [kg]')
     ax.legend(loc='upper right', fontsize=8)
@@ -163,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
         second = result.analytical
         truth = _truth(bag)
         if truth['lifts']:
-            for k, (lift, true) in enumerate(zip(result.lifts, truth['lifts']), 1):
+            for k, (lift, true) in enumerate(zip(result.lifts, truth['lifts'], strict=False), 1):
                 other = second.lifts[k - 1].mass_kg if k <= len(second.lifts) else None
                 lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, round(lift.sigma_kg, 1),
                                   _pct(lift.mass_kg, true['mass_kg']), round(lift.tare_kg, 1),
@@ -204,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
         from excavator_payload.nodes.demo_live import run_live_demo
         live = run_live_demo(str(machine_path), str(params), str(bags / 'cycles'), args.rate, sys.stdout)
         offline = [lift.mass_kg for lift in cycles_lifts]
-        for k, (a, b) in enumerate(zip(live, offline), 1):
+        for k, (a, b) in enumerate(zip(live, offline, strict=False), 1):
             print(f'lift {k}: live {a:.1f} kg, offline {b:.1f} kg ({100 * (a - b) / b:+.2f} %)')
         if len(live) != len(offline):
             print(f'live saw {len(live)} lifts, offline {len(offline)}')

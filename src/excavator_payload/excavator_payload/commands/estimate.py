@@ -5,7 +5,13 @@ import argparse
 import json
 import sys
 
-from excavator_payload.commands.common import Progress, analytical_arg, existing_bag, machine_arg, model_arg
+from excavator_payload.commands.common import (
+    Progress,
+    analytical_arg,
+    existing_bag,
+    machine_arg,
+    model_arg,
+)
 from excavator_payload.lifts import LiftConfig
 from excavator_payload.records import load_record
 from excavator_payload.weighing import weigh_record
@@ -18,7 +24,7 @@ EXAMPLE = """example:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('estimate', help='weigh the load in each bag', description='Weigh the load in each bag '
-                       'by the paper\'s methods (static, windowed, moving, all) and the second seed\'s analytical '
+                       "by the paper's methods (static, windowed, moving, all) and the second seed's analytical "
                        'method, and detect lifts.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--machine', required=True, help='machine description YAML')

@@ -4,7 +4,13 @@ from __future__ import annotations
 import argparse
 
 from excavator_payload.analytical import identify_analytical
-from excavator_payload.commands.common import Progress, existing_bag, machine_arg, writable_dir, writable_file
+from excavator_payload.commands.common import (
+    Progress,
+    existing_bag,
+    machine_arg,
+    writable_dir,
+    writable_file,
+)
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.identification import identify
@@ -20,7 +26,7 @@ EXAMPLE = """example:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('identify', help='fit the model from empty-bucket bags, write PARAMS.yaml',
                        description='Identify the decoupled arm model (static poses, free-space motion, '
-                       'friction) and the second seed\'s analytical model from empty-bucket rosbag2 bags '
+                       "friction) and the second seed's analytical model from empty-bucket rosbag2 bags "
                        'and write both into one ROS 2 parameter file.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--machine', required=True, help='machine description YAML (contract section 3)')
@@ -50,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     progress('fitting')
     result = identify(machine, static, dynamic, filt.window_s, filt.order, log=progress)
     params = result.model.to_parameters()
-    progress('fitting the second seed\'s analytical model (recursive, outermost link first)')
+    progress("fitting the second seed's analytical model (recursive, outermost link first)")
     try:
         analytical, notes = identify_analytical(machine, static, dynamic, log=progress)
         params |= analytical.to_parameters()

@@ -20,20 +20,27 @@ from typing import Any
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-from rclpy.subscription import Subscription
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
 
 from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine
 from excavator_payload.nodes.diagnostics import Extra, Health
 from excavator_payload.nodes.inputs import InputMux, ReceiveClock
-from excavator_payload.nodes.params import (StartupError, check_number, check_parameter_files, declare_machine,
-                                            declare_number, guard_changes)
+from excavator_payload.nodes.params import (
+    StartupError,
+    check_number,
+    check_parameter_files,
+    declare_machine,
+    declare_number,
+    guard_changes,
+)
+
 
 def qos(depth: int, reliable: bool, latched: bool = False) -> QoSProfile:
     """A keep-last profile: reliable or best effort, transient local (`latched`) or volatile."""

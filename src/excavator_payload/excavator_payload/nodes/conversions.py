@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
@@ -68,7 +69,7 @@ def seconds_to_stamp(t: float, out: Time | None = None) -> Time:
     """Float seconds to a builtin_interfaces Time (nanoseconds rounded), into `out` if given."""
     stamp = Time() if out is None else out
     sec = math.floor(t)
-    nsec = int(round((t - sec) * 1e9))
+    nsec = round((t - sec) * 1e9)
     if nsec >= 1_000_000_000:
         sec, nsec = sec + 1, nsec - 1_000_000_000
     stamp.sec = int(sec)

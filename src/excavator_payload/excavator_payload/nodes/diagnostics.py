@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
 
-
 def _level(value: int | bytes) -> int:
     return value[0] if isinstance(value, (bytes, bytearray)) else int(value)
 

@@ -24,8 +24,15 @@ from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from excavator_payload.errors import UserError
-from excavator_payload.nodes.common import (DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, LIFT_QOS, MASS_QOS,
-                                            TOTAL_QOS, checked_namespace, status_name)
+from excavator_payload.nodes.common import (
+    DIAGNOSTICS_QOS,
+    DIAGNOSTICS_TOPIC,
+    LIFT_QOS,
+    MASS_QOS,
+    TOTAL_QOS,
+    checked_namespace,
+    status_name,
+)
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.params import OUR_TOPICS
 

@@ -63,30 +63,49 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from sensor_msgs.msg import JointState
-from builtin_interfaces.msg import Time
-from excavator_payload_msgs.msg import Lift as LiftReport
-from excavator_payload_msgs.msg import PayloadState, TruckStatus
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload import estimation, lifts, signals
+from excavator_payload.analytical import analytical_load_terms
 from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
-from excavator_payload.rates import GyroBias
-from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, STREAM_QOS, TOTAL_QOS, PayloadNode,
-                                            run_nodes)
-from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
-                                                 raw_channels_from_joint_rows, rows_finite)
+from excavator_payload.nodes.common import (
+    LIFT_QOS,
+    MASS_QOS,
+    RESET_SERVICE,
+    STREAM_QOS,
+    TOTAL_QOS,
+    PayloadNode,
+    run_nodes,
+)
+from excavator_payload.nodes.conversions import (
+    JointRows,
+    checked_rows,
+    decode_joint_state,
+    raw_channels_from_joint_rows,
+    rows_finite,
+)
 from excavator_payload.nodes.diagnostics import ERROR, WARN, Extra
 from excavator_payload.nodes.faults import Faults
 from excavator_payload.nodes.inputs import CLOCK_FIX
+from excavator_payload.nodes.params import (
+    StartupError,
+    check_method,
+    check_number,
+    declare_analytical,
+    declare_model,
+    declare_number,
+    declare_topics,
+)
 from excavator_payload.nodes.timing import SampleTimes
-from excavator_payload.analytical import analytical_load_terms
-from excavator_payload.nodes.params import (StartupError, check_method, check_number, declare_analytical, declare_model,
-                                            declare_number, declare_topics)
+from excavator_payload.rates import GyroBias
+from excavator_payload_msgs.msg import Lift as LiftReport
+from excavator_payload_msgs.msg import PayloadState, TruckStatus
 
 NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6
@@ -174,7 +193,7 @@ class PayloadEstimator(PayloadNode):
         self._nan_row = np.full((2, signals.N_CHANNELS), np.nan)
         self.directions = np.zeros(3)
         self.detector = lifts.LiftDetector(self.config, self._uncertainty())
-        self.window = ShortWindow(max(int(round(self.config.short_s * self.model.filter.rate_hz)), 1))
+        self.window = ShortWindow(max(round(self.config.short_s * self.model.filter.rate_hz), 1))
         self._block_t: list[float] = []
         self._block_terms: list[LoadTerms] = []
         self._ready_t: list[float] = []
@@ -536,7 +555,7 @@ class PayloadEstimator(PayloadNode):
 def _time(t: float) -> Time:
     """builtin_interfaces/Time of t [s]."""
     sec = int(np.floor(t))
-    return Time(sec=sec, nanosec=min(int(round((t - sec) * 1e9)), 999_999_999))
+    return Time(sec=sec, nanosec=min(round((t - sec) * 1e9), 999_999_999))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -35,7 +35,12 @@ from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import kinematics
 from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
-from excavator_payload.nodes.conversions import decode_imu, decode_pressures, encode_joint_state, joint_state_rows
+from excavator_payload.nodes.conversions import (
+    decode_imu,
+    decode_pressures,
+    encode_joint_state,
+    joint_state_rows,
+)
 from excavator_payload.nodes.diagnostics import ERROR, Extra
 from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
 from excavator_payload.nodes.params import declare_number, declare_topics
@@ -98,7 +103,7 @@ class SensorIngest(PayloadNode):
         if not row.valid[0]:
             self.waiting += 1
         previous, self._previous_t = self._previous_t, t
-        since = t - previous if previous is not None and 0.0 < t - previous else 0.0
+        since = t - previous if previous is not None and t - previous > 0.0 else 0.0
         self._pressures_seen += 1
         refused = self.mux.clock_check.verdict() == 'timer'
         self.refused += refused

@@ -25,6 +25,7 @@ In the normal course nothing is held and every time is passed on as it came.
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -102,7 +103,7 @@ class SampleTimes(Generic[Item]):
         last = [tt for tt, _ in self._held[-self.resume_count - 1 :]]
         resumed = (
             len(last) > self.resume_count
-            and min(b - a for a, b in zip(last, last[1:])) >= 0.5 * period
+            and min(b - a for a, b in itertools.pairwise(last)) >= 0.5 * period
         )
         if resumed or n >= MAX_HELD:
             self.gaps += 1

@@ -29,7 +29,7 @@ class CylinderFriction:
     smoothing_velocity: float = 0.003
     hold_min: float = 0.4
 
-    def scaled(self, scale: float) -> 'CylinderFriction':
+    def scaled(self, scale: float) -> CylinderFriction:
         return CylinderFriction(self.coulomb * scale, self.static * scale, self.viscous * scale,
                                 self.stribeck_velocity, self.smoothing_velocity, self.hold_min)
 

@@ -18,6 +18,8 @@ DEG = math.pi / 180.0
 
 @dataclass(frozen=True)
 class Reference:
+    """One shipped reference bag: its name, scenario, payload, seed and machine pose."""
+
     name: str
     scenario: str
     payload: float

@@ -208,7 +208,7 @@ def static_script(machine: Machine, payload: float, duration: float, rng: np.ran
             if pens[0].end + move + rest > duration - 0.5:
                 done = True
                 break
-            for p, q in zip(pens, target):
+            for p, q in zip(pens, target, strict=True):
                 p.move(float(q), move)
             slew.move(slew_target, move)
             start = pens[0].end
@@ -259,7 +259,7 @@ def _wander(start: float, t0: float, end: float, lo: float, hi: float, rng: np.r
         if moves else np.zeros(0)
     for _ in range(len(moves) + 2):
         pen = KnotBuilder(start, t0)
-        for (seconds, target, hold), v in zip(moves, velocity):
+        for (seconds, target, hold), v in zip(moves, velocity, strict=True):
             pen.move(target, seconds, float(v))
             pen.hold(hold)
         profile = pen.profile()
@@ -331,7 +331,7 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
         """Move all joints together, slower than asked where a joint would pass its peak rate."""
         current = np.array([pen.value for pen in pens])
         seconds = max(seconds, float(np.max(1.875 * np.abs(target - current) / _PEAK_RATE)))
-        for pen, q in zip(pens, target):
+        for pen, q in zip(pens, target, strict=True):
             pen.move(float(q), seconds)
         return seconds
 
@@ -443,7 +443,7 @@ def swing_script(machine: Machine, payload: float, duration: float, rng: np.rand
         for pen in pens:
             pen.hold_until(slew.end)
         # the cabin stops; the arm takes its next pose; then the next swing
-        for pen, q in zip(pens, goal):
+        for pen, q in zip(pens, goal, strict=True):
             pen.move(float(q), repose)
         slew.hold_until(pens[0].end + 0.5)
         for pen in pens:

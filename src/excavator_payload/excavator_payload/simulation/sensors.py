@@ -50,7 +50,7 @@ class SensorNoise:
     jitter: float = 0.2e-3
     latency: tuple[float, float] = (1.0e-3, 3.0e-3)
 
-    def scaled(self, scale: float) -> 'SensorNoise':
+    def scaled(self, scale: float) -> SensorNoise:
         """All noise, biases and jitter times `scale`; the transport latency stays."""
         return SensorNoise(self.orientation * scale, self.gyro * scale,
                            (self.gyro_bias[0] * scale, self.gyro_bias[1] * scale),

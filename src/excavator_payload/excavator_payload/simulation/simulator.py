@@ -25,9 +25,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from excavator_payload import bags
-from excavator_payload.cylinders import CYLINDERS, PRESSURE_ORDER, chamber_pressures, cylinder_areas, length_jacobians
-from excavator_payload.dynamics import (PARAM_NAMES, Motion, joint_torques_from_decoupled, point_mass_delta,
-                                        regressor)
+from excavator_payload.cylinders import (
+    CYLINDERS,
+    PRESSURE_ORDER,
+    chamber_pressures,
+    cylinder_areas,
+    length_jacobians,
+)
+from excavator_payload.dynamics import (
+    PARAM_NAMES,
+    Motion,
+    joint_torques_from_decoupled,
+    point_mass_delta,
+    regressor,
+)
 from excavator_payload.kinematics import drocker_dbucket, rocker_angle_from_bucket
 from excavator_payload.simulation import scenarios, sensors, truth
 from excavator_payload.simulation.scenarios import Script
@@ -100,6 +111,8 @@ class Truth:
 
 @dataclass(frozen=True)
 class Result:
+    """A simulated run: its inputs, the true arm, the sensor streams and the truth."""
+
     machine: Machine
     scenario: str
     payload: float
@@ -119,7 +132,7 @@ class Result:
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
     children = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))
-    return {name: np.random.default_rng(child) for name, child in zip(_STREAMS, children)}
+    return {name: np.random.default_rng(child) for name, child in zip(_STREAMS, children, strict=True)}
 
 
 def _log(message: str) -> None:
@@ -305,14 +318,15 @@ def _record(machine: Machine, scenario: str, payload: float, seed: int, options:
         'duration': float(script.duration),
         'payload': {'t': [round(float(x), 6) for x in _abs(t10)],
                     'mass_kg': [round(float(m), 4) for m in script.payload(t10)[0]]},
-        'lifts': [{'start': float(_abs(l.start)), 'end': float(_abs(l.end)), 'mass_kg': float(l.mass_kg),
-                   'gross_kg': float(l.gross_kg), 'operator': l.operator} for l in script.lifts],
+        'lifts': [{'start': float(_abs(lift.start)), 'end': float(_abs(lift.end)),
+                   'mass_kg': float(lift.mass_kg), 'gross_kg': float(lift.gross_kg),
+                   'operator': lift.operator} for lift in script.lifts],
         'rests': [{'start': float(_abs(r.start)), 'end': float(_abs(r.end)), 'theta': list(r.theta),
                    'approach': list(r.approach)} for r in script.rests],
         'load_cog': list(arm.load_point),
         'load_cog_offset': float(math.dist(arm.load_point, bucket.com)),
         'links': {'boom': truth.link_dict(boom), 'stick': truth.link_dict(stick), 'bucket': truth.link_dict(bucket)},
-        'parameters': dict(zip(PARAM_NAMES, (float(v) for v in arm.parameters))),
+        'parameters': dict(zip(PARAM_NAMES, (float(v) for v in arm.parameters), strict=True)),
         'friction': {name: f.as_dict() for name, f in friction.items()},
         'sensors': {
             'noise': noise.as_dict(),

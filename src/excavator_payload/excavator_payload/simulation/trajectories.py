@@ -36,7 +36,7 @@ class Profile:
     a: Array
 
     @staticmethod
-    def from_knots(t, q, v=None, a=None) -> 'Profile':
+    def from_knots(t, q, v=None, a=None) -> Profile:
         t = np.asarray(t, float)
         q = np.asarray(q, float)
         v = np.zeros_like(q) if v is None else np.asarray(v, float)
