@@ -89,8 +89,8 @@ class Cell:
 
     def figures(self) -> dict:
         err = np.abs(self.errors)
-        return {'true': self.true, 'found': self.found, 'missed': self.missed, 'invented': self.invented,
-                'mean_abs_pct': float(err.mean()) if err.size else None,
+        return {'true': self.true, 'found': self.found, 'missed': self.missed,
+                'invented': self.invented, 'mean_abs_pct': float(err.mean()) if err.size else None,
                 'max_abs_pct': float(err.max()) if err.size else None,
                 'coverage_2sigma': self.within / len(self.errors) if self.errors else None}
 
@@ -136,14 +136,17 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
     log(f'{machine.name}: calibration bags')
     still = Style(slew=False)
     st, _ = sim.bag('static', 'static', 0.0, seed0 + 1, 60.0 if quick else 90.0, 0.6, -0.3, still)
-    dy, _ = sim.bag('dynamic', 'dynamic', 0.0, seed0 + 2, 45.0 if quick else 60.0, -0.4, 0.5, still)
+    dy, _ = sim.bag('dynamic', 'dynamic', 0.0, seed0 + 2, 45.0 if quick else 60.0,
+                    -0.4, 0.5, still)
     sw = [sim.bag(f'swing{k}', 'swing', 0.0, seed0 + 3 + k, 30.0 if quick else 40.0, 0.3, 0.2,
                   Style(reach=reach))[0] for k, reach in enumerate((0.2, 0.85))]
     static, dynamic = [load_record(machine, st, filt)], [load_record(machine, dy, filt)]
     swings = [load_record(machine, p, filt) for p in sw]
     quiet = {'log': lambda m: None}
-    models = {CALIBRATIONS[0]: identify(machine, static, dynamic, filt.window_s, filt.order, **quiet).model,
-              CALIBRATIONS[1]: identify(machine, static, dynamic + swings, filt.window_s, filt.order, **quiet).model}
+    models = {CALIBRATIONS[0]: identify(machine, static, dynamic, filt.window_s, filt.order,
+                                        **quiet).model,
+              CALIBRATIONS[1]: identify(machine, static, dynamic + swings, filt.window_s,
+                                        filt.order, **quiet).model}
     analytical, _ = identify_analytical(machine, static, dynamic, **quiet)
     cells: dict[str, dict[str, Cell]] = {c: {} for c in CALIBRATIONS}
     for rate in RATES:
@@ -159,11 +162,15 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
                 cell = match(weigh_record(machine, model, record).lifts, truth['lifts'])
                 cells[calibration][f'{rate:g} deg/s, {terrain}'] = cell
                 log(f'{machine.name} {calibration}: {rate:g} deg/s {terrain}: {cell.figures()}')
-    constant = {'windowed': [], 'analytical_figures': 0, 'bags': 0, 'lifts_cut': 0, 'analytical_lifts_cut': 0}
-    for k, (scenario, fraction) in enumerate((('dynamic', 0.5), ('dynamic', 1.0), ('static', 1.0))):
+    constant = {'windowed': [], 'analytical_figures': 0, 'bags': 0, 'lifts_cut': 0,
+                'analytical_lifts_cut': 0}
+    for k, (scenario, fraction) in enumerate((('dynamic', 0.5), ('dynamic', 1.0),
+                                              ('static', 1.0))):
         load = round(fraction * case.payload)
-        bag, truth = sim.bag(f'{scenario}_{load}', scenario, load, seed0 + 200 + k, 45.0 if scenario == 'dynamic'
-                             else 60.0, 0.5 * (k - 1), -0.3, Style(), float(rng.uniform(0.0, 0.15)))
+        bag, truth = sim.bag(f'{scenario}_{load}', scenario, load, seed0 + 200 + k,
+                             45.0 if scenario == 'dynamic'
+                             else 60.0, 0.5 * (k - 1), -0.3, Style(),
+                             float(rng.uniform(0.0, 0.15)))
         result = weigh_record(machine, models[CALIBRATIONS[0]], load_record(machine, bag, filt),
                               analytical=analytical)
         constant['bags'] += 1
@@ -175,25 +182,28 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
         if scenario == 'dynamic' and windowed is not None:
             constant['windowed'].append(abs(100.0 * (windowed - load) / load))
     slew = {c: m.quality.get('slew_lift_error_kg', {}) for c, m in models.items()}
-    provenance = {c: {k: v for k, v in m.quality.get('provenance', {}).items() if k.startswith('pi_w')}
+    provenance = {c: {k: v for k, v in m.quality.get('provenance', {}).items()
+                      if k.startswith('pi_w')}
                   for c, m in models.items()}
-    return {'machine': machine.name, 'cells': cells, 'constant': constant, 'slew_lift_error_kg': slew,
-            'provenance': provenance}
+    return {'machine': machine.name, 'cells': cells, 'constant': constant,
+            'slew_lift_error_kg': slew, 'provenance': provenance}
 
 
 def summarize(results: list[dict]) -> tuple[str, dict]:
     rows, figures = [], {'machines': {}, 'totals': {}}
     totals = {c: Cell() for c in CALIBRATIONS}
     for res in results:
-        fig: dict = {'cells': {}, 'constant': res['constant'], 'slew_lift_error_kg': res['slew_lift_error_kg'],
+        fig: dict = {'cells': {}, 'constant': res['constant'],
+                     'slew_lift_error_kg': res['slew_lift_error_kg'],
                      'provenance': res['provenance']}
         for calibration, cells in res['cells'].items():
             machine_total = Cell()
             for name, cell in cells.items():
                 f = cell.figures()
                 fig['cells'][f'{calibration} | {name}'] = f
-                rows.append((res['machine'], calibration, name, f['true'], f['found'], f['missed'], f['invented'],
-                             _fmt(f['mean_abs_pct']), _fmt(f['max_abs_pct']), _fmt(f['coverage_2sigma'], 100)))
+                rows.append((res['machine'], calibration, name, f['true'], f['found'],
+                             f['missed'], f['invented'], _fmt(f['mean_abs_pct']),
+                             _fmt(f['max_abs_pct']), _fmt(f['coverage_2sigma'], 100)))
                 machine_total.add(cell)
             totals[calibration].add(machine_total)
         figures['machines'][res['machine']] = fig
@@ -202,36 +212,45 @@ def summarize(results: list[dict]) -> tuple[str, dict]:
         f = cell.figures()
         figures['totals'][calibration] = f
         mean, mx = TARGETS[calibration]
-        total_rows.append((calibration, f['true'], f['found'], f['missed'], f['invented'], _fmt(f['mean_abs_pct']),
-                           _fmt(f['max_abs_pct']), _fmt(f['coverage_2sigma'], 100),
+        total_rows.append((calibration, f['true'], f['found'], f['missed'], f['invented'],
+                           _fmt(f['mean_abs_pct']), _fmt(f['max_abs_pct']),
+                           _fmt(f['coverage_2sigma'], 100),
                            f'≤ {mean} / ≤ {mx} %, 0 missed, 0 invented, 85–99 % within 2σ'))
     windowed = [w for r in results for w in r['constant']['windowed']]
     constant_rows = [(r['machine'], r['constant']['bags'], r['constant']['lifts_cut'],
                       r['constant']['analytical_lifts_cut'], r['constant']['analytical_figures'],
-                      _fmt(float(np.mean(r['constant']['windowed'])) if r['constant']['windowed'] else None))
+                      _fmt(float(np.mean(r['constant']['windowed']))
+                           if r['constant']['windowed'] else None))
                      for r in results]
     figures['windowed_mean_abs_pct'] = float(np.mean(windowed)) if windowed else None
-    slew_rows = [(r['machine'], c, *(_fmt(r['slew_lift_error_kg'][c].get(f'{rate:g}_deg_s'), 1, 1) for rate in RATES),
+    slew_rows = [(r['machine'], c,
+                  *(_fmt(r['slew_lift_error_kg'][c].get(f'{rate:g}_deg_s'), 1, 1)
+                    for rate in RATES),
                   ', '.join(f'{k}: {v}' for k, v in r['provenance'][c].items()))
                  for r in results for c in CALIBRATIONS]
     text = ['# Generalisation matrix', '',
-            "Four machines with arm proportions away from the simulator's nominal ones, two calibrations, "
-            'cycles at three swing rates, level and sloped (with carry-back), operators mixed, load CoG up to '
-            '15 cm off. Errors are of the net weight against the mass delivered to the truck.', '',
+            "Four machines with arm proportions away from the simulator's nominal ones, two "
+            'calibrations, cycles at three swing rates, level and sloped (with carry-back), '
+            'operators mixed, load CoG up to 15 cm off. Errors are of the net weight against the '
+            'mass delivered to the truck.', '',
             '## Totals', '',
-            markdown_table(('calibration', 'lifts', 'found', 'missed', 'invented', 'mean |err| [%]', 'max |err| [%]',
-                            'within 2σ [%]', 'target'), total_rows), '',
+            markdown_table(('calibration', 'lifts', 'found', 'missed', 'invented',
+                            'mean |err| [%]', 'max |err| [%]', 'within 2σ [%]', 'target'),
+                           total_rows), '',
             '## Per cell', '',
-            markdown_table(('machine', 'calibration', 'cycles', 'lifts', 'found', 'missed', 'invented',
-                            'mean |err| [%]', 'max |err| [%]', 'within 2σ [%]'), rows), '',
-            '## Constant-load bags', '',
-            markdown_table(('machine', 'bags', 'lifts cut (least squares)', 'lifts cut (analytical)',
-                            'analytical figures', 'windowed mean |err| [%] (dynamic)'), constant_rows), '',
-            f'Windowed mean |error| over every dynamic bag: {_fmt(figures["windowed_mean_abs_pct"])} % '
+            markdown_table(('machine', 'calibration', 'cycles', 'lifts', 'found',
+                            'missed', 'invented', 'mean |err| [%]', 'max |err| [%]', 'within 2σ '
+                                                                                     '[%]'), rows),
+            '', '## Constant-load bags', '',
+            markdown_table(('machine', 'bags', 'lifts cut (least squares)',
+                            'lifts cut (analytical)', 'analytical figures',
+                            'windowed mean |err| [%] (dynamic)'), constant_rows), '',
+            f'Windowed mean |error| over every dynamic bag: '
+            f'{_fmt(figures["windowed_mean_abs_pct"])} % '
             '(target ≤ 0.35 %).', '',
             "## What the slew terms' uncertainty costs (identify's own statement)", '',
-            markdown_table(('machine', 'calibration', '1σ at 20 deg/s [kg]', '40 deg/s', '60 deg/s',
-                            'provenance of π_w'), slew_rows), '']
+            markdown_table(('machine', 'calibration', '1σ at 20 deg/s [kg]',
+                            '40 deg/s', '60 deg/s', 'provenance of π_w'), slew_rows), '']
     return '\n'.join(text), figures
 
 
@@ -242,16 +261,19 @@ def _fmt(value: float | None, scale: float = 1.0, digits: int = 2) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='benchmarks/generalisation.py', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--out', default='out/bench', help='folder for generalisation.md and .json')
+    parser.add_argument('--out', default='out/bench',
+                        help='folder for generalisation.md and .json')
     parser.add_argument('--quick', action='store_true', help='shorter bags')
-    parser.add_argument('--machines', nargs='*', default=None, help='machine files of the matrix to run')
+    parser.add_argument('--machines', nargs='*', default=None,
+                        help='machine files of the matrix to run')
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     cases = [c for c in CASES if args.machines is None or c.path in args.machines]
     with tempfile.TemporaryDirectory(prefix='excavator-generalisation-') as tmp:
-        results = [bench_case(case, Path(tmp), args.quick, 10000 * (k + 1)) for k, case in enumerate(cases)]
+        results = [bench_case(case, Path(tmp), args.quick, 10000 * (k + 1))
+                   for k, case in enumerate(cases)]
     text, figures = summarize(results)
     figures['wall_s'] = time.perf_counter() - t0
     (out / 'generalisation.md').write_text(text)

@@ -88,7 +88,8 @@ LOAD_REFERENCES = ('bucket_cog', 'bucket_joint')
 _IX = {name: i for i, name in enumerate(PARAM_NAMES)}
 # Per joint (boom, stick, bucket): regressor columns of its weight moment (x, z), its
 # inertia about the joint, and its slew terms (∫(ξ²−ζ²) dm + outboard masses, ∫ξζ dm).
-_MOMENT = ((_IX['pi_s5'], _IX['pi_s6']), (_IX['pi_s3'], _IX['pi_s4']), (_IX['pi_s1'], _IX['pi_s2']))
+_MOMENT = ((_IX['pi_s5'], _IX['pi_s6']), (_IX['pi_s3'], _IX['pi_s4']),
+           (_IX['pi_s1'], _IX['pi_s2']))
 _INERTIA = (_IX['pi_d3'], _IX['pi_d2'], _IX['pi_d1'])
 _SLEW = ((_IX['pi_w5'], _IX['pi_w6']), (_IX['pi_w3'], _IX['pi_w4']), (_IX['pi_w1'], _IX['pi_w2']))
 # Decoupled rows [τ4, τ34, τ23] -> joint rows [τ2, τ3, τ4]: τ_j is the equilibrium of
@@ -149,7 +150,8 @@ class AnalyticalParameters:
     provenance: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        shapes = {'weight_moments': (3, 2), 'damping': (3,), 'inertia': (3,), 'link_masses': (3,), 'noise_rms': (3,)}
+        shapes = {'weight_moments': (3, 2), 'damping': (3,), 'inertia': (3,), 'link_masses': (3,),
+                  'noise_rms': (3,)}
         for name, shape in shapes.items():
             arr = np.array(getattr(self, name), dtype=float)
             if arr.shape != shape:
@@ -162,7 +164,8 @@ class AnalyticalParameters:
 
     @property
     def bucket_cog(self) -> tuple[float, float]:
-        """The empty bucket's CoG (x, z) in the bucket frame [m]: its weight moment over its mass."""
+        """The empty bucket's CoG (x, z) in the bucket frame [m]: its weight moment over its
+        mass."""
         return (float(self.weight_moments[2, 0] / self.link_masses[2]),
                 float(self.weight_moments[2, 1] / self.link_masses[2]))
 
@@ -172,11 +175,13 @@ class AnalyticalParameters:
         return self.bucket_cog if self.load_reference == 'bucket_cog' else (0.0, 0.0)
 
     def pi(self, geom: ArmGeometry) -> Array:
-        """The suite's π (P,) of this model: the seed's parameters, slew terms from point masses."""
+        """The suite's π (P,) of this model: the seed's parameters, slew terms from point
+        masses."""
         return _regressor_parameters(geom, self.weight_moments, self.inertia, self.link_masses)
 
     def to_parameters(self) -> dict[str, Any]:
-        """The nested `ros__parameters` content, under `analytical_model` (beside `payload_model`)."""
+        """The nested `ros__parameters` content, under `analytical_model` (beside
+        `payload_model`)."""
         r4 = float(np.hypot(*self.bucket_cog))
         alpha4 = float(np.arctan2(self.bucket_cog[1], self.bucket_cog[0]))
         return {ROOT: {
@@ -190,13 +195,15 @@ class AnalyticalParameters:
                               'mass': float(self.link_masses[k])}
                        for k, name in enumerate(JOINTS)},
             'bucket_cog': {'r4': r4, 'alpha4': alpha4},
-            'noise': {'rms': [float(v) for v in self.noise_rms], 'correlation_s': float(self.noise_correlation_s)},
+            'noise': {'rms': [float(v) for v in self.noise_rms],
+                      'correlation_s': float(self.noise_correlation_s)},
             'quality': _ros_safe(self.quality),
             'provenance': _ros_safe(dict(self.provenance) | {'software_version': __version__}),
         }}
 
     def save(self, path: str | Path) -> None:
-        """Write a parameter file holding only this model (identify writes it beside payload_model)."""
+        """Write a parameter file holding only this model (identify writes it beside
+        payload_model)."""
         write_parameter_file(path, self.to_parameters())
 
 
@@ -212,8 +219,10 @@ def _ros_safe(tree: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
-def _regressor_parameters(geom: ArmGeometry, moments: Array, inertia: Array, masses: Array) -> Array:
-    """π (P,) from per-joint weight moments, inertias and masses; π_w from point masses at the CoGs.
+def _regressor_parameters(geom: ArmGeometry, moments: Array, inertia: Array,
+                          masses: Array) -> Array:
+    """π (P,) from per-joint weight moments, inertias and masses; π_w from point masses at the
+    CoGs.
 
     A link's own first moment is its weight moment less the outboard masses at
     its outer pin (stick: m4·a3, boom: (m3 + m4)·a2); a point mass m at c has
@@ -244,10 +253,11 @@ def _geometric_centre_mass(own_moment: Array, length: float) -> float:
     return float(np.hypot(*own_moment) / (0.5 * length))
 
 
-# --- parameter files ------------------------------------------------------------------------------
+# --- parameter files -----------------------------------------------------------------------------
 
 
-def analytical_from_parameters(params: Mapping[str, Any], source: str = 'parameters') -> AnalyticalParameters:
+def analytical_from_parameters(params: Mapping[str, Any],
+                               source: str = 'parameters') -> AnalyticalParameters:
     """Parse the nested or rclpy-flat parameters; ModelError (one line naming the key) when bad."""
     section = Section(params, ROOT, source, 'identify writes it beside payload_model')
     get = section.get
@@ -264,7 +274,8 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
 
     def pair(key: str) -> list[float]:
         raw = get(key, (list, tuple))
-        if len(raw) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in raw):
+        if (len(raw) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in raw)):
             raise ModelError(f'{source}: {ROOT}.{key}: must hold 2 numbers [x, z]')
         if not all(np.isfinite(float(v)) for v in raw):
             raise ModelError(f'{source}: {ROOT}.{key}: must be finite')
@@ -276,7 +287,8 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
                          f'(expected {FORMAT_VERSION}: run identify again)')
     reference = get('load_reference', str)
     if reference not in LOAD_REFERENCES:
-        raise ModelError(f'{source}: {ROOT}.load_reference: must be one of {", ".join(LOAD_REFERENCES)}, '
+        raise ModelError(f'{source}: {ROOT}.load_reference: must be one of '
+                         f'{", ".join(LOAD_REFERENCES)}, '
                          f'got {reference!r}')
     moments = [pair(f'joints.{name}.weight_moment') for name in JOINTS]
     return AnalyticalParameters(
@@ -284,10 +296,12 @@ def analytical_from_parameters(params: Mapping[str, Any], source: str = 'paramet
         weight_moments=np.array(moments),
         damping=np.array([number(f'joints.{name}.damping') for name in JOINTS]),
         inertia=np.array([number(f'joints.{name}.inertia', positive=True) for name in JOINTS]),
-        link_masses=np.array([number(f'joints.{name}.mass', positive=name == 'bucket', nonnegative=True)
+        link_masses=np.array([number(f'joints.{name}.mass', positive=name == 'bucket',
+                                     nonnegative=True)
                               for name in JOINTS]),
         load_reference=reference,
-        noise_rms=_positive_list(get('noise.rms', (list, tuple)), f'{source}: {ROOT}.noise.rms', 3),
+        noise_rms=_positive_list(get('noise.rms', (list, tuple)),
+                                 f'{source}: {ROOT}.noise.rms', 3),
         noise_correlation_s=number('noise.correlation_s', nonnegative=True),
         quality=section.mapping('quality'),
         provenance=section.mapping('provenance'),
@@ -307,14 +321,16 @@ def _positive_list(raw: Sequence[Any], key: str, n: int) -> Array:
 def parameter_template() -> dict[str, Any]:
     """The flat `analytical_model.*` names a node declares, with example values of the right types
     (quality and provenance left out)."""
-    example = AnalyticalParameters(machine_name='-', weight_moments=np.ones((3, 2)), damping=np.ones(3),
-                                   inertia=np.ones(3), link_masses=np.ones(3))
+    example = AnalyticalParameters(machine_name='-', weight_moments=np.ones((3, 2)),
+                                   damping=np.ones(3), inertia=np.ones(3), link_masses=np.ones(3))
     tree = flatten(example.to_parameters())
-    return {k: v for k, v in tree.items() if not k.startswith((f'{ROOT}.quality', f'{ROOT}.provenance'))}
+    return {k: v for k, v in tree.items()
+            if not k.startswith((f'{ROOT}.quality', f'{ROOT}.provenance'))}
 
 
 def load_analytical(path: str | Path, machine_name: str | None = None) -> AnalyticalParameters:
-    """Read `analytical_model` from PARAMS.yaml; with machine_name, refuse another machine's file."""
+    """Read `analytical_model` from PARAMS.yaml; with machine_name, refuse another machine's
+    file."""
     params = analytical_from_parameters(load_parameter_file(path), source=str(path))
     if machine_name is not None and params.machine_name != machine_name:
         raise ModelError(f'{path}: {ROOT}.machine_name: identified on "{params.machine_name}", '
@@ -322,7 +338,7 @@ def load_analytical(path: str | Path, machine_name: str | None = None) -> Analyt
     return params
 
 
-# --- weighing -------------------------------------------------------------------------------------
+# --- weighing ------------------------------------------------------------------------------------
 
 
 def _finite(sig: ArmSignals) -> ArmSignals:
@@ -338,14 +354,16 @@ def _finite(sig: ArmSignals) -> ArmSignals:
 
 
 def no_load_torques(machine: Machine, params: AnalyticalParameters, sig: ArmSignals) -> Array:
-    """(N,3) the seed's empty-bucket torques in decoupled rows: rigid body (eq. 1 without the load) + b·θ̇."""
+    """(N,3) the seed's empty-bucket torques in decoupled rows: rigid body (eq. 1 without the load)
+    + b·θ̇."""
     clean = _finite(sig)
     geom = geometry(machine)
     tau = decoupled_torques(clean.motion, geom, params.pi(geom))
     return tau + decouple(clean.dtheta * params.damping)
 
 
-def analytical_load_terms(machine: Machine, params: AnalyticalParameters, sig: ArmSignals) -> LoadTerms:
+def analytical_load_terms(machine: Machine, params: AnalyticalParameters,
+                          sig: ArmSignals) -> LoadTerms:
     """Δτ = τ_measured − τ_no-load (N,3) and y = torque per kg of load (N,3), rows [τ4, τ34, τ23].
 
     The seed's eq. 1 solved for m_L is Δτ23 / y23 (numerator: M_A − M_C less
@@ -361,12 +379,13 @@ def analytical_load_terms(machine: Machine, params: AnalyticalParameters, sig: A
     return LoadTerms(dtau=dtau, y=y, valid=valid, var=var, weight_var=var[:, 2], noise=var[:, 2])
 
 
-# --- identification -------------------------------------------------------------------------------
+# --- identification ------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
 class _Samples:
-    """Stacked samples of several records: joint torques, joint rates, link accelerations, regressor in joint rows."""
+    """Stacked samples of several records: joint torques, joint rates, link accelerations,
+    regressor in joint rows."""
 
     tau: Array
     dtheta: Array
@@ -379,7 +398,8 @@ class _Samples:
 
 
 def _joint_regressor(motion: Motion, geom: ArmGeometry) -> Array:
-    """(N,3,P) regressor in joint rows [τ2, τ3, τ4]: the equilibrium of everything outboard of each joint."""
+    """(N,3,P) regressor in joint rows [τ2, τ3, τ4]: the equilibrium of everything outboard of each
+    joint."""
     return np.einsum('ij,njp->nip', _TO_JOINT, regressor(motion, geom))
 
 
@@ -387,7 +407,8 @@ def _stack(parts: list[_Samples]) -> _Samples:
     if not parts:
         z = np.zeros((0, 3))
         return _Samples(z, z, z, np.zeros((0, 3, len(PARAM_NAMES))))
-    return _Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in ('tau', 'dtheta', 'ddeps', 'yj')))
+    return _Samples(*(np.concatenate([getattr(p, f) for p in parts]) for f in ('tau', 'dtheta',
+                                                                               'ddeps', 'yj')))
 
 
 def _poses(records: Sequence[Record], geom: ArmGeometry) -> tuple[_Samples, list[int]]:
@@ -439,7 +460,8 @@ def segment_mask(sig: ArmSignals, k: int, kind: str,
 
 def _segments(records: Sequence[Record], k: int, cfg: SegmentConfig, geom: ArmGeometry,
               kind: str) -> tuple[_Samples, list[int]]:
-    """Stacked samples of joint k's segments of one kind over the records, and the per-bag counts."""
+    """Stacked samples of joint k's segments of one kind over the records, and the per-bag
+    counts."""
     parts, counts = [], []
     for rec in records:
         keep, n = segment_mask(rec.signals, k, kind, cfg)
@@ -447,7 +469,8 @@ def _segments(records: Sequence[Record], k: int, cfg: SegmentConfig, geom: ArmGe
         if not keep.any():
             continue
         sub = rec.signals.take(keep)
-        parts.append(_Samples(sub.tau, sub.dtheta, sub.motion.ddeps, _joint_regressor(sub.motion, geom)))
+        parts.append(_Samples(sub.tau, sub.dtheta, sub.motion.ddeps,
+                              _joint_regressor(sub.motion, geom)))
     return _stack(parts), counts
 
 
@@ -460,10 +483,12 @@ def _lsq(a: Array, b: Array) -> tuple[Array, Array]:
     return x, b - a @ x
 
 
-def identify_analytical(machine: Machine, static_records: Sequence[Record], dynamic_records: Sequence[Record],
+def identify_analytical(machine: Machine, static_records: Sequence[Record],
+                        dynamic_records: Sequence[Record],
                         log: Callable[[str], None] = lambda m: print(m, file=sys.stderr),
                         config: SegmentConfig = SegmentConfig(),
-                        load_reference: str = 'bucket_cog') -> tuple[AnalyticalParameters, list[str]]:
+                        load_reference: str = 'bucket_cog') -> tuple[AnalyticalParameters,
+                                                                     list[str]]:
     """The seed's recursive identification (section 2.4) from empty-bucket records.
 
     Per joint, bucket first, then stick, then boom, with everything outboard
@@ -533,7 +558,8 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record], dyna
         if len(cv.tau) == 0:
             raise UserError(f'no constant-velocity segments of the {joint} joint in the bags '
                             f'(|ε̈| < {config.cv_max_accel} rad/s² while |θ̇| > '
-                            f'{np.rad2deg(config.cv_min_rate):.1f} deg/s for {config.cv_min_s} s): '
+                            f'{np.rad2deg(config.cv_min_rate):.1f} deg/s for '
+                            f'{config.cv_min_s} s): '
                             'cannot identify its damping')
         (b,), resid = _lsq(cv.dtheta[:, k:k + 1], cv.tau[:, k] - cv.known(pi, k))
         damping[k] = b
@@ -560,7 +586,8 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record], dyna
         pi = _regressor_parameters(geom, moments, inertia, masses)
         quality[f'{joint}_ca_segments'] = int(sum(ca_counts))
         quality[f'{joint}_ca_rms_nm'] = float(np.sqrt(np.mean(resid ** 2)))
-        log(f'analytical: {joint}: weight moment ({px:.1f}, {pz:.1f}) kg·m, damping {b:.4g} N·m·s/rad '
+        log(f'analytical: {joint}: weight moment ({px:.1f}, {pz:.1f}) kg·m, damping '
+            f'{b:.4g} N·m·s/rad '
             f'({sum(cv_counts)} segments), inertia {j:.4g} kg·m² ({sum(ca_counts)} segments)')
 
     quality['static_poses'] = len(poses.tau)
@@ -573,8 +600,10 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record], dyna
     return replace(params, noise_rms=rms, noise_correlation_s=corr), warnings
 
 
-def _residual_noise(machine: Machine, params: AnalyticalParameters, records: Sequence[Record]) -> tuple[Array, float]:
-    """RMS (3,) [N·m] of the empty-bucket residuals per row and the τ23 row's correlation time [s]."""
+def _residual_noise(machine: Machine, params: AnalyticalParameters,
+                    records: Sequence[Record]) -> tuple[Array, float]:
+    """RMS (3,) [N·m] of the empty-bucket residuals per row and the τ23 row's correlation time
+    [s]."""
     parts, corr = [], []
     for rec in records:
         sig = rec.signals
@@ -584,11 +613,12 @@ def _residual_noise(machine: Machine, params: AnalyticalParameters, records: Seq
             dt = float(np.median(np.diff(sig.t))) if len(sig.t) > 1 else 0.005
             corr.append(correlation_time(resid[:, 2] / max(float(np.std(resid[:, 2])), 1e-9)) * dt)
     resid = np.concatenate(parts) if parts else np.full((1, 3), 300.0)
-    return np.maximum(np.sqrt(np.mean(resid ** 2, axis=0)), 1.0), float(np.mean(corr)) if corr else 0.0
+    return (np.maximum(np.sqrt(np.mean(resid ** 2, axis=0)), 1.0),
+            float(np.mean(corr)) if corr else 0.0)
 
 
-def _warn_counts(warn: Callable[[str], None], names: Sequence[str], counts: Sequence[int], minimum: int,
-                 joint: str, kind: str) -> None:
+def _warn_counts(warn: Callable[[str], None], names: Sequence[str],
+                 counts: Sequence[int], minimum: int, joint: str, kind: str) -> None:
     for name, n in zip(names, counts, strict=True):
         if n < minimum:
             warn(f'{name}: {n} {kind} segments of the {joint} joint (want {minimum})')

@@ -27,7 +27,8 @@ PRESSURE_ORDER = ('boom_cap', 'boom_rod', 'stick_cap', 'stick_rod', 'bucket_cap'
 
 
 class PinGeometry(NamedTuple):
-    """A cylinder in its parent's frame: fixed base p, pivot c of the rod end, rod end r at angle 0 (relative to c)."""
+    """A cylinder in its parent's frame: fixed base p, pivot c of the rod end, rod end r at angle 0
+    (relative to c)."""
 
     base: FloatArray
     pivot: FloatArray
@@ -44,11 +45,13 @@ def pin_geometry(machine: Machine, name: str) -> PinGeometry:
         pivot = (machine.a2, 0.0)
     elif cyl.rod_link == 'rocker':
         if machine.linkage is None:
-            raise ValueError('the bucket cylinder drives the rocker but the machine has no linkage')
+            raise ValueError('the bucket cylinder drives the rocker but the machine '
+                             'has no linkage')
         pivot = machine.linkage.rocker_pivot
     else:
         pivot = (machine.a3, 0.0)
-    return _pins(cyl.base, tuple(pivot), cyl.rod_end, name == 'bucket' and cyl.rod_link == 'rocker')
+    return _pins(cyl.base, tuple(pivot), cyl.rod_end,
+                 name == 'bucket' and cyl.rod_link == 'rocker')
 
 
 @lru_cache(maxsize=64)
@@ -68,7 +71,8 @@ def _theta(theta: ArrayLike) -> FloatArray:
     return t
 
 
-def _driving_angles(machine: Machine, theta: FloatArray, theta_r: ArrayLike | None) -> list[FloatArray]:
+def _driving_angles(machine: Machine, theta: FloatArray,
+                    theta_r: ArrayLike | None) -> list[FloatArray]:
     """The angle that turns each cylinder's rod end: θ2, θ3, and θr or θ4."""
     angles = [theta[..., 0], theta[..., 1], theta[..., 2]]
     if pin_geometry(machine, 'bucket').on_rocker:
@@ -86,7 +90,8 @@ def cylinder_length(geometry: PinGeometry, angle: ArrayLike) -> FloatArray:
     return np.hypot(q[..., 0] - geometry.base[0], q[..., 1] - geometry.base[1])
 
 
-def cylinder_lengths(machine: Machine, theta: ArrayLike, theta_r: ArrayLike | None = None) -> FloatArray:
+def cylinder_lengths(machine: Machine, theta: ArrayLike,
+                     theta_r: ArrayLike | None = None) -> FloatArray:
     """Lengths ℓ (N, 3) of the boom, stick and bucket cylinders at joint angles θ (N, 3).
 
     With the bucket cylinder on the rocker, θr is computed from θ4 through the
@@ -94,7 +99,8 @@ def cylinder_lengths(machine: Machine, theta: ArrayLike, theta_r: ArrayLike | No
     """
     t = _theta(theta)
     angles = _driving_angles(machine, t, theta_r)
-    return np.stack([cylinder_length(pin_geometry(machine, n), a) for n, a in zip(CYLINDERS, angles, strict=True)], axis=-1)
+    return np.stack([cylinder_length(pin_geometry(machine, n), a)
+                     for n, a in zip(CYLINDERS, angles, strict=True)], axis=-1)
 
 
 def length_jacobians(machine: Machine, theta: ArrayLike) -> FloatArray:
@@ -145,12 +151,14 @@ def cylinder_forces(machine: Machine, pressures: ArrayLike) -> FloatArray:
 
 
 def joint_torques(machine: Machine, theta: ArrayLike, pressures: ArrayLike) -> FloatArray:
-    """Joint torques [τ2, τ3, τ4] (N, 3) [N·m] = F·∂ℓ/∂θj, by virtual work, counter-clockwise positive."""
+    """Joint torques [τ2, τ3, τ4] (N, 3) [N·m] = F·∂ℓ/∂θj, by virtual work, counter-clockwise
+    positive."""
     return cylinder_forces(machine, pressures) * length_jacobians(machine, theta)
 
 
 def chamber_pressures(machine: Machine, force: ArrayLike, back_pressure: ArrayLike) -> FloatArray:
-    """Raw chamber pressures (N, 6) that produce the cylinder forces (N, 3); the simulator's inverse.
+    """Raw chamber pressures (N, 6) that produce the cylinder forces (N, 3); the simulator's
+    inverse.
 
     For F ≥ 0 the rod side holds back_pressure [Pa] and the cap side carries the
     force, for F < 0 the reverse; pressures are clipped at 0 and divided by

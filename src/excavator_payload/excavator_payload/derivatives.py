@@ -64,7 +64,8 @@ class SavitzkyGolay:
                 continue
             seg = x2[lo:hi]
             for k in range(seg.shape[1]):
-                out[lo + self.half:hi - self.half, k] = np.convolve(seg[:, k], taps[::-1], mode='valid')
+                out[lo + self.half:hi - self.half, k] = np.convolve(seg[:, k],
+                                                                    taps[::-1], mode='valid')
         return out[:, 0] if squeeze else out
 
 
@@ -126,7 +127,8 @@ def savgol_taps(length: int, order: int, deriv: int, delta: float) -> np.ndarray
     return np.linalg.lstsq(a, y, rcond=None)[0]
 
 
-def smoothing_spline(t: np.ndarray, x: np.ndarray, lam: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def smoothing_spline(t: np.ndarray, x: np.ndarray,
+                     lam: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's method (section 5.1): a smoothing spline of x(t) and its first two derivatives.
 
     lam None picks the smoothing by generalised cross-validation. Each gap-free

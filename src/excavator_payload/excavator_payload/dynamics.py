@@ -108,12 +108,14 @@ def _as_samples(x: np.ndarray | float, name: str, n: int | None, width: int | No
         if arr.ndim == 0 and n is not None:
             return np.full(n, float(arr))
         if arr.ndim != 1 or (n is not None and arr.shape[0] != n):
-            raise ValueError(f'{name}: expected shape ({n if n is not None else "N"},), got {arr.shape}')
+            raise ValueError(f'{name}: expected shape ({n if n is not None else "N"},), '
+                             f'got {arr.shape}')
         return arr
     if arr.ndim == 1 and arr.shape == (width,):
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != width or (n is not None and arr.shape[0] != n):
-        raise ValueError(f'{name}: expected shape ({n if n is not None else "N"}, {width}), got {arr.shape}')
+        raise ValueError(f'{name}: expected shape ({n if n is not None else "N"}, {width}), '
+                         f'got {arr.shape}')
     return arr
 
 
@@ -348,8 +350,8 @@ def _weighted(motion: Motion, geom: ArmGeometry, weights: np.ndarray) -> np.ndar
 
 
 def weighted_sums(motion: Motion, geom: ArmGeometry, weights: np.ndarray) -> np.ndarray:
-    """Y·w_k (K,N,3) for the rows w_k of weights (K,P), from one evaluation of the regressor's terms
-    (e.g. the no-load torques Y·π and the torque per kg Y·dπ of eq. 20 together)."""
+    """Y·w_k (K,N,3) for the rows w_k of weights (K,P), from one evaluation of the regressor's
+    terms (e.g. the no-load torques Y·π and the torque per kg Y·dπ of eq. 20 together)."""
     weights = np.asarray(weights, dtype=float)
     out = np.zeros((len(weights), len(motion), 3))
     for block, terms in _blocks(motion, geom):
@@ -367,7 +369,8 @@ def decoupled_torques(motion: Motion, geom: ArmGeometry, pi: np.ndarray) -> np.n
     return _weighted(motion, geom, pi)
 
 
-def point_load_regressor(motion: Motion, geom: ArmGeometry, point: tuple[float, float]) -> np.ndarray:
+def point_load_regressor(motion: Motion, geom: ArmGeometry,
+                         point: tuple[float, float]) -> np.ndarray:
     """∂[τ4, τ34, τ23]/∂M̂ (N,3): torque per kg of load at `point` (x, z) in the
     bucket frame, = Y·dπ (eq. 20–21 generalised; the paper puts the load at the
     bucket CoG (r4, α4), where row 2 is eq. 21's denominator)."""

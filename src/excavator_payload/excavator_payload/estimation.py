@@ -56,8 +56,10 @@ def geometry(machine: Machine) -> ArmGeometry:
     return ArmGeometry(a2=machine.a2, a3=machine.a3, slew_offset=machine.slew_offset)
 
 
-def motion_directions(ldot: np.ndarray, v_move: float, initial: np.ndarray | None = None) -> np.ndarray:
-    """(N,3) sign of each cylinder's last clear motion (|ℓ̇| > v_move), carried through rests; 0 before any."""
+def motion_directions(ldot: np.ndarray, v_move: float,
+                      initial: np.ndarray | None = None) -> np.ndarray:
+    """(N,3) sign of each cylinder's last clear motion (|ℓ̇| > v_move), carried through rests; 0
+    before any."""
     ldot = np.nan_to_num(np.asarray(ldot, dtype=float))
     n = ldot.shape[0]
     init = np.zeros(3) if initial is None else np.asarray(initial, dtype=float)
@@ -70,8 +72,10 @@ def motion_directions(ldot: np.ndarray, v_move: float, initial: np.ndarray | Non
     return out
 
 
-def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.ndarray, v_hold: float) -> np.ndarray:
-    """(N,3,3) columns of the friction held at rest, h_j·sign_j·exp(−(ℓ̇/v_hold)²), mapped to the rows."""
+def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.ndarray,
+                            v_hold: float) -> np.ndarray:
+    """(N,3,3) columns of the friction held at rest, h_j·sign_j·exp(−(ℓ̇/v_hold)²), mapped to the
+    rows."""
     weight = np.exp(-(np.nan_to_num(ldot) / v_hold) ** 2)
     joint = jac * directions * weight
     n = joint.shape[0]
@@ -85,16 +89,17 @@ def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.nd
 
 @dataclass(frozen=True)
 class LoadTerms:
-    """Per-sample parts of the load least squares (eq. 20), rows [τ4, τ34, τ23], and their uncertainty.
+    """Per-sample parts of the load least squares (eq. 20), rows [τ4, τ34, τ23], and their
+    uncertainty.
 
     dtau, y: (N,3) Δτ = τ_L − τ_NL and the torque per kg of load; valid (N,).
     var: (N,3) variance of each row's no-load prediction [N²·m²]: noise, held friction, parameters.
     For the weighing row τ23 (noise.NoiseModel, lifts.weigh):
-    weight_var: (N,) the variance that weighs a sample: independent noise plus the parameters' part;
-    noise: (N,) its independent-noise part (correlated in time as NoiseModel.correlation_s says);
-    effects: (N,6) amplitudes of the random effects (noise.N_EFFECTS): the boom, stick and bucket
-    cylinders' held forces (one per rest), then their friction curves' misfit (one per weighing);
-    resting: (N,3) how much each cylinder rests (h), which bounds the rests;
+    weight_var: (N,) the variance that weighs a sample: independent noise plus the parameters'
+    part; noise: (N,) its independent-noise part (correlated in time as NoiseModel.correlation_s
+    says); effects: (N,6) amplitudes of the random effects (noise.N_EFFECTS): the boom, stick and
+    bucket cylinders' held forces (one per rest), then their friction curves' misfit (one per
+    weighing); resting: (N,3) how much each cylinder rests (h), which bounds the rests;
     g: (N,P) ∂τ23_NL/∂θ over model.ALL_NAMES (what a parameter error does to the row);
     h: (N,2) ∂y23/∂(x, z) of the load point [N·m/(kg·m)] (what a load CoG offset does).
     Without var (None) every sample weighs the same and no uncertainty is known.
@@ -116,12 +121,14 @@ class LoadTerms:
 
     def take(self, index: slice | np.ndarray) -> LoadTerms:
         """The terms of the given samples."""
-        return LoadTerms(**{f.name: None if getattr(self, f.name) is None else getattr(self, f.name)[index]
+        return LoadTerms(**{f.name: None if getattr(self, f.name) is None
+                            else getattr(self, f.name)[index]
                             for f in fields(self)})
 
     @staticmethod
     def join(parts: Sequence[LoadTerms]) -> LoadTerms:
-        """The terms of several stretches of samples, one after the other (all with the same fields)."""
+        """The terms of several stretches of samples, one after the other (all with the same
+        fields)."""
         def stack(name: str) -> np.ndarray | None:
             values = [getattr(p, name) for p in parts]
             return None if any(v is None for v in values) else np.concatenate(values)
@@ -132,10 +139,12 @@ def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
                     directions: np.ndarray | None = None) -> np.ndarray:
     """(N,3) predicted empty-bucket decoupled torques: rigid body + friction (+ held friction)."""
     clean = _finite(sig)
-    return _friction(model, clean, directions, decoupled_torques(clean.motion, geometry(machine), model.pi))
+    return _friction(model, clean, directions,
+                     decoupled_torques(clean.motion, geometry(machine), model.pi))
 
 
-def _friction(model: PayloadModel, clean: ArmSignals, directions: np.ndarray | None, tau: np.ndarray) -> np.ndarray:
+def _friction(model: PayloadModel, clean: ArmSignals, directions: np.ndarray | None,
+              tau: np.ndarray) -> np.ndarray:
     """The rigid-body torques tau (N,3) plus the identified friction and held friction."""
     tau = tau + friction_regressor(clean.jac, clean.ldot, model.friction_shape) @ model.friction
     if directions is None:
@@ -153,8 +162,10 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     shape = model.friction_shape
     if directions is None:
         directions = motion_directions(clean.ldot, shape.v_stribeck)
-    rows = np.concatenate([regressor(clean.motion, geom), friction_regressor(clean.jac, clean.ldot, shape),
-                           rest_friction_regressor(clean.jac, clean.ldot, directions, shape.v_eps)], axis=2)
+    rows = np.concatenate([regressor(clean.motion, geom),
+                           friction_regressor(clean.jac, clean.ldot, shape),
+                           rest_friction_regressor(clean.jac, clean.ldot, directions,
+                                                   shape.v_eps)], axis=2)
     dtau = clean.tau_dec - rows @ model.theta
     point = rows[:, :, :N_PARAMS] @ np.stack([point_mass_delta(geom, model.load_point),
                                               *load_point_derivatives(model.load_point)], axis=1)
@@ -164,13 +175,15 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     pvar = np.einsum('nrp,pq,nrq->nr', rows, model.covariance, rows)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
     return LoadTerms(dtau=dtau, y=y, valid=valid, var=d + np.sum(effects * effects, axis=2) + pvar,
-                     weight_var=d[:, TAU23] + pvar[:, TAU23], noise=d[:, TAU23], effects=effects[:, TAU23, :],
-                     resting=model.noise.resting(clean.ldot), g=rows[:, TAU23, :], h=point[:, TAU23, 1:])
+                     weight_var=d[:, TAU23] + pvar[:, TAU23], noise=d[:, TAU23],
+                     effects=effects[:, TAU23, :], resting=model.noise.resting(clean.ldot),
+                     g=rows[:, TAU23, :], h=point[:, TAU23, 1:])
 
 
 EXTRAPOLATION = 0.1
-"""Relative 1σ of the viscous friction beyond the rod speeds the identification saw: the curve's slope
-is fitted where the data are, and a lift raised faster than any calibration move is extrapolated."""
+"""Relative 1σ of the viscous friction beyond the rod speeds the identification saw: the curve's
+slope is fitted where the data are, and a lift raised faster than any calibration move is
+extrapolated."""
 
 
 def extrapolation_variance(model: PayloadModel, jac: np.ndarray, ldot: np.ndarray) -> np.ndarray:
@@ -182,7 +195,8 @@ def extrapolation_variance(model: PayloadModel, jac: np.ndarray, ldot: np.ndarra
 
 
 def load_point_derivatives(point: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """∂(dπ/dM̂)/∂x and ∂/∂z (P,) of a point load at (x, z) in the bucket frame (dynamics.point_mass_delta)."""
+    """∂(dπ/dM̂)/∂x and ∂/∂z (P,) of a point load at (x, z) in the bucket frame
+    (dynamics.point_mass_delta)."""
     x, z = point
     dx, dz = np.zeros(N_PARAMS), np.zeros(N_PARAMS)
     dx[D1], dx[S1], dx[W1], dx[W2] = 2.0 * x, 1.0, 2.0 * x, z
@@ -198,9 +212,10 @@ def _finite(sig: ArmSignals) -> ArmSignals:
     ok = sig.valid[:, None]
     motion = type(m)(eps=np.where(ok, m.eps, 0.0), deps=np.where(ok, m.deps, 0.0),
                      ddeps=np.where(ok, m.ddeps, 0.0), phi=np.where(sig.valid, m.phi, 0.0),
-                     g_plane=np.where(sig.valid, m.g_plane, 0.0), omega_s=np.where(sig.valid, m.omega_s, 0.0))
-    return replace(sig, motion=motion, jac=np.where(ok, sig.jac, 0.0), ldot=np.where(ok, sig.ldot, 0.0),
-                   tau_dec=np.where(ok, sig.tau_dec, 0.0))
+                     g_plane=np.where(sig.valid, m.g_plane, 0.0),
+                     omega_s=np.where(sig.valid, m.omega_s, 0.0))
+    return replace(sig, motion=motion, jac=np.where(ok, sig.jac, 0.0),
+                   ldot=np.where(ok, sig.ldot, 0.0), tau_dec=np.where(ok, sig.tau_dec, 0.0))
 
 
 @dataclass(frozen=True)
@@ -211,7 +226,8 @@ class MethodResult:
     samples: int
 
     def as_json(self) -> dict:
-        return {'mass_kg': None if self.mass_kg is None else round(float(self.mass_kg), 3), 'samples': self.samples}
+        return {'mass_kg': None if self.mass_kg is None else round(float(self.mass_kg), 3),
+                'samples': self.samples}
 
 
 def lsq_mass(terms: LoadTerms, mask: np.ndarray, row: int = TAU23) -> MethodResult:

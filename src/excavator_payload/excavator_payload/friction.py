@@ -29,7 +29,8 @@ FRICTION_NAMES: tuple[str, ...] = tuple(f'f_{c}_{k}' for c in CYLINDERS for k in
 
 @dataclass(frozen=True)
 class FrictionShape:
-    """The nonlinear shape of the friction curve [m/s]: the sliding/resting speed and the Stribeck speed."""
+    """The nonlinear shape of the friction curve [m/s]: the sliding/resting speed and the Stribeck
+    speed."""
 
     v_eps: float = 0.004
     v_stribeck: float = 0.02
@@ -41,9 +42,11 @@ class FrictionShape:
 
 BROAD = 5.0
 """The second, broader Stribeck term's speed, in multiples of v_stribeck."""
-SHAPE_GRID: tuple[FrictionShape, ...] = tuple(FrictionShape(e, s) for e in (0.002, 0.004, 0.008, 0.016)
+SHAPE_GRID: tuple[FrictionShape, ...] = tuple(FrictionShape(e, s) for e in (0.002,
+                                                                            0.004, 0.008, 0.016)
                                               for s in (0.01, 0.02, 0.04) if s > e)
-"""The shapes identify chooses among (rod speeds: mm/s at rest from the rate noise, up to ~0.4 m/s)."""
+"""The shapes identify chooses among (rod speeds: mm/s at rest from the rate noise, up to ~0.4
+m/s)."""
 
 
 def friction_basis(ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:
@@ -54,7 +57,8 @@ def friction_basis(ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> 
                      np.exp(-(ldot / (BROAD * shape.v_stribeck)) ** 2) * slide], axis=-1)
 
 
-def friction_regressor(jac: np.ndarray, ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> np.ndarray:
+def friction_regressor(jac: np.ndarray, ldot: np.ndarray,
+                       shape: FrictionShape = FrictionShape()) -> np.ndarray:
     """(N,3,3·len(TERMS)) columns over FRICTION_NAMES, rows [τ4, τ34, τ23].
 
     jac: (N,3) ∂ℓ/∂θ of the boom, stick and bucket cylinders; ldot: (N,3) rod speeds.

@@ -58,12 +58,14 @@ SLEW_NAMES = tuple(n for n in PARAM_NAMES if n.startswith('pi_w'))
 MIN_SLEW_RATE = np.deg2rad(5.0)
 MAX_FIT_SAMPLES = 40000
 SPEED_PERCENTILE = 99.5
-"""The rod speed [m/s] below which this share of the identification samples lie: the curve's known range."""
+"""The rod speed [m/s] below which this share of the identification samples lie: the curve's known
+range."""
 SWING_RATES_DEG = (20.0, 40.0, 60.0)
 """Swing rates at which identify states what the slew terms' uncertainty costs a lift."""
 DATA_SHARE = (0.2, 0.8)
-"""Provenance of a parameter from the share of its posterior variance that stays when the priors are
-relaxed tenfold: below the first bound it came from the prior, above the second from the data."""
+"""Provenance of a parameter from the share of its posterior variance that stays when the priors
+are relaxed tenfold: below the first bound it came from the prior, above the second from the
+data."""
 
 
 @dataclass(frozen=True)
@@ -98,8 +100,11 @@ class Identification:
     slew_lift_error_kg: dict[float, float] = field(default_factory=dict)
 
 
-def weighted_lstsq(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float, np.ndarray]:
-    """x, its standard errors, the condition number (column-scaled) and residuals of min ‖√w(Ax − b)‖.
+def weighted_lstsq(a: np.ndarray, b: np.ndarray,
+                   w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray,
+                                                         float, np.ndarray]:
+    """x, its standard errors, the condition number (column-scaled) and residuals of min ‖√w(Ax −
+    b)‖.
 
     One thin SVD of the column-scaled, weighted matrix gives all three.
     """
@@ -124,7 +129,8 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray, w: np.ndarray | None = None) ->
 
 @dataclass(frozen=True)
 class Poses:
-    """Rest poses averaged: ε (K,3), g·cos ρ (K,), decoupled τ (K,3), and the rest state for friction."""
+    """Rest poses averaged: ε (K,3), g·cos ρ (K,), decoupled τ (K,3), and the rest state for
+    friction."""
 
     eps: np.ndarray
     g_plane: np.ndarray
@@ -148,7 +154,8 @@ def collect_poses(records: Sequence[Record], v_move: float) -> Poses:
             dirs.append(directions[p.start])
             src.append(str(rec.path))
     if not eps:
-        return Poses(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), [])
+        return Poses(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)),
+                     np.zeros((0, 3)), [])
     return Poses(np.array(eps), np.array(g), np.array(tau), np.array(jac), np.array(dirs), src)
 
 
@@ -174,7 +181,8 @@ def static_mape(fit: Fit, poses: Poses, index: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class DynamicData:
     """Stacked samples of bags: rigid-body regressor y, torques, and what the friction columns need
-    (levers, rod speeds, and per bag the rod speeds and kept samples for the last motion's direction)."""
+    (levers, rod speeds, and per bag the rod speeds and kept samples for the last motion's
+    direction)."""
 
     y: np.ndarray
     tau: np.ndarray
@@ -187,12 +195,15 @@ class DynamicData:
 
     def friction(self, shape: FrictionShape) -> np.ndarray:
         """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES)."""
-        directions = np.concatenate([motion_directions(ldot, shape.v_stribeck)[keep] for ldot, keep in self.history])
+        directions = np.concatenate([motion_directions(ldot, shape.v_stribeck)[keep]
+                                     for ldot, keep in self.history])
         return np.concatenate([friction_regressor(self.jac, self.ldot, shape),
-                               rest_friction_regressor(self.jac, self.ldot, directions, shape.v_eps)], axis=2)
+                               rest_friction_regressor(self.jac, self.ldot, directions,
+                                                       shape.v_eps)], axis=2)
 
 
-def collect_dynamic(machine: Machine, records: Sequence[Record], moving_only: bool = True) -> DynamicData:
+def collect_dynamic(machine: Machine, records: Sequence[Record],
+                    moving_only: bool = True) -> DynamicData:
     ys, taus, oms, idx, mov, jacs, ldots, history = [], [], [], [], [], [], [], []
     for k, rec in enumerate(records):
         s = rec.signals
@@ -207,8 +218,9 @@ def collect_dynamic(machine: Machine, records: Sequence[Record], moving_only: bo
         mov.append(moving[keep])
         jacs.append(sub.jac)
         ldots.append(sub.ldot)
-    return DynamicData(np.concatenate(ys), np.concatenate(taus), np.concatenate(oms), np.concatenate(idx),
-                       np.concatenate(mov), np.concatenate(jacs), np.concatenate(ldots), tuple(history))
+    return DynamicData(np.concatenate(ys), np.concatenate(taus), np.concatenate(oms),
+                       np.concatenate(idx), np.concatenate(mov), np.concatenate(jacs),
+                       np.concatenate(ldots), tuple(history))
 
 
 def _thin(n: int, limit: int) -> np.ndarray:
@@ -238,8 +250,8 @@ correlation_time = noise_model.correlation_time
 
 @dataclass(frozen=True)
 class Rests:
-    """The held-friction random effects of the fit: per sample and cylinder the index of the rest it
-    belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude."""
+    """The held-friction random effects of the fit: per sample and cylinder the index of the rest
+    it belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude."""
 
     index: np.ndarray
     amplitude: np.ndarray
@@ -248,10 +260,12 @@ class Rests:
     def count(self) -> int:
         return int(self.index.max()) + 1 if self.index.size and self.index.max() >= 0 else 0
 
-    def terms(self, a: np.ndarray, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def terms(self, a: np.ndarray, q: np.ndarray,
+              b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3)."""
         k_total = self.count
-        ats, sts, stb = np.zeros((k_total, a.shape[-1])), np.zeros((k_total, k_total)), np.zeros(k_total)
+        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros((k_total, k_total)),
+                         np.zeros(k_total))
         for k in range(3):
             held = self.index[:, k] >= 0
             qs = q[held] * self.amplitude[held, :, k]
@@ -260,19 +274,23 @@ class Rests:
             for j in range(3):
                 both = held & (self.index[:, j] >= 0)
                 np.add.at(sts, (self.index[both, k], self.index[both, j]),
-                          np.sum(q[both] * self.amplitude[both, :, k] * self.amplitude[both, :, j], axis=1))
+                          np.sum(q[both] * self.amplitude[both, :, k]
+                                 * self.amplitude[both, :, j], axis=1))
         return ats.T, sts, stb
 
 
-def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray, amplitude: np.ndarray) -> Rests:
-    """The rests (h ≥ noise.SLIDING, within one bag) of each cylinder, numbered, at the fitted rows."""
+def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
+               amplitude: np.ndarray) -> Rests:
+    """The rests (h ≥ noise.SLIDING, within one bag) of each cylinder, numbered, at the fitted
+    rows."""
     index = np.full(resting.shape, -1)
     count = 0
     for k in range(3):
         held = resting[:, k] >= noise_model.SLIDING
         for run in segmentation.runs(held):
             split = np.flatnonzero(np.diff(bag_index[run.start:run.stop])) + 1 + run.start
-            for lo, hi in zip(np.concatenate(([run.start], split)), np.concatenate((split, [run.stop])), strict=True):
+            for lo, hi in zip(np.concatenate(([run.start], split)),
+                              np.concatenate((split, [run.stop])), strict=True):
                 index[lo:hi, k] = count
                 count += 1
     picked = index[rows]
@@ -282,11 +300,12 @@ def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray, amp
     return Rests(out, amplitude)
 
 
-def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests: Rests | None = None,
+def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior,
+              rests: Rests | None = None,
               relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
-    """The Gaussian posterior of θ: data rows a (M,3,P)·θ = b (M,3) with independent noise of inverse
-    variance q (M,3), one random force per rest (`rests`, integrated out by Woodbury's identity:
-    C⁻¹ = D⁻¹ − D⁻¹S (I + SᵀD⁻¹S)⁻¹ SᵀD⁻¹), and the prior.
+    """The Gaussian posterior of θ: data rows a (M,3,P)·θ = b (M,3) with independent noise of
+    inverse variance q (M,3), one random force per rest (`rests`, integrated out by Woodbury's
+    identity: C⁻¹ = D⁻¹ − D⁻¹S (I + SᵀD⁻¹S)⁻¹ SᵀD⁻¹), and the prior.
 
     Returns the mean, the covariance (P,P) and the condition number of the column-scaled
     information matrix. `relax` widens every prior σ by that factor.
@@ -320,21 +339,24 @@ def data_share(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests:
 
 def provenance_of(share: np.ndarray) -> list[str]:
     """'data', 'both' or 'prior' per parameter (DATA_SHARE)."""
-    return ['prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1] else 'both' for f in share]
+    return ['prior' if f < DATA_SHARE[0] else 'data' if f > DATA_SHARE[1]
+            else 'both' for f in share]
 
 
 SHAPE_SEARCH_SAMPLES = 12000
 CLUSTER_S = 3.0
-"""Length of the stretches of samples whose residuals the covariance lets be correlated in any way."""
+"""Length of the stretches of samples whose residuals the covariance lets be correlated in any
+way."""
 
 
 def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests, cov: np.ndarray,
                    prior: Prior, clusters: np.ndarray) -> np.ndarray:
-    """The posterior covariance with the data's part estimated from the residuals, cluster by cluster.
+    """The posterior covariance with the data's part estimated from the residuals, cluster by
+    cluster.
 
-    Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ (C⁻¹r)_i over stretches of CLUSTER_S: model
-    errors (a friction curve not quite the true one) correlate residuals over seconds, which the
-    noise model cannot know; the model-based covariance would hold no model error.
+    Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ (C⁻¹r)_i over stretches of CLUSTER_S:
+    model errors (a friction curve not quite the true one) correlate residuals over seconds, which
+    the noise model cannot know; the model-based covariance would hold no model error.
     """
     whitened = q * resid
     if rests.count:
@@ -342,7 +364,8 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
         u = np.linalg.solve(np.eye(rests.count) + sts, stb)
         for k in range(3):
             held = rests.index[:, k] >= 0
-            whitened[held] -= q[held] * rests.amplitude[held, :, k] * u[rests.index[held, k]][:, None]
+            whitened[held] -= (q[held] * rests.amplitude[held, :, k]
+                               * u[rests.index[held, k]][:, None])
     score = np.einsum('mrp,mr->mp', a, whitened)
     _, inverse = np.unique(clusters, return_inverse=True)
     sums = np.zeros((inverse.max() + 1, a.shape[-1]))
@@ -351,8 +374,9 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
 
 
 def speed_range(data: DynamicData) -> np.ndarray:
-    """Per cylinder the rod speed [m/s] the bags cover: the largest, over the bags, SPEED_PERCENTILE
-    of |ℓ̇| (so bags of slow motion, such as swings, do not narrow what another bag covered)."""
+    """Per cylinder the rod speed [m/s] the bags cover: the largest, over the bags,
+    SPEED_PERCENTILE of |ℓ̇| (so bags of slow motion, such as swings, do not narrow what another
+    bag covered)."""
     out = np.full(3, 1e-3)
     for k in np.unique(data.bag_index):
         speeds = np.abs(data.ldot[data.bag_index == k])
@@ -360,9 +384,10 @@ def speed_range(data: DynamicData) -> np.ndarray:
     return out
 
 
-def fit_friction_shape(data: DynamicData, grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
-    """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean r²)
-    of a plain least-squares fit of all parameters, on a thinned set of samples."""
+def fit_friction_shape(data: DynamicData,
+                       grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
+    """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean
+    r²) of a plain least-squares fit of all parameters, on a thinned set of samples."""
     rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
 
     def cost(shape: FrictionShape) -> float:
@@ -375,7 +400,8 @@ def fit_friction_shape(data: DynamicData, grid: Sequence[FrictionShape] = SHAPE_
 
 def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_pi_s: np.ndarray,
              rate_hz: float, warn: Callable[[str], None]) -> tuple[Fit, NoiseModel]:
-    """Every rigid-body and friction parameter from all rows and samples, and the priors (eq. 14 extended)."""
+    """Every rigid-body and friction parameter from all rows and samples, and the priors (eq. 14
+    extended)."""
     names = ALL_NAMES
     n = len(data.tau)
     rows = _thin(n, MAX_FIT_SAMPLES)
@@ -417,7 +443,8 @@ CARRY_POSE = (0.75, 0.4, 0.25)
 def slew_lift_error(machine: Machine, pi: np.ndarray, covariance: np.ndarray,
                     load_point: tuple[float, float], rates_deg: tuple[float, ...] = SWING_RATES_DEG
                     ) -> dict[float, float]:
-    """1σ [kg] of a lift weighed while swinging at each rate, from the slew terms' uncertainty alone.
+    """1σ [kg] of a lift weighed while swinging at each rate, from the slew terms' uncertainty
+    alone.
 
     At the carry pose (CARRY_POSE, level machine), the τ23 row's slew part ω_s²·∂τ23/∂π
     through the posterior covariance of π, over the torque per kg of load (eq. 20).
@@ -455,7 +482,8 @@ def velocity_rmse(records: Sequence[Record], max_s: float = 4.0) -> dict[str, np
         gyro = s.gyro_rates[:n][ok]
         gyro = gyro - np.median(gyro - s.motion.deps[:n][ok], axis=0)
         out['savitzky_golay'].append(np.sqrt(np.mean((s.motion.deps[:n][ok] - gyro) ** 2, axis=0)))
-        spl = np.column_stack([smoothing_spline(s.t[:n][ok], s.motion.eps[:n][ok, k])[1] for k in range(3)])
+        spl = np.column_stack([smoothing_spline(s.t[:n][ok], s.motion.eps[:n][ok, k])[1]
+                               for k in range(3)])
         out['smoothing_spline'].append(np.sqrt(np.mean((spl - gyro) ** 2, axis=0)))
     return {k: np.rad2deg(np.mean(v, axis=0)) if v else np.full(3, np.nan) for k, v in out.items()}
 
@@ -483,26 +511,30 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     train = np.setdiff1d(order, test)
     static_fit = fit_static(poses, train)
     if static_fit.condition > 1e4:
-        warn(f'static poses span too little of the working range (condition number {static_fit.condition:.3g})')
+        warn(f'static poses span too little of the working range (condition number '
+             f'{static_fit.condition:.3g})')
 
     if not dynamic:
         raise UserError('no --dynamic bags given')
     data = collect_dynamic(machine, dynamic)
     log(f'dynamic: {len(data.tau)} moving samples in {len(dynamic)} bag(s)')
     if len(data.tau) < 2000:
-        raise UserError(f'dynamic bags hold {len(data.tau)} moving samples (links faster than 2 deg/s); '
+        raise UserError(f'dynamic bags hold {len(data.tau)} moving samples (links faster '
+                        f'than 2 deg/s); '
                         'need at least 2000 (10 s): they do not excite the dynamics')
     first = data.bag_index == 0
     tau23 = fit_tau23(data, first)
     others = sorted(set(data.bag_index.tolist()) - {0})
-    tau23_test = [(str(dynamic[k].path), tau23_mape(tau23, data, data.bag_index == k)) for k in others]
+    tau23_test = [(str(dynamic[k].path), tau23_mape(tau23, data, data.bag_index == k))
+                  for k in others]
     if not tau23_test:
         tau23_test = [(str(dynamic[0].path) + ' (training bag)', tau23_mape(tau23, data, first))]
     everything = collect_dynamic(machine, list(dynamic) + list(static), moving_only=False)
     filt = SavitzkyGolay(window_s=filt_window, order=filt_order)
     if shape is None:
         shape = fit_friction_shape(everything)
-        log(f'friction shape: sliding above {shape.v_eps * 1e3:g} mm/s, Stribeck speed {shape.v_stribeck * 1e3:g} mm/s')
+        log(f'friction shape: sliding above {shape.v_eps * 1e3:g} mm/s, Stribeck speed '
+            f'{shape.v_stribeck * 1e3:g} mm/s')
     full, noise = fit_full(machine, everything, shape, static_fit.values, filt.rate_hz, warn)
     p = len(PARAM_NAMES)
     q = p + len(FRICTION_NAMES)
@@ -512,20 +544,24 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     load_point = (r4 * np.cos(alpha4), r4 * np.sin(alpha4))
     slew_error = slew_lift_error(machine, full.values[:p], full.covariance, load_point)
     for rate, kg in slew_error.items():
-        log(f'slew terms: a lift swung at {rate:g} deg/s is uncertain by ±{kg:.1f} kg (1σ) from them')
+        log(f'slew terms: a lift swung at {rate:g} deg/s is uncertain by ±{kg:.1f} kg '
+            f'(1σ) from them')
     model = PayloadModel(
-        machine_name=machine.name, pi=full.values[:p], pi_std=full.std[:p], friction=full.values[p:q],
-        friction_std=full.std[p:q], rest_friction=full.values[q:], static_pi_s=static_fit.values, r4=r4,
-        speed_range=speed_range(everything),
+        machine_name=machine.name, pi=full.values[:p], pi_std=full.std[:p],
+        friction=full.values[p:q], friction_std=full.std[p:q], rest_friction=full.values[q:],
+        static_pi_s=static_fit.values, r4=r4, speed_range=speed_range(everything),
         alpha4=alpha4, friction_shape=shape, filter=filt, covariance=full.covariance, noise=noise,
-        quality={'residual_rms_tau4': float(full.residual_rms[0]), 'residual_rms_tau34': float(full.residual_rms[1]),
-                 'residual_rms_tau23': float(full.residual_rms[2]), 'condition_number': float(full.condition),
-                 'fit_samples': int(full.samples), 'static_poses': len(poses.g_plane),
-                 'provenance': dict(full.provenance),
+        quality={'residual_rms_tau4': float(full.residual_rms[0]),
+                 'residual_rms_tau34': float(full.residual_rms[1]),
+                 'residual_rms_tau23': float(full.residual_rms[2]),
+                 'condition_number': float(full.condition), 'fit_samples': int(full.samples),
+                 'static_poses': len(poses.g_plane), 'provenance': dict(full.provenance),
                  'slew_lift_error_kg': {f'{rate:g}_deg_s': kg for rate, kg in slew_error.items()},
                  'warnings': list(warnings)},
-        provenance={'static_bags': [str(r.path) for r in static], 'dynamic_bags': [str(r.path) for r in dynamic]},
+        provenance={'static_bags': [str(r.path) for r in static],
+                    'dynamic_bags': [str(r.path) for r in dynamic]},
     )
     return Identification(model=model, static=static_fit, tau23=tau23, full=full,
-                          static_test_mape=static_mape(static_fit, poses, test), tau23_test_mape=tau23_test,
-                          velocity_rmse=velocity_rmse(dynamic), warnings=warnings, slew_lift_error_kg=slew_error)
+                          static_test_mape=static_mape(static_fit, poses, test),
+                          tau23_test_mape=tau23_test, velocity_rmse=velocity_rmse(dynamic),
+                          warnings=warnings, slew_lift_error_kg=slew_error)

@@ -34,7 +34,8 @@ def wrap_angle(angle: ArrayLike) -> FloatArray:
 
 
 def rotate(angle: ArrayLike, point: ArrayLike) -> FloatArray:
-    """R(angle)·point for 2-D (x, z) points, counter-clockwise; shapes broadcast, result (..., 2)."""
+    """R(angle)·point for 2-D (x, z) points, counter-clockwise; shapes broadcast, result (...,
+    2)."""
     a = np.asarray(angle, dtype=float)
     p = np.asarray(point, dtype=float)
     c, s = np.cos(a), np.sin(a)
@@ -42,8 +43,8 @@ def rotate(angle: ArrayLike, point: ArrayLike) -> FloatArray:
 
 
 def _pair(x: FloatArray, z: FloatArray) -> FloatArray:
-    """(..., 2) from two equal-shaped or broadcastable arrays (np.stack's work without its overhead:
-    these run once per sample in the nodes)."""
+    """(..., 2) from two equal-shaped or broadcastable arrays (np.stack's work without its
+    overhead: these run once per sample in the nodes)."""
     x, z = np.broadcast_arrays(x, z)
     out = np.empty(x.shape + (2,))
     out[..., 0] = x
@@ -52,7 +53,8 @@ def _pair(x: FloatArray, z: FloatArray) -> FloatArray:
 
 
 def cross2(a: ArrayLike, b: ArrayLike) -> FloatArray:
-    """The 2-D cross product a x b = a_x b_z - a_z b_x (positive when b is counter-clockwise of a)."""
+    """The 2-D cross product a x b = a_x b_z - a_z b_x (positive when b is counter-clockwise of
+    a)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
@@ -74,15 +76,19 @@ def _dot2(a: FloatArray, b: FloatArray) -> FloatArray:
 # --- IMUs (contract section 2) ---------------------------------------------------
 
 def _quat_axes(quat_xyzw: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """World-frame x and y axes of the IMU, x_w = R(q)·e_x and y_w = R(q)·e_y, from a normalised q."""
+    """World-frame x and y axes of the IMU, x_w = R(q)·e_x and y_w = R(q)·e_y, from a normalised
+    q."""
     q = np.asarray(quat_xyzw, dtype=float)
     if q.shape[-1:] != (4,):
-        raise ValueError(f'quaternions must have shape (N, 4) in (x, y, z, w) order, got {q.shape}')
+        raise ValueError(f'quaternions must have shape (N, 4) in (x, y, z, w) order, '
+                         f'got {q.shape}')
     with np.errstate(invalid='ignore', divide='ignore'):
         q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    x_w = np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w), 2.0 * (x * z - y * w)], axis=-1)
-    y_w = np.stack([2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * w)], axis=-1)
+    x_w = np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w), 2.0 * (x * z - y * w)],
+                   axis=-1)
+    y_w = np.stack([2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * w)],
+                   axis=-1)
     return x_w, y_w
 
 
@@ -97,7 +103,8 @@ def imu_elevation_roll(quat_xyzw: ArrayLike) -> tuple[FloatArray, FloatArray]:
         roll = np.arcsin(np.clip(y_w[..., 2], -1.0, 1.0))
         f = np.stack([y_w[..., 1], -y_w[..., 0]], axis=-1)
         f = f / _norm2(f)[..., None]
-        elevation = np.arctan2(x_w[..., 2], np.cos(roll) * (x_w[..., 0] * f[..., 0] + x_w[..., 1] * f[..., 1]))
+        elevation = np.arctan2(x_w[..., 2],
+                               np.cos(roll) * (x_w[..., 0] * f[..., 0] + x_w[..., 1] * f[..., 1]))
     return elevation, roll
 
 
@@ -114,7 +121,8 @@ def _quat_mul(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def imu_orientation(elevation: ArrayLike, roll: ArrayLike, yaw: ArrayLike) -> FloatArray:
-    """Orientation (N, 4) xyzw of an IMU at a given elevation and roll, the inverse of imu_elevation_roll.
+    """Orientation (N, 4) xyzw of an IMU at a given elevation and roll, the inverse of
+    imu_elevation_roll.
 
     R = Rz(yaw)·Rx(roll)·Ry(-elevation): pitch up in the arm plane (about -y), tilt
     that plane by the roll, then turn it by an arbitrary yaw. For simulators and tests.
@@ -128,19 +136,22 @@ def imu_orientation(elevation: ArrayLike, roll: ArrayLike, yaw: ArrayLike) -> Fl
 
 
 def in_plane_rate(gyro: ArrayLike) -> FloatArray:
-    """A link's elevation rate from its IMU's gyro (N, 3): -ω_y, since counter-clockwise is about -y."""
+    """A link's elevation rate from its IMU's gyro (N, 3): -ω_y, since counter-clockwise is about
+    -y."""
     return -np.asarray(gyro, dtype=float)[..., 1]
 
 
 def slew_rate(gyro_cabin: ArrayLike, mount_angle: float) -> FloatArray:
-    """Rate about the cabin's z (slew) axis, ω_s = ω_x sin m + ω_z cos m, m the cabin IMU's mount angle."""
+    """Rate about the cabin's z (slew) axis, ω_s = ω_x sin m + ω_z cos m, m the cabin IMU's mount
+    angle."""
     g = np.asarray(gyro_cabin, dtype=float)
     return g[..., 0] * np.sin(mount_angle) + g[..., 2] * np.cos(mount_angle)
 
 
 # --- the four-bar P-M-L-J4 (contract section 3) -------------------------------------
 
-def _four_bar_from_bucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+def _four_bar_from_bucket(linkage: Linkage, a3: float,
+                          theta4: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     """(θr, M, L) in the stick frame for bucket angles θ4, by the branch rule.
 
     M lies on the circle of radius rocker_length about P and on the circle of radius
@@ -164,7 +175,8 @@ def _four_bar_from_bucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> tup
 
 
 def rocker_angle_from_bucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArray:
-    """Rocker angle θr (relative to the stick) for bucket angles θ4, closed form, by the branch rule.
+    """Rocker angle θr (relative to the stick) for bucket angles θ4, closed form, by the branch
+    rule.
 
     Contract section 3; NaN where the four-bar cannot close.
     """
@@ -183,7 +195,8 @@ def bucket_angle_from_rocker(linkage: Linkage, a3: float, theta_r: ArrayLike) ->
     return bucket_and_ratio(linkage, a3, theta_r)[0]
 
 
-def bucket_and_ratio(linkage: Linkage, a3: float, theta_r: ArrayLike) -> tuple[FloatArray, FloatArray]:
+def bucket_and_ratio(linkage: Linkage, a3: float,
+                     theta_r: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """(θ4, dθr/dθ4) at rocker angles θr from one closure of the four-bar (see drocker_dbucket)."""
     p = np.asarray(linkage.rocker_pivot, dtype=float)
     b = np.asarray(linkage.bucket_pin, dtype=float)
@@ -220,8 +233,10 @@ def drocker_dbucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArra
     return rocker_and_ratio(linkage, a3, theta4)[1]
 
 
-def rocker_and_ratio(linkage: Linkage, a3: float, theta4: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """(θr, dθr/dθ4) at bucket angles θ4 from one closure of the four-bar (see the two functions above)."""
+def rocker_and_ratio(linkage: Linkage, a3: float,
+                     theta4: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """(θr, dθr/dθ4) at bucket angles θ4 from one closure of the four-bar (see the two functions
+    above)."""
     p = np.asarray(linkage.rocker_pivot, dtype=float)
     j4 = np.array([a3, 0.0])
     theta_r, m, l_pt = _four_bar_from_bucket(linkage, a3, theta4)
@@ -259,7 +274,8 @@ class ArmState:
     dtheta: FloatArray
 
 
-def arm_state(machine: Machine, quats: Mapping[str, ArrayLike], gyros: Mapping[str, ArrayLike]) -> ArmState:
+def arm_state(machine: Machine, quats: Mapping[str, ArrayLike],
+              gyros: Mapping[str, ArrayLike]) -> ArmState:
     """Joint angles, elevations and rates from the four IMUs (keys cabin, boom, stick, bucket).
 
     Link elevation = ε_imu - mount_angle for every IMU; θ2 = ε_boom - φ,
@@ -269,10 +285,13 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike], gyros: Mapping[s
     """
     missing = [k for k in ARM_IMUS if k not in quats or k not in gyros]
     if missing:
-        raise KeyError(f'arm_state needs quaternions and gyros for {", ".join(ARM_IMUS)}; missing {", ".join(missing)}')
+        raise KeyError(f'arm_state needs quaternions and gyros for {", ".join(ARM_IMUS)}; missing '
+                       f'{", ".join(missing)}')
     q = np.asarray(np.broadcast_arrays(*(np.asarray(quats[k], dtype=float) for k in ARM_IMUS)))
     e, r = imu_elevation_roll(q)
-    mounts = np.array([machine.imus[k].mount_angle for k in ARM_IMUS]).reshape((4,) + (1,) * (e.ndim - 1))
+    mounts = np.array([machine.imus[k].mount_angle for k in ARM_IMUS]).reshape((4,)
+                                                                               + (1,)
+                                                                               * (e.ndim - 1))
     e = wrap_angle(e - mounts)
     elev = {key: e[i] for i, key in enumerate(ARM_IMUS)}
     rate = {key: in_plane_rate(gyros[key]) for key in ARM_IMUS}
@@ -296,8 +315,9 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike], gyros: Mapping[s
             theta_r = rocker_angle_from_bucket(linkage, machine.a3, theta4)
         else:
             theta_r = np.full(np.shape(theta4), np.nan)
-    phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, r_cab, r_boom, r_stick = np.broadcast_arrays(
-        phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, rate['cabin'], rate['boom'], rate['stick'])
+    (phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, r_cab, r_boom,
+     r_stick) = np.broadcast_arrays(phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4,
+                                    rate['cabin'], rate['boom'], rate['stick'])
     eps2 = phi + theta2
     eps23 = eps2 + theta3
     return ArmState(

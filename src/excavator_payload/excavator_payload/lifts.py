@@ -1,4 +1,5 @@
-"""Dig → lift → swing → dump → tare: one weight per bucketful, its uncertainty, and the truck's total.
+"""Dig → lift → swing → dump → tare: one weight per bucketful, its uncertainty, and the truck's
+total.
 
 A streaming state machine over blocks of samples (BLOCK samples, 50 ms at
 200 Hz), fed the per-sample load terms Δτ, y and their variances
@@ -132,14 +133,16 @@ class Uncertainty:
 
 
 def model_uncertainty(model: PayloadModel) -> Uncertainty:
-    """What a lift's 1σ needs of the identified model: its covariance and the τ23 residuals' correlation."""
+    """What a lift's 1σ needs of the identified model: its covariance and the τ23 residuals'
+    correlation."""
     return Uncertainty(model.covariance, float(model.noise.correlation_s[TAU23]))
 
 
 @dataclass(frozen=True)
 class Lift:
-    """One weighed bucketful: start and end log times [s] of the weighed interval, net and gross mass,
-    the carry-back tare, and the net mass's 1σ, split into a random and a systematic part [kg]."""
+    """One weighed bucketful: start and end log times [s] of the weighed interval, net and gross
+    mass, the carry-back tare, and the net mass's 1σ, split into a random and a systematic part
+    [kg]."""
 
     start: float
     end: float
@@ -154,10 +157,10 @@ class Lift:
     flags: tuple[str, ...] = ()
 
     def as_json(self) -> dict:
-        return {'start': round(self.start, 3), 'end': round(self.end, 3), 'mass_kg': round(self.mass_kg, 2),
-                'sigma_kg': round(self.sigma_kg, 2), 'gross_kg': round(self.gross_kg, 2),
-                'tare_kg': round(self.tare_kg, 2), 'tared': self.tared, 'partial': self.partial,
-                'flags': list(self.flags)}
+        return {'start': round(self.start, 3), 'end': round(self.end, 3),
+                'mass_kg': round(self.mass_kg, 2), 'sigma_kg': round(self.sigma_kg, 2),
+                'gross_kg': round(self.gross_kg, 2), 'tare_kg': round(self.tare_kg, 2),
+                'tared': self.tared, 'partial': self.partial, 'flags': list(self.flags)}
 
 
 @dataclass(frozen=True)
@@ -167,8 +170,8 @@ class Block:
     Detection (rows τ34 and τ23): yd, yy = Σ y·Δτ, Σ y²; sd = Σ |y|·σ with σ² the predicted
     variance (a conservative σ of the short-window mass is sd / yy).
     Weighing (row τ23), with q = 1/weight_var, e = √noise and s_k the random effects' amplitudes
-    (estimation.LoadTerms.effects: held forces, then friction curves' misfit): a = Σ q y Δτ, b = Σ q y²,
-    u_k = Σ q s_k y, v_k = Σ q s_k Δτ, gram_kj = Σ q s_k s_j, r0 = Σ q y e, rk_k = Σ q s_k e,
+    (estimation.LoadTerms.effects: held forces, then friction curves' misfit): a = Σ q y Δτ, b = Σ
+    q y², u_k = Σ q s_k y, v_k = Σ q s_k Δτ, gram_kj = Σ q s_k s_j, r0 = Σ q y e, rk_k = Σ q s_k e,
     w0 = Σ (q y e)², w1_k = Σ (q y e)(q s_k e), w2_kj = Σ (q s_k e)(q s_j e) (the random part's
     squares, for the correlation within the block), gy = Σ q y g, gs_k = Σ q s_k g, hy = Σ q y h,
     hs_k = Σ q s_k h; slid_k: cylinder k slid in the block (its rest, if any, ended).
@@ -218,7 +221,8 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     wv = terms.weight_var
     q = np.where(valid, 1.0 / (np.ones(n) if wv is None else wv[:n]), 0.0)
     e = np.sqrt(np.where(valid, terms.noise[:n], 0.0)) if terms.noise is not None else np.zeros(n)
-    sk = np.where(mask, terms.effects[:n], 0.0) if terms.effects is not None else np.zeros((n, N_EFFECTS))
+    sk = (np.where(mask, terms.effects[:n], 0.0) if terms.effects is not None
+          else np.zeros((n, N_EFFECTS)))
     y23, d23 = y[:, :, 1].reshape(-1), d[:, :, 1].reshape(-1)
     qy, qs = q * y23, q[:, None] * sk
 
@@ -230,7 +234,8 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     gram = total(qs[:, :, None] * sk[:, None, :])
     qye, qse = qy * e, qs * e[:, None]
     r0, rk = total(qye), total(qse)
-    w0, w1, w2 = total(qye * qye), total(qye[:, None] * qse), total(qse[:, :, None] * qse[:, None, :])
+    w0, w1, w2 = (total(qye * qye), total(qye[:, None] * qse),
+                  total(qse[:, :, None] * qse[:, None, :]))
     if terms.g is None:
         gy = gs = None
     else:
@@ -242,9 +247,10 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     slid = per_block(resting).min(axis=1) < SLIDING
     tt = t[:n].reshape(nb, BLOCK)
     allok = valid.reshape(nb, BLOCK).all(axis=1)
-    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k], float(a[k]), float(b[k]),
-                  u[k], v[k], gram[k], float(r0[k]), rk[k], float(w0[k]), w1[k], w2[k],
-                  None if gy is None else gy[k], None if gs is None else gs[k], hy[k], hs[k], slid[k])
+    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k],
+                  float(a[k]), float(b[k]), u[k], v[k], gram[k], float(r0[k]), rk[k],
+                  float(w0[k]), w1[k], w2[k], None if gy is None else gy[k],
+                  None if gs is None else gs[k], hy[k], hs[k], slid[k])
             for k in range(nb)]
 
 
@@ -276,12 +282,15 @@ def _effects(body: list[Block]) -> tuple[list[list[int]], int]:
     return out, len(index)
 
 
-def _noise_var(body: list[Block], ids: list[list[int]], z: Array, den: float, correlation_s: float) -> float:
-    """Var(Σ c_i ε_i) of the independent noise ε (σ² = noise) with autocorrelation exp(−Δt / T), T half
-    the correlation time: within a block from the sums and squares of c_i e_i, between blocks from
-    their sums at the blocks' centres."""
-    sums = np.array([(blk.r0 - float(z[j] @ blk.rk)) / den for blk, j in zip(body, ids, strict=True)])
-    squares = np.array([(blk.w0 - 2.0 * float(z[j] @ blk.w1) + float(z[j] @ blk.w2 @ z[j])) / den ** 2
+def _noise_var(body: list[Block], ids: list[list[int]], z: Array, den: float,
+               correlation_s: float) -> float:
+    """Var(Σ c_i ε_i) of the independent noise ε (σ² = noise) with autocorrelation exp(−Δt / T), T
+    half the correlation time: within a block from the sums and squares of c_i e_i, between blocks
+    from their sums at the blocks' centres."""
+    sums = np.array([(blk.r0 - float(z[j] @ blk.rk))
+                     / den for blk, j in zip(body, ids, strict=True)])
+    squares = np.array([(blk.w0 - 2.0 * float(z[j] @ blk.w1) + float(z[j] @ blk.w2 @ z[j]))
+                        / den ** 2
                         for blk, j in zip(body, ids, strict=True)])
     if correlation_s <= 0.0:
         return float(np.sum(squares))
@@ -298,12 +307,12 @@ def _noise_var(body: list[Block], ids: list[list[int]], z: Array, den: float, co
 
 
 def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
-    """The generalised least-squares mass over the blocks (module docstring), its random variance and
-    its sensitivities to the parameters (G) and to the load point (H), per kg.
+    """The generalised least-squares mass over the blocks (module docstring), its random variance
+    and its sensitivities to the parameters (G) and to the load point (H), per kg.
 
-    The residual covariance is C = D + S Sᵀ: independent noise D (correlated as exp(−Δt / T), T half the
-    correlation time, for the variance) and one random held-friction force per rest of each cylinder
-    (columns of S). With Z = I + SᵀD⁻¹S, U = SᵀD⁻¹y and z = Z⁻¹U (Woodbury):
+    The residual covariance is C = D + S Sᵀ: independent noise D (correlated as exp(−Δt / T), T
+    half the correlation time, for the variance) and one random held-friction force per rest of
+    each cylinder (columns of S). With Z = I + SᵀD⁻¹S, U = SᵀD⁻¹y and z = Z⁻¹U (Woodbury):
     M̂ = (yᵀD⁻¹Δτ − zᵀSᵀD⁻¹Δτ) / (yᵀD⁻¹y − zᵀU), i.e. M̂ = Σ c_i Δτ_i with c = D⁻¹(y − S z)/den.
     """
     ids, k = _effects(body)
@@ -339,7 +348,8 @@ def _systematic_var(sensitivity: Array | None, unc: Uncertainty) -> float:
 
 def lift_from(gross: Weighing, tare: Weighing | None, config: LiftConfig, unc: Uncertainty,
               flags: tuple[str, ...] = ()) -> Lift:
-    """The lift's net mass and 1σ from its gross weighing and, if any, its tare (module docstring)."""
+    """The lift's net mass and 1σ from its gross weighing and, if any, its tare (module
+    docstring)."""
     sens = gross.sensitivity
     random_var = gross.random_var
     tare_kg = 0.0 if tare is None else tare.mass_kg
@@ -353,17 +363,20 @@ def lift_from(gross: Weighing, tare: Weighing | None, config: LiftConfig, unc: U
             sens = sens - tare.sensitivity
     elif tare is None and config.tare:
         flags = flags + ('no_tare',)
-    load_var = (gross.mass_kg * config.load_offset_sigma_m) ** 2 * float(gross.load_moment @ gross.load_moment)
+    load_var = ((gross.mass_kg * config.load_offset_sigma_m) ** 2
+                * float(gross.load_moment @ gross.load_moment))
     systematic = math.sqrt(_systematic_var(sens, unc) + load_var)
     sigma_r = math.sqrt(random_var)
-    return Lift(start=gross.start, end=gross.end, mass_kg=gross.mass_kg - (tare_kg if tared else 0.0),
-                gross_kg=gross.mass_kg, tare_kg=tare_kg, sigma_kg=math.hypot(sigma_r, systematic),
-                sigma_random_kg=sigma_r, sigma_systematic_kg=systematic, tared=tared, flags=flags)
+    return Lift(start=gross.start, end=gross.end,
+                mass_kg=gross.mass_kg - (tare_kg if tared else 0.0), gross_kg=gross.mass_kg,
+                tare_kg=tare_kg, sigma_kg=math.hypot(sigma_r, systematic), sigma_random_kg=sigma_r,
+                sigma_systematic_kg=systematic, tared=tared, flags=flags)
 
 
 @dataclass
 class LiftDetector:
-    """The streaming detector; `step(block)` returns a Lift when one completes (module docstring)."""
+    """The streaming detector; `step(block)` returns a Lift when one completes (module
+    docstring)."""
 
     config: LiftConfig = field(default_factory=LiftConfig)
     uncertainty: Uncertainty = field(default_factory=Uncertainty)
@@ -401,8 +414,8 @@ class LiftDetector:
 
     @property
     def in_lift(self) -> bool:
-        """A lift is in progress: loaded, or digging again into a bucket that was (a top-up, or a fault
-        the rows read as contact)."""
+        """A lift is in progress: loaded, or digging again into a bucket that was (a top-up, or a
+        fault the rows read as contact)."""
         return self.phase == 'loaded' or (self.phase == 'digging' and self._topped_up)
 
     @property
@@ -465,7 +478,8 @@ class LiftDetector:
         """Empty or just dug: a lift starts when the mass stays above the threshold after a dig."""
         cfg = self.config
         armed = block.t0 <= self._armed_until
-        heavy = self.mass_kg is not None and self.mass_kg > max(cfg.on_kg, 3.0 * (self.sigma_kg or 0.0))
+        heavy = self.mass_kg is not None and self.mass_kg > max(cfg.on_kg,
+                                                                3.0 * (self.sigma_kg or 0.0))
         if not (armed and heavy):
             self._above_since = None
             self._pending.clear()
@@ -483,7 +497,8 @@ class LiftDetector:
             self._topped_up = topped
             self.phase = 'loaded'
             self._lift = list(self._pending)
-            self._lift_sums = np.array([sum(b.yd[1] for b in self._lift), sum(b.yy[1] for b in self._lift)])
+            self._lift_sums = np.array([sum(b.yd[1] for b in self._lift),
+                                        sum(b.yy[1] for b in self._lift)])
             self._pending.clear()
 
     def _step_lift(self, block: Block) -> Lift | None:
@@ -525,12 +540,14 @@ class LiftDetector:
         return self._finish(weigh(self._tare, self.uncertainty))
 
     def finish_tare(self, trim: bool = False) -> Lift:
-        """The lift awaiting its tare, with what was weighed of the tare so far (a dig began: `trim`
-        leaves out the short window and guard before its contact was seen; or the input ended)."""
+        """The lift awaiting its tare, with what was weighed of the tare so far (a dig began:
+        `trim` leaves out the short window and guard before its contact was seen; or the input
+        ended)."""
         cfg = self.config
         body = self._tare
         if trim:
-            body = body[:max(len(body) - max(cfg.blocks_for(cfg.short_s), 1) - cfg.blocks_for(cfg.guard_s), 0)]
+            body = body[:max(len(body) - max(cfg.blocks_for(cfg.short_s), 1)
+                             - cfg.blocks_for(cfg.guard_s), 0)]
         enough = bool(body) and body[-1].t1 - body[0].t0 >= cfg.tare_min_s
         return self._finish(weigh(body, self.uncertainty) if enough else None)
 
@@ -556,7 +573,8 @@ class LiftDetector:
         yy = np.cumsum([0.0] + [b.yy[1] for b in body])
         short = (yd[n_short:] - yd[:-n_short]) / np.maximum(yy[n_short:] - yy[:-n_short], 1e-12)
         ref = float(np.median(short))
-        settled = np.flatnonzero(np.abs(short - ref) <= max(cfg.settle_fraction * abs(ref), cfg.settle_kg))
+        settled = np.flatnonzero(np.abs(short - ref) <= max(cfg.settle_fraction
+                                                            * abs(ref), cfg.settle_kg))
         if settled.size == 0:
             return None
         body = body[settled[0]:settled[-1] + n_short]
@@ -592,7 +610,8 @@ class Truck:
 
     @property
     def sigma_kg(self) -> float:
-        """1σ of the total: random parts independent, systematic parts (the model's) fully correlated."""
+        """1σ of the total: random parts independent, systematic parts (the model's) fully
+        correlated."""
         random = sum(lift.sigma_random_kg ** 2 for lift in self.lifts)
         systematic = sum(lift.sigma_systematic_kg for lift in self.lifts)
         return math.sqrt(random + systematic * systematic)

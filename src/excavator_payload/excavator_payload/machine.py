@@ -63,7 +63,8 @@ class MachineError(ValueError):
 
 @dataclass(frozen=True)
 class Cylinder:
-    """A hydraulic cylinder between two links; base and rod_end are [x, z] pins in those links' frames [m]."""
+    """A hydraulic cylinder between two links; base and rod_end are [x, z] pins in those links'
+    frames [m]."""
 
     name: str
     base_link: str
@@ -86,7 +87,8 @@ class Cylinder:
 
 @dataclass(frozen=True)
 class Linkage:
-    """The bucket four-bar P-M-L-J4: pivot P in the stick frame, link pin L in the bucket frame, branch ±1."""
+    """The bucket four-bar P-M-L-J4: pivot P in the stick frame, link pin L in the bucket frame,
+    branch ±1."""
 
     rocker_pivot: tuple[float, float]
     rocker_length: float
@@ -97,7 +99,8 @@ class Linkage:
 
 @dataclass(frozen=True)
 class Imu:
-    """Where an IMU sits: its link and the angle of its x axis from the link's x axis [rad, CCW]."""
+    """Where an IMU sits: its link and the angle of its x axis from the link's x axis [rad,
+    CCW]."""
 
     link: str
     mount_angle: float
@@ -117,12 +120,14 @@ class JointLimits:
 
     def grid(self, n: int = CHECK_GRID) -> np.ndarray:
         """Joint angles (n, 3) spanning each range from lo to hi."""
-        return np.stack([np.linspace(lo, hi, n) for lo, hi in (self.boom, self.stick, self.bucket)], axis=-1)
+        return np.stack([np.linspace(lo, hi, n)
+                         for lo, hi in (self.boom, self.stick, self.bucket)], axis=-1)
 
 
 @dataclass(frozen=True)
 class Machine:
-    """The machine description of contract section 3, SI units; a2, a3, a4 are the paper's link lengths."""
+    """The machine description of contract section 3, SI units; a2, a3, a4 are the paper's link
+    lengths."""
 
     name: str
     gravity: float
@@ -153,7 +158,8 @@ class Machine:
         return self.bucket_length
 
     def to_parameters(self) -> dict[str, Any]:
-        """The nested parameters {'machine': {...}}, as write_parameter_file takes them and load_machine reads them."""
+        """The nested parameters {'machine': {...}}, as write_parameter_file takes them and
+        load_machine reads them."""
         tree: dict[str, Any] = {
             'name': self.name,
             'gravity': self.gravity,
@@ -170,10 +176,11 @@ class Machine:
         }
         if self.linkage is not None:
             lk = self.linkage
-            tree['linkage'] = {'rocker_pivot': list(lk.rocker_pivot), 'rocker_length': lk.rocker_length,
-                               'link_length': lk.link_length, 'bucket_pin': list(lk.bucket_pin),
-                               'branch': lk.branch}
-        tree['imus'] = {name: {'link': imu.link, 'mount_angle': imu.mount_angle} for name, imu in self.imus.items()}
+            tree['linkage'] = {'rocker_pivot': list(lk.rocker_pivot),
+                               'rocker_length': lk.rocker_length, 'link_length': lk.link_length,
+                               'bucket_pin': list(lk.bucket_pin), 'branch': lk.branch}
+        tree['imus'] = {name: {'link': imu.link, 'mount_angle': imu.mount_angle}
+                        for name, imu in self.imus.items()}
         tree['limits'] = {'boom': list(self.limits.boom), 'stick': list(self.limits.stick),
                           'bucket': list(self.limits.bucket)}
         return {'machine': tree}
@@ -201,18 +208,21 @@ def _section(value: Any, key: str) -> Mapping[str, Any]:
     return value
 
 
-def _keys(section: Mapping[str, Any], key: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> None:
+def _keys(section: Mapping[str, Any], key: str, required: tuple[str, ...],
+          optional: tuple[str, ...] = ()) -> None:
     allowed = required + optional
     for name in section:
         if name not in allowed:
-            raise MachineError(f'{key}.{name}', f'unknown key (expected one of: {", ".join(allowed)})')
+            raise MachineError(f'{key}.{name}',
+                               f'unknown key (expected one of: {", ".join(allowed)})')
     for name in required:
         if name not in section:
             raise MachineError(f'{key}.{name}', 'missing')
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    return (isinstance(value, (int, float, np.integer, np.floating))
+            and not isinstance(value, (bool, np.bool_)))
 
 
 def _number(value: Any, key: str) -> float:
@@ -232,7 +242,8 @@ def _positive(value: Any, key: str) -> float:
 
 
 def _pair(value: Any, key: str) -> tuple[float, float]:
-    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, (Sequence, array.array, np.ndarray)):
+    if (isinstance(value, (str, bytes, Mapping))
+        or not isinstance(value, (Sequence, array.array, np.ndarray))):
         raise MachineError(key, f'must be a list of 2 numbers, got {_describe(value)}')
     if len(value) != 2:
         raise MachineError(key, f'must be a list of 2 numbers, got {_describe(value)}')
@@ -261,17 +272,22 @@ def _cylinder(name: str, value: Any, key: str) -> Cylinder:
     pair = f'the {name} cylinder joins {parent} to {" or ".join(children)}'
     base_link = _string(sec['base_link'], f'{key}.base_link')
     rod_link = _string(sec['rod_link'], f'{key}.rod_link')
-    for sub, link, allowed in (('base_link', base_link, (parent,)), ('rod_link', rod_link, children)):
+    for sub, link, allowed in (('base_link', base_link, (parent,)),
+                               ('rod_link', rod_link, children)):
         if link not in LINKS:
-            raise MachineError(f'{key}.{sub}', f'unknown link {link!r} (links: {", ".join(LINKS)})')
+            raise MachineError(f'{key}.{sub}',
+                               f'unknown link {link!r} (links: {", ".join(LINKS)})')
         if link not in allowed:
-            raise MachineError(f'{key}.{sub}', f'must be {" or ".join(repr(a) for a in allowed)} ({pair}), got {link!r}')
+            raise MachineError(f'{key}.{sub}',
+                               f'must be {" or ".join(repr(a) for a in allowed)} '
+                               f'({pair}), got {link!r}')
     bore = _positive(sec['bore'], f'{key}.bore')
     rod = _positive(sec['rod'], f'{key}.rod')
     if rod >= bore:
         raise MachineError(f'{key}.rod', f'must be smaller than bore ({bore:g} m), got {rod:g}')
-    return Cylinder(name=name, base_link=base_link, base=_pair(sec['base'], f'{key}.base'), rod_link=rod_link,
-                    rod_end=_pair(sec['rod_end'], f'{key}.rod_end'), bore=bore, rod=rod)
+    return Cylinder(name=name, base_link=base_link, base=_pair(sec['base'], f'{key}.base'),
+                    rod_link=rod_link, rod_end=_pair(sec['rod_end'], f'{key}.rod_end'),
+                    bore=bore, rod=rod)
 
 
 def _linkage(value: Any, key: str) -> Linkage:
@@ -283,7 +299,8 @@ def _linkage(value: Any, key: str) -> Linkage:
         raise MachineError(f'{key}.branch', f'must be 1 or -1, got {shown}')
     bucket_pin = _pair(sec['bucket_pin'], f'{key}.bucket_pin')
     if math.hypot(*bucket_pin) < MIN_CYLINDER_LENGTH:
-        raise MachineError(f'{key}.bucket_pin', 'must not coincide with the bucket pin (0, 0) of the bucket frame')
+        raise MachineError(f'{key}.bucket_pin',
+                           'must not coincide with the bucket pin (0, 0) of the bucket frame')
     return Linkage(rocker_pivot=_pair(sec['rocker_pivot'], f'{key}.rocker_pivot'),
                    rocker_length=_positive(sec['rocker_length'], f'{key}.rocker_length'),
                    link_length=_positive(sec['link_length'], f'{key}.link_length'),
@@ -301,9 +318,11 @@ def _limits(value: Any, key: str) -> JointLimits:
             continue
         lo, hi = _pair(sec[joint], f'{key}.{joint}')
         if lo >= hi:
-            raise MachineError(f'{key}.{joint}', f'lower limit must be below the upper one, got [{lo:g}, {hi:g}]')
+            raise MachineError(f'{key}.{joint}',
+                               f'lower limit must be below the upper one, got [{lo:g}, {hi:g}]')
         if lo < -math.pi or hi > math.pi:
-            raise MachineError(f'{key}.{joint}', f'must lie within [-π, π] rad, got [{lo:g}, {hi:g}]')
+            raise MachineError(f'{key}.{joint}',
+                               f'must lie within [-π, π] rad, got [{lo:g}, {hi:g}]')
         ranges[joint] = (lo, hi)
     return JointLimits(**ranges)
 
@@ -316,7 +335,9 @@ def _length_section(value: Any, key: str, extra: tuple[str, ...] = ()) -> Mappin
 
 def _parse(value: Any, key: str = 'machine') -> Machine:
     sec = _section(value, key)
-    _keys(sec, key, ('name', 'slew_offset', 'boom', 'stick', 'bucket', 'pressure_scale', 'cylinders', 'imus'),
+    _keys(sec, key,
+          ('name', 'slew_offset', 'boom', 'stick', 'bucket', 'pressure_scale', 'cylinders',
+           'imus'),
           ('gravity', 'linkage', 'limits'))
     boom = _length_section(sec['boom'], f'{key}.boom')
     stick = _length_section(sec['stick'], f'{key}.stick')
@@ -331,17 +352,20 @@ def _parse(value: Any, key: str = 'machine') -> Machine:
         k = f'{key}.imus.{n}'
         s = _section(imu_sec[n], k)
         _keys(s, k, ('link', 'mount_angle'))
-        imus[n] = Imu(link=_link(s['link'], f'{k}.link', allowed), mount_angle=_number(s['mount_angle'], f'{k}.mount_angle'))
+        imus[n] = Imu(link=_link(s['link'], f'{k}.link', allowed),
+                      mount_angle=_number(s['mount_angle'], f'{k}.mount_angle'))
     linkage = _linkage(sec['linkage'], f'{key}.linkage') if 'linkage' in sec else None
     if linkage is None:
         if cylinders['bucket'].rod_link == 'rocker':
-            raise MachineError(f'{key}.linkage', "missing (required: the bucket cylinder's rod_link is 'rocker')")
+            raise MachineError(f'{key}.linkage',
+                               "missing (required: the bucket cylinder's rod_link is 'rocker')")
         if imus['bucket'].link == 'rocker':
-            raise MachineError(f'{key}.linkage', "missing (required: the bucket IMU's link is 'rocker')")
+            raise MachineError(f'{key}.linkage',
+                               "missing (required: the bucket IMU's link is 'rocker')")
     machine = Machine(
         name=_string(sec['name'], f'{key}.name'),
-        gravity=_positive(sec['gravity'], f'{key}.gravity') if 'gravity' in sec else DEFAULT_GRAVITY,
-        slew_offset=_number(sec['slew_offset'], f'{key}.slew_offset'),
+        gravity=_positive(sec['gravity'], f'{key}.gravity') if 'gravity' in sec
+        else DEFAULT_GRAVITY, slew_offset=_number(sec['slew_offset'], f'{key}.slew_offset'),
         boom_length=_positive(boom['length'], f'{key}.boom.length'),
         stick_length=_positive(stick['length'], f'{key}.stick.length'),
         bucket_length=_positive(bucket['length'], f'{key}.bucket.length'),
@@ -367,7 +391,8 @@ def _check_geometry(machine: Machine, key: str) -> None:
         bad = np.isnan(theta_r)
         if bad.any():
             lo, hi = machine.limits.bucket
-            raise MachineError(f'{key}.linkage', f'cannot close for θ4 in [{grid[bad, 2].min():.3f}, '
+            raise MachineError(f'{key}.linkage',
+                               f'cannot close for θ4 in [{grid[bad, 2].min():.3f}, '
                                f'{grid[bad, 2].max():.3f}] rad (working range {key}.limits.bucket '
                                f'[{lo:.3f}, {hi:.3f}])')
     for j, name in enumerate(_cyl.CYLINDERS):
@@ -384,16 +409,20 @@ def _check_geometry(machine: Machine, key: str) -> None:
         lengths = _cyl.cylinder_length(geometry, angles)
         k = int(np.argmin(lengths))
         if lengths[k] < MIN_CYLINDER_LENGTH:
-            raise MachineError(f'{key}.cylinders.{name}', f'base and rod_end pins coincide (length {lengths[k]:.2g} m) '
-                               f'at {symbol} = {_kin.wrap_angle(angles[k]):.4f} rad, within the working range')
+            raise MachineError(f'{key}.cylinders.{name}',
+                               f'base and rod_end pins coincide (length {lengths[k]:.2g} m) '
+                               f'at {symbol} = {_kin.wrap_angle(angles[k]):.4f} rad, within the '
+                               f'working range')
 
 
 def _closest_angle(geometry: _cyl.PinGeometry, lo: float, hi: float) -> float | None:
-    """The angle in [lo, hi] at which the rod end passes closest to the base, if the arc reaches it."""
+    """The angle in [lo, hi] at which the rod end passes closest to the base, if the arc reaches
+    it."""
     to_base = geometry.base - geometry.pivot
     if math.hypot(*to_base) == 0.0 or math.hypot(*geometry.rod_end) == 0.0:
         return None
-    best = math.atan2(to_base[1], to_base[0]) - math.atan2(geometry.rod_end[1], geometry.rod_end[0])
+    best = math.atan2(to_base[1], to_base[0]) - math.atan2(geometry.rod_end[1],
+                                                           geometry.rod_end[0])
     best += 2.0 * math.pi * math.ceil((lo - best) / (2.0 * math.pi))
     return best if best <= hi else None
 
@@ -401,7 +430,8 @@ def _closest_angle(geometry: _cyl.PinGeometry, lo: float, hi: float) -> float | 
 # --- entry points -------------------------------------------------------------------
 
 def machine_from_parameters(params: Mapping[str, Any]) -> Machine:
-    """The Machine from a ros__parameters mapping, nested or with rclpy's dotted names; other keys are ignored."""
+    """The Machine from a ros__parameters mapping, nested or with rclpy's dotted names; other keys
+    are ignored."""
     try:
         tree = unflatten(flatten(params))
     except ValueError as exc:
@@ -412,7 +442,8 @@ def machine_from_parameters(params: Mapping[str, Any]) -> Machine:
 
 
 def load_machine(path: str | os.PathLike[str]) -> Machine:
-    """The Machine of a ROS 2 parameter file (its `/**` entry); ParameterFileError or MachineError otherwise."""
+    """The Machine of a ROS 2 parameter file (its `/**` entry); ParameterFileError or MachineError
+    otherwise."""
     params = load_parameter_file(path)
     try:
         return machine_from_parameters(params)

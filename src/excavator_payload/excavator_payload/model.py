@@ -64,7 +64,8 @@ class PayloadModel:
 
     def __post_init__(self) -> None:
         n = len(ALL_NAMES)
-        cov = np.zeros((n, n)) if self.covariance is None else np.asarray(self.covariance, dtype=float)
+        cov = (np.zeros((n, n)) if self.covariance is None
+               else np.asarray(self.covariance, dtype=float))
         if cov.shape != (n, n):
             raise ValueError(f'covariance: expected {n}x{n}, got {cov.shape}')
         object.__setattr__(self, 'covariance', 0.5 * (cov + cov.T))
@@ -98,12 +99,12 @@ class PayloadModel:
             'speed_range': _floats(self.speed_range),
             'covariance': _floats(self.covariance),
             'noise': {'coefficients': _floats(self.noise.coefficients),
-                      'correlation_s': _floats(self.noise.correlation_s), 'v_hold': float(self.noise.v_hold),
-                      'form': _floats(self.noise.form)},
+                      'correlation_s': _floats(self.noise.correlation_s),
+                      'v_hold': float(self.noise.v_hold), 'form': _floats(self.noise.form)},
             'static_parameters': _floats(self.static_pi_s),
             'bucket_cog': {'r4': float(self.r4), 'alpha4': float(self.alpha4)},
-            'filter': {'rate_hz': float(self.filter.rate_hz), 'window_s': float(self.filter.window_s),
-                       'order': int(self.filter.order)},
+            'filter': {'rate_hz': float(self.filter.rate_hz),
+                       'window_s': float(self.filter.window_s), 'order': int(self.filter.order)},
             'quality': dict(self.quality),
             'provenance': dict(self.provenance) | {'software_version': __version__},
         }}
@@ -123,7 +124,8 @@ def _floats(a: np.ndarray) -> list[float]:
 
 
 class Section:
-    """One root key of a parameter file (nested or rclpy-flat), read with one-line errors naming the key."""
+    """One root key of a parameter file (nested or rclpy-flat), read with one-line errors naming
+    the key."""
 
     def __init__(self, params: Mapping[str, Any], root: str, source: str, hint: str) -> None:
         try:
@@ -178,16 +180,21 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
 
     version = get('format_version', int)
     if version != FORMAT_VERSION:
-        raise section.error('format_version', f'{version} is not supported (expected {FORMAT_VERSION}: run identify again)')
+        raise section.error('format_version',
+                            f'{version} is not supported (expected {FORMAT_VERSION}: run '
+                            f'identify again)')
     names = tuple(get('parameter_names', (list, tuple)))
     if names != PARAM_NAMES:
-        raise section.error('parameter_names', f'do not match this version ({", ".join(PARAM_NAMES)})')
+        raise section.error('parameter_names',
+                            f'do not match this version ({", ".join(PARAM_NAMES)})')
     if tuple(get('friction_names', (list, tuple))) != FRICTION_NAMES:
         raise section.error('friction_names', 'do not match this version')
-    shape = FrictionShape(v_eps=get('friction_shape.v_eps', float), v_stribeck=get('friction_shape.v_stribeck', float))
+    shape = FrictionShape(v_eps=get('friction_shape.v_eps', float),
+                          v_stribeck=get('friction_shape.v_stribeck', float))
     n_all = len(ALL_NAMES)
     cov = vector('covariance', n_all * n_all).reshape(n_all, n_all)
-    if np.any(np.diag(cov) < 0) or not np.allclose(cov, cov.T, rtol=1e-6, atol=1e-9 * np.abs(cov).max()):
+    if (np.any(np.diag(cov) < 0)
+        or not np.allclose(cov, cov.T, rtol=1e-6, atol=1e-9 * np.abs(cov).max())):
         raise section.error('covariance', 'must be a symmetric covariance matrix')
     noise_parts = {key: vector(f'noise.{key}', n) for key, n in
                    (('coefficients', 3 * N_FEATURES), ('correlation_s', 3), ('form', 9))}
@@ -195,10 +202,11 @@ def model_from_parameters(params: Mapping[str, Any], source: str = 'parameters')
         if np.any(values < 0):
             raise section.error(f'noise.{key}', 'must be non-negative')
     noise = NoiseModel(noise_parts['coefficients'], noise_parts['correlation_s'],
-                       float(_positive(section, np.array([get('noise.v_hold', float)]), 'noise.v_hold')[0]),
+                       float(_positive(section, np.array([get('noise.v_hold', float)]),
+                                       'noise.v_hold')[0]),
                        noise_parts['form'])
-    filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float), window_s=get('filter.window_s', float),
-                         order=get('filter.order', int))
+    filt = SavitzkyGolay(rate_hz=get('filter.rate_hz', float),
+                         window_s=get('filter.window_s', float), order=get('filter.order', int))
     if not (shape.v_eps > 0 and shape.v_stribeck > 0 and filt.rate_hz > 0 and filt.window_s > 0
             and 1 <= filt.order <= 5):
         raise section.error('filter/friction_shape', 'values out of range')

@@ -46,18 +46,23 @@ N_FEATURES = 10
 """Per row: the constant, then per cylinder held, sliding and creeping."""
 HELD = slice(1, 4)
 N_EFFECTS = 6
-"""Random effects of a weighing: per cylinder its held force (one per rest), then its curve's misfit."""
+"""Random effects of a weighing: per cylinder its held force (one per rest), then its curve's
+misfit."""
 SPEED_BANDS = np.array([-0.4, -0.2, -0.1, -0.05, -0.02, 0.02, 0.05, 0.1, 0.2, 0.4])
-"""Rod-speed bands [m/s] over which the friction curve's misfit is measured (sliding samples only)."""
+"""Rod-speed bands [m/s] over which the friction curve's misfit is measured (sliding samples
+only)."""
 DECOUPLING = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, -1.0], [1.0, -1.0, 0.0]])
-"""D (rows τ4, τ34, τ23; columns the joint torques τ2, τ3, τ4 of the boom, stick, bucket cylinders)."""
+"""D (rows τ4, τ34, τ23; columns the joint torques τ2, τ3, τ4 of the boom, stick, bucket
+cylinders)."""
 SLIDING = 0.1
-"""h below which a cylinder counts as sliding (for the correlation time and the rests' boundaries)."""
+"""h below which a cylinder counts as sliding (for the correlation time and the rests'
+boundaries)."""
 
 
 @dataclass(frozen=True)
 class NoiseModel:
-    """Coefficients (3, N_FEATURES) per row, the rows' residual correlation times [s] and v_hold [m/s]."""
+    """Coefficients (3, N_FEATURES) per row, the rows' residual correlation times [s] and v_hold
+    [m/s]."""
 
     coefficients: Array
     correlation_s: Array
@@ -67,13 +72,15 @@ class NoiseModel:
     def __post_init__(self) -> None:
         c = np.asarray(self.coefficients, dtype=float).reshape(3, N_FEATURES)
         form = np.asarray(self.form, dtype=float).reshape(3, 3)
-        if not np.all(np.isfinite(c)) or np.any(c < 0) or not np.all(np.isfinite(form)) or np.any(form < 0):
+        if (not np.all(np.isfinite(c)) or np.any(c < 0) or not np.all(np.isfinite(form))
+            or np.any(form < 0)):
             raise ValueError('noise coefficients must be finite and non-negative')
         if not self.v_hold > 0:
             raise ValueError('v_hold must be positive')
         object.__setattr__(self, 'coefficients', c)
         object.__setattr__(self, 'form', form)
-        object.__setattr__(self, 'correlation_s', np.asarray(self.correlation_s, dtype=float).reshape(3))
+        object.__setattr__(self, 'correlation_s',
+                           np.asarray(self.correlation_s, dtype=float).reshape(3))
 
     def resting(self, ldot: Array) -> Array:
         """h (N,3) per cylinder."""
@@ -106,7 +113,8 @@ class NoiseModel:
 
 
 def features(jac: Array, ldot: Array, v_hold: float) -> Array:
-    """(N,3,N_FEATURES): 1, then per cylinder h², (1 − h) and 4h(1 − h) times its lever into the row, squared."""
+    """(N,3,N_FEATURES): 1, then per cylinder h², (1 − h) and 4h(1 − h) times its lever into the
+    row, squared."""
     jac = np.nan_to_num(np.asarray(jac, dtype=float))
     hold = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / v_hold) ** 2)[:, None, :]
     lever2 = (jac[:, None, :] * DECOUPLING[None, :, :]) ** 2
@@ -138,13 +146,15 @@ def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> 
     corr = np.ones(3)
     for r in range(3):
         sliding = np.all((hold < SLIDING) | (DECOUPLING[r] == 0.0), axis=1)
-        corr[r] = correlation_time(z[sliding, r]) if sliding.sum() > 100 else correlation_time(z[:, r])
+        corr[r] = (correlation_time(z[sliding, r]) if sliding.sum() > 100
+                   else correlation_time(z[:, r]))
     return NoiseModel(coef, corr * dt, v_hold, _misfit(residuals, jac, ldot, hold, model, corr))
 
 
-def _misfit(residuals: Array, jac: Array, ldot: Array, hold: Array, model: NoiseModel, corr: Array) -> Array:
-    """form (3 rows, 3 cylinders) [N²]: the variance of the mean residual force over rod-speed bands,
-    less what the noise alone would give a band of that many (correlated) samples."""
+def _misfit(residuals: Array, jac: Array, ldot: Array, hold: Array, model: NoiseModel,
+            corr: Array) -> Array:
+    """form (3 rows, 3 cylinders) [N²]: the variance of the mean residual force over rod-speed
+    bands, less what the noise alone would give a band of that many (correlated) samples."""
     form = np.zeros((3, 3))
     lever = np.nan_to_num(jac)[:, None, :] * DECOUPLING[None, :, :]
     var = model.variance(jac, ldot)

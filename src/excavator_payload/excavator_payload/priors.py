@@ -168,7 +168,8 @@ def arm_prior(machine: Machine, names: Sequence[str], estimate: dict[str, float]
             centre = e.get(name, 0.0)
             rows.add({name: 1.0}, centre, BROAD * (abs(centre) + m4 * a4), f'{name} broad')
         elif name.startswith('pi_w'):
-            rows.add({name: 1.0}, 0.0, BROAD * (inertia.get(name, 0.0) + m4 * a4**2), f'{name} broad')
+            rows.add({name: 1.0}, 0.0, BROAD * (inertia.get(name, 0.0) + m4 * a4**2),
+                     f'{name} broad')
     _friction_priors(machine, names, rows)
     return rows.prior()
 

@@ -30,7 +30,8 @@ STRETCH = 2048
 
 
 def exponential_mean(x: Array, state: Array, alpha: float) -> tuple[Array, Array]:
-    """y_n = (1 − α) y_{n−1} + α x_n over the rows of x (m, k) from y_0 = state (k,); also the last y."""
+    """y_n = (1 − α) y_{n−1} + α x_n over the rows of x (m, k) from y_0 = state (k,); also the last
+    y."""
     out = np.empty_like(x)
     for lo in range(0, len(x), STRETCH):
         part = x[lo:lo + STRETCH]
@@ -78,6 +79,7 @@ class GyroBias:
 
 
 def fused(gyro_joint: Array, angle_joint: Array, valid: Array, bias: GyroBias) -> Array:
-    """Joint rates (N,3): the gyro difference less its bias, where a bias is known; the angle rate before."""
+    """Joint rates (N,3): the gyro difference less its bias, where a bias is known; the angle rate
+    before."""
     b = bias.update(np.asarray(gyro_joint) - np.asarray(angle_joint), valid)
     return np.where(np.isfinite(b), gyro_joint - b, angle_joint)

@@ -41,7 +41,8 @@ class Record:
         return float(t[-1] - t[0]) if len(t) > 1 else 0.0
 
 
-def load_record(machine: Machine, path: str | Path, filt: SavitzkyGolay, topics: Topics = Topics()) -> Record:
+def load_record(machine: Machine, path: str | Path, filt: SavitzkyGolay,
+                topics: Topics = Topics()) -> Record:
     """Read and process one bag; UserError (one line) for anything the user must fix."""
     try:
         bag = read_bag(path, topics)
@@ -49,19 +50,23 @@ def load_record(machine: Machine, path: str | Path, filt: SavitzkyGolay, topics:
         raise UserError(str(exc)) from None
     samples = _pressures_checked(machine, path, pair_latest(bag.imus, bag.pressures))
     if len(samples.t) < filt.length:
-        raise UserError(f'{path}: too short: {len(samples.t)} paired samples, need at least {filt.length}')
+        raise UserError(f'{path}: too short: {len(samples.t)} paired samples, need at least '
+                        f'{filt.length}')
     raw = raw_channels(machine, samples.quats, samples.gyros, samples.pressures)
     raw[~samples.valid] = np.nan
-    return Record(path=Path(path), bag=bag, signals=arm_signals(machine, samples.t, raw, filt), raw=raw)
+    return Record(path=Path(path), bag=bag,
+                  signals=arm_signals(machine, samples.t, raw, filt), raw=raw)
 
 
 PRESSURE_HELD_MIN_PA = 0.5e6
-"""A bag whose highest chamber pressure stays below this [Pa] cannot hold the arm up: wrong `pressure_scale`."""
+"""A bag whose highest chamber pressure stays below this [Pa] cannot hold the arm up: wrong
+`pressure_scale`."""
 
 
 def _pressures_checked(machine: Machine, path: str | Path, samples: Samples) -> Samples:
-    """The samples whose pressures are physically possible (as the nodes skip the others); UserError when
-    none are, or when the bag's pressures are all too low to hold the arm (a bag in bar read as Pa)."""
+    """The samples whose pressures are physically possible (as the nodes skip the others);
+    UserError when none are, or when the bag's pressures are all too low to hold the arm (a bag in
+    bar read as Pa)."""
     scale = machine.pressure_scale
     hint = f'with pressure_scale {scale:g}; is machine.pressure_scale right for this bag?'
     ok = pressures_in_range(samples.pressures, scale)

@@ -17,7 +17,9 @@ PAPER_TABLE1 = dict(zip(('pi_s1', 'pi_s2', 'pi_s3', 'pi_s4', 'pi_s5', 'pi_s6'),
                         (189.85, 318.80, 2753.27, 132.33, 8297.89, 1156.44), strict=True))
 PAPER_TABLE2 = (40.98, 10.25, 8.31)
 PAPER_TABLE4 = (0.33, 0.35, 0.34)
-PAPER_TABLE5 = dict(zip(TAU23_NAMES, (28827.71, 298.04, 592.86, 8228.37, 2571.05, 8927.32, 1386.54), strict=True))
+PAPER_TABLE5 = dict(zip(TAU23_NAMES,
+                        (28827.71, 298.04, 592.86, 8228.37, 2571.05, 8927.32, 1386.54),
+                        strict=True))
 PAPER_TABLE6 = (4.20, 5.24, 5.67, 3.85)
 
 
@@ -39,7 +41,8 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
 
 
 def plot_torque_fit(path: Path, machine: Machine, ident: Identification, record: Record) -> None:
-    """Measured vs predicted no-load torques over one bag (the paper's Figure 4), with residuals."""
+    """Measured vs predicted no-load torques over one bag (the paper's Figure 4), with
+    residuals."""
     plt = _pyplot()
     sig = record.signals
     pred = no_load_torques(machine, ident.model, sig)
@@ -75,36 +78,47 @@ def write_identification_report(out: str | Path, machine: Machine, ident: Identi
     parts += ['## Table 1: gravitational parameters from static poses (eq. 9–10)', '',
               markdown_table(('parameter', 'estimate [kg·m]', 'std. error', 'full model', 'paper'),
                              [(n, float(v), float(s), float(ident.full.value(n)), PAPER_TABLE1[n])
-                              for n, v, s in zip(ident.static.names, ident.static.values, ident.static.std, strict=True)]),
-              '', f'{ident.static.samples} training poses; condition number {ident.static.condition:.3g}.', '',
+                              for n, v, s in zip(ident.static.names, ident.static.values,
+                                                 ident.static.std, strict=True)]),
+              '', f'{ident.static.samples} training poses; condition number '
+                  f'{ident.static.condition:.3g}.', '',
               '## Table 2: no-load torque prediction on held-out static poses (MAPE)', '',
               markdown_table(('torque', 'MAPE [%]', 'paper [%]'),
-                             [(n, float(v), p) for n, v, p in zip(('τ4', 'τ34', 'τ23'), ident.static_test_mape,
+                             [(n, float(v), p) for n, v, p in zip(('τ4', 'τ34', 'τ23'),
+                                                                  ident.static_test_mape,
                                                                  PAPER_TABLE2, strict=True)]), '',
               '## Table 4: RMSE of estimated link rates against the gyros [deg/s]', '',
-              markdown_table(('link rate', 'Savitzky–Golay (ours)', 'smoothing spline (paper)', 'paper'),
+              markdown_table(('link rate', 'Savitzky–Golay (ours)',
+                              'smoothing spline (paper)', 'paper'),
                              [(n, float(a), float(b), p) for n, a, b, p in
                               zip(('ε̇2', 'ε̇23', 'ε̇234'), ident.velocity_rmse['savitzky_golay'],
-                                  ident.velocity_rmse['smoothing_spline'], PAPER_TABLE4, strict=True)]), '',
+                                  ident.velocity_rmse['smoothing_spline'], PAPER_TABLE4,
+                                  strict=True)]), '',
               '## Table 5: τ23 parameters from free-space motion (eq. 17–18)', '',
               markdown_table(('parameter', 'estimate', 'std. error', 'paper'),
                              [(n, float(v), float(s), PAPER_TABLE5[n])
-                              for n, v, s in zip(ident.tau23.names, ident.tau23.values, ident.tau23.std, strict=True)]), '',
+                              for n, v, s in zip(ident.tau23.names, ident.tau23.values,
+                                                 ident.tau23.std, strict=True)]), '',
               '## Table 6: τ23 no-load prediction on the other dynamic bags (MAPE)', '',
-              markdown_table(('data set', 'MAPE [%]'), [(Path(b).name, float(v)) for b, v in ident.tau23_test_mape]),
+              markdown_table(('data set', 'MAPE [%]'),
+                             [(Path(b).name, float(v)) for b, v in ident.tau23_test_mape]),
               '', f'Paper: {", ".join(f"{v:.2f} %" for v in PAPER_TABLE6)}.', '',
-              "## The suite's model: all rows, slew terms and cylinder friction (eq. 14 extended)", '',
-              markdown_table(('parameter', 'estimate', 'std. error'),
+              "## The suite's model: all rows, slew terms and cylinder friction (eq. 14 extended)",
+              '', markdown_table(('parameter', 'estimate', 'std. error'),
                              [(n, float(v), float(s)) for n, v, s in
                               zip(PARAM_NAMES + FRICTION_NAMES, np.concatenate([m.pi, m.friction]),
                                   np.concatenate([m.pi_std, m.friction_std]), strict=True)]), '',
-              f'Residual RMS τ4 / τ34 / τ23: {" / ".join(f"{v:.0f}" for v in ident.full.residual_rms)} N·m; '
+              f'Residual RMS τ4 / τ34 / τ23: '
+              f'{" / ".join(f"{v:.0f}" for v in ident.full.residual_rms)} N·m; '
               f'condition number {ident.full.condition:.3g}; {ident.full.samples} samples.  ',
-              f'Held friction at rest (boom, stick, bucket): {", ".join(f"{v:.0f} N" for v in m.rest_friction)}.  ',
-              f'Bucket CoG (eq. 22–23): r4 = {m.r4:.3f} m, α4 = {np.rad2deg(m.alpha4):.2f} deg.', '']
+              f'Held friction at rest (boom, stick, bucket): '
+              f'{", ".join(f"{v:.0f} N" for v in m.rest_friction)}.  ',
+              f'Bucket CoG (eq. 22–23): r4 = {m.r4:.3f} m, α4 = {np.rad2deg(m.alpha4):.2f} deg.',
+              '']
     figure = out / 'torque_fit.png'
     plot_torque_fit(figure, machine, ident, dynamic[-1])
-    parts += ['## Figure 4: measured and predicted torques', '', f'![torque fit]({figure.name})', '']
+    parts += ['## Figure 4: measured and predicted torques', '',
+              f'![torque fit]({figure.name})', '']
     path = out / 'report.md'
     path.write_text('\n'.join(parts))
     return path

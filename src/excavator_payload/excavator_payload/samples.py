@@ -1,4 +1,5 @@
-"""One time base for the five sensor streams: each pressure message paired with the latest IMU samples.
+"""One time base for the five sensor streams: each pressure message paired with the latest IMU
+samples.
 
 The contract pairs the streams by receive time (live) or by the bag's log time
 (offline); the pressures carry no stamp, so each pressure message defines a
@@ -164,7 +165,8 @@ def pair_latest(imus: Mapping[str, ImuLike], pressures: PressureLike) -> Samples
         safe = np.where(have, idx, 0)
         valid &= have
 
-        def held(values: ArrayLike, width: int, safe: np.ndarray = safe, have: np.ndarray = have) -> FloatArray:
+        def held(values: ArrayLike, width: int, safe: np.ndarray = safe,
+                 have: np.ndarray = have) -> FloatArray:
             v = np.asarray(values, dtype=np.float64).reshape(-1, width)
             if v.shape[0] == 0:
                 return np.full((n, width), np.nan)
@@ -220,8 +222,10 @@ class LatestPairer:
     def _count(self, key: str) -> None:
         self.bad[key] = self.bad.get(key, 0) + 1
 
-    def on_imu(self, name: str, t: float, quat: ArrayLike, gyro: ArrayLike, accel: ArrayLike) -> None:
-        """Keep this IMU sample (receive time t [s]) as the latest of `name`; non-finite ones are skipped."""
+    def on_imu(self, name: str, t: float, quat: ArrayLike, gyro: ArrayLike,
+               accel: ArrayLike) -> None:
+        """Keep this IMU sample (receive time t [s]) as the latest of `name`; non-finite ones are
+        skipped."""
         if name not in self.names:
             raise KeyError(f'unknown IMU {name!r}; expected one of {self.names}')
         values = _floats(quat, 4) + _floats(gyro, 3) + _floats(accel, 3)
@@ -231,7 +235,8 @@ class LatestPairer:
         self._latest[name] = (float(t), values)
 
     def on_pressure(self, t: float, data: ArrayLike) -> Samples | None:
-        """One-row `Samples` for this pressure message (receive time t [s]), or None if it is bad."""
+        """One-row `Samples` for this pressure message (receive time t [s]), or None if it is
+        bad."""
         reason = pressure_ok(data)
         if reason is not None:
             self._count(f'pressures.{reason}')
@@ -244,7 +249,8 @@ class LatestPairer:
         tt = float(t)
         nan = (math.nan,) * 11
         rows = [self._latest.get(name) for name in self.names]
-        table = np.array([nan if r is None else (tt - r[0], *r[1]) for r in rows]).reshape(len(rows), 1, 11)
+        table = np.array([nan if r is None else (tt - r[0], *r[1])
+                          for r in rows]).reshape(len(rows), 1, 11)
         names = self.names
         return Samples(
             t=np.array([tt]), quats={n: table[i, :, 1:5] for i, n in enumerate(names)},
@@ -256,7 +262,8 @@ class LatestPairer:
 
 
 def _floats(values: ArrayLike, n: int) -> tuple[float, ...]:
-    """n floats from a tuple of them (as the nodes decode messages) or any array-like of n values."""
+    """n floats from a tuple of them (as the nodes decode messages) or any array-like of n
+    values."""
     if type(values) is tuple and len(values) == n:
         return values
     return tuple(np.asarray(values, dtype=np.float64).reshape(n).tolist())

@@ -50,7 +50,8 @@ def moving_mask(deps: np.ndarray, valid: np.ndarray, threshold: float = MOVING_R
 def rest_poses(t: np.ndarray, deps: np.ndarray, valid: np.ndarray, min_rest_s: float = MIN_REST_S,
                threshold: float = REST_RATE, trim_s: float = 0.25) -> list[Interval]:
     """Rests of min_rest_s or more (one pose each), trimmed by trim_s at both ends."""
-    still = np.asarray(valid, dtype=bool) & (link_speed(np.nan_to_num(deps, nan=np.inf)) < threshold)
+    slow = link_speed(np.nan_to_num(deps, nan=np.inf)) < threshold
+    still = np.asarray(valid, dtype=bool) & slow
     poses = []
     for run in runs(still):
         lo = int(np.searchsorted(t, t[run.start] + trim_s))
@@ -60,7 +61,8 @@ def rest_poses(t: np.ndarray, deps: np.ndarray, valid: np.ndarray, min_rest_s: f
     return poses
 
 
-def moving_windows(t: np.ndarray, moving: np.ndarray, window_s: float = WINDOW_S) -> list[Interval]:
+def moving_windows(t: np.ndarray, moving: np.ndarray,
+                   window_s: float = WINDOW_S) -> list[Interval]:
     """Consecutive, non-overlapping windows of window_s in which every sample moves (Table 7)."""
     windows = []
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0

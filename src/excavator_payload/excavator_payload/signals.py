@@ -35,10 +35,10 @@ CABIN_RATE = 12
 N_CHANNELS = 13
 
 
-def raw_channels(machine: Machine, quats: Mapping[str, np.ndarray], gyros: Mapping[str, np.ndarray],
-                 pressures: np.ndarray) -> np.ndarray:
-    """(N, N_CHANNELS) per-sample channels: ε2, ε23, ε234, φ, g·cos ρ, ω_s, gyro ε̇ (3), τ2, τ3, τ4,
-    and the cabin's own in-plane gyro rate."""
+def raw_channels(machine: Machine, quats: Mapping[str, np.ndarray],
+                 gyros: Mapping[str, np.ndarray], pressures: np.ndarray) -> np.ndarray:
+    """(N, N_CHANNELS) per-sample channels: ε2, ε23, ε234, φ, g·cos ρ, ω_s, gyro ε̇ (3), τ2, τ3,
+    τ4, and the cabin's own in-plane gyro rate."""
     state = kinematics.arm_state(machine, quats, gyros)
     tau = cylinders.joint_torques(machine, state.theta, np.asarray(pressures, dtype=float))
     n = state.phi.shape[0]
@@ -74,23 +74,25 @@ class ArmSignals:
     def take(self, index: np.ndarray) -> ArmSignals:
         """The signals at the given indices or mask."""
         m = self.motion
-        motion = Motion(eps=m.eps[index], deps=m.deps[index], ddeps=m.ddeps[index], phi=m.phi[index],
-                        g_plane=m.g_plane[index], omega_s=m.omega_s[index])
-        return ArmSignals(t=self.t[index], motion=motion, theta=self.theta[index], dtheta=self.dtheta[index],
-                          jac=self.jac[index], ldot=self.ldot[index], tau=self.tau[index],
-                          tau_dec=self.tau_dec[index], gyro_rates=self.gyro_rates[index],
-                          valid=self.valid[index])
+        motion = Motion(eps=m.eps[index], deps=m.deps[index], ddeps=m.ddeps[index],
+                        phi=m.phi[index], g_plane=m.g_plane[index], omega_s=m.omega_s[index])
+        return ArmSignals(t=self.t[index], motion=motion, theta=self.theta[index],
+                          dtheta=self.dtheta[index], jac=self.jac[index], ldot=self.ldot[index],
+                          tau=self.tau[index], tau_dec=self.tau_dec[index],
+                          gyro_rates=self.gyro_rates[index], valid=self.valid[index])
 
 
 def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarray,
              bias: GyroBias | None = None) -> ArmSignals:
-    """ArmSignals from the filtered channels (value) and their time derivative (rate), both (N, N_CHANNELS);
-    with `bias` (state carried from the samples before), the joint rates fuse the gyros (rates.py)."""
+    """ArmSignals from the filtered channels (value) and their time derivative (rate), both (N,
+    N_CHANNELS); with `bias` (state carried from the samples before), the joint rates fuse the
+    gyros (rates.py)."""
     eps = value[:, EPS]
     phi = value[:, PHI]
     theta = np.column_stack([eps[:, 0] - phi, eps[:, 1] - eps[:, 0], eps[:, 2] - eps[:, 1]])
     elevation_rate = rate[:, EPS]
-    dtheta = np.column_stack([elevation_rate[:, 0] - rate[:, PHI], elevation_rate[:, 1] - elevation_rate[:, 0],
+    dtheta = np.column_stack([elevation_rate[:, 0] - rate[:, PHI],
+                              elevation_rate[:, 1] - elevation_rate[:, 0],
                               elevation_rate[:, 2] - elevation_rate[:, 1]])
     valid = np.all(np.isfinite(value), axis=1) & np.all(np.isfinite(rate), axis=1)
     if bias is not None:
@@ -103,11 +105,13 @@ def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarra
     motion = Motion(eps=eps, deps=deps, ddeps=rate[:, GYRO], phi=phi, g_plane=value[:, G_PLANE],
                     omega_s=value[:, OMEGA_S])
     tau = value[:, TAU]
-    return ArmSignals(t=np.asarray(t, dtype=float), motion=motion, theta=theta, dtheta=dtheta, jac=jac,
-                      ldot=jac * dtheta, tau=tau, tau_dec=decouple(tau), gyro_rates=value[:, GYRO], valid=valid)
+    return ArmSignals(t=np.asarray(t, dtype=float), motion=motion, theta=theta,
+                      dtheta=dtheta, jac=jac, ldot=jac * dtheta, tau=tau, tau_dec=decouple(tau),
+                      gyro_rates=value[:, GYRO], valid=valid)
 
 
-def arm_signals(machine: Machine, t: np.ndarray, raw: np.ndarray, filt: SavitzkyGolay) -> ArmSignals:
+def arm_signals(machine: Machine, t: np.ndarray, raw: np.ndarray,
+                filt: SavitzkyGolay) -> ArmSignals:
     """Offline: filter the raw channels of a whole record and assemble the signals."""
     value = filt.apply(t, raw, deriv=0)
     rate = filt.apply(t, raw, deriv=1)

@@ -1,4 +1,5 @@
-"""One record weighed: the paper's four methods, the suite's figure, the lifts (contract section 6)."""
+"""One record weighed: the paper's four methods, the suite's figure, the lifts (contract section
+6)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,7 +20,8 @@ from excavator_payload.records import Record
 
 @dataclass(frozen=True)
 class WeighResult:
-    """The paper's methods, the suite's figure and the lifts; `analytical` the second seed's, if asked."""
+    """The paper's methods, the suite's figure and the lifts; `analytical` the second seed's, if
+    asked."""
 
     methods: dict[str, MethodResult]
     estimate_kg: float | None
@@ -34,7 +36,8 @@ class WeighResult:
         if self.analytical is not None:
             a = self.analytical
             out['methods']['analytical'] = {'mass_kg': _round(a.estimate_kg),
-                                            'samples': max((m.samples for m in a.methods.values()), default=0)}
+                                            'samples': max((m.samples for m in a.methods.values()),
+                                                           default=0)}
             out['analytical'] = {'estimate_kg': _round(a.estimate_kg),
                                  'methods': {k: v.as_json() for k, v in a.methods.items()},
                                  'lifts': [lift.as_json() for lift in a.lifts]}
@@ -58,10 +61,12 @@ def weigh_terms(sig, terms: LoadTerms, lift_config: LiftConfig,
     return WeighResult(methods=methods, estimate_kg=single, lifts=lifts)
 
 
-def weigh_record(machine: Machine, model: PayloadModel, record: Record, lift_config: LiftConfig | None = None,
+def weigh_record(machine: Machine, model: PayloadModel, record: Record,
+                 lift_config: LiftConfig | None = None,
                  analytical: AnalyticalParameters | None = None) -> WeighResult:
     sig = record.signals
-    config = LiftConfig.for_machine(machine.bucket_mass_empty) if lift_config is None else lift_config
+    config = (LiftConfig.for_machine(machine.bucket_mass_empty) if lift_config is None
+              else lift_config)
     result = weigh_terms(sig, load_terms(machine, model, sig), config, model_uncertainty(model))
     if analytical is None:
         return result

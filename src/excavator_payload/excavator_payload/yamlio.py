@@ -23,7 +23,8 @@ WILDCARD_NODE = '/**'
 
 
 class ParameterFileError(ValueError):
-    """A parameter file that cannot be read; the message is one line naming the file and the reason."""
+    """A parameter file that cannot be read; the message is one line naming the file and the
+    reason."""
 
 
 def _yaml() -> YAML:
@@ -46,7 +47,8 @@ def _yaml_reason(exc: YAMLError) -> str:
 
 
 def _node_parameters(doc: Any, path: str) -> dict[str, Any]:
-    """The ros__parameters of the `/**` entry, else of the only node entry (descending namespaces)."""
+    """The ros__parameters of the `/**` entry, else of the only node entry (descending
+    namespaces)."""
     if not isinstance(doc, Mapping):
         kind = 'empty' if doc is None else f'a {type(doc).__name__}, not a mapping of node names'
         raise ParameterFileError(f'{path}: not a ROS 2 parameter file (the document is {kind})')
@@ -62,7 +64,8 @@ def _node_parameters(doc: Any, path: str) -> dict[str, Any]:
             node, entry = f'{node}/{child}', inner
     else:
         names = ', '.join(repr(str(k)) for k in doc)
-        raise ParameterFileError(f"{path}: no '{WILDCARD_NODE}' entry and several node entries ({names}); cannot choose")
+        raise ParameterFileError(f"{path}: no '{WILDCARD_NODE}' entry and several node entries "
+                                 f"({names}); cannot choose")
     if not isinstance(entry, Mapping) or 'ros__parameters' not in entry:
         raise ParameterFileError(f"{path}: no ros__parameters under '{node}'")
     params = entry['ros__parameters']
@@ -72,7 +75,8 @@ def _node_parameters(doc: Any, path: str) -> dict[str, Any]:
 
 
 def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The ros__parameters mapping of a ROS 2 parameter file: of its `/**` entry, or of its only node entry."""
+    """The ros__parameters mapping of a ROS 2 parameter file: of its `/**` entry, or of its only
+    node entry."""
     p = os.fspath(path)
     try:
         text = Path(p).read_text(encoding='utf-8')
@@ -88,7 +92,8 @@ def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 def _plain(value: Any) -> Any:
-    """Python builtins that YAML writes as ROS reads them: floats stay floats, sequences become lists."""
+    """Python builtins that YAML writes as ROS reads them: floats stay floats, sequences become
+    lists."""
     if isinstance(value, Mapping):
         return {str(k): _plain(v) for k, v in value.items()}
     if isinstance(value, (bool, np.bool_)):
@@ -104,8 +109,10 @@ def _plain(value: Any) -> Any:
     raise TypeError(f'cannot write a {type(value).__name__} to a parameter file')
 
 
-def write_parameter_file(path: str | os.PathLike[str], params: Mapping[str, Any], node: str = WILDCARD_NODE) -> None:
-    """Write `params` as the ros__parameters of `node` (atomically: a partial file is never left behind)."""
+def write_parameter_file(path: str | os.PathLike[str], params: Mapping[str, Any],
+                         node: str = WILDCARD_NODE) -> None:
+    """Write `params` as the ros__parameters of `node` (atomically: a partial file is never left
+    behind)."""
     doc = {node: {'ros__parameters': _plain(params)}}
     target = Path(os.fspath(path))
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -120,7 +127,8 @@ def write_parameter_file(path: str | os.PathLike[str], params: Mapping[str, Any]
 
 
 def flatten(nested: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    """Dotted names as rclpy delivers them: {'machine': {'boom': {'length': 4.6}}} -> {'machine.boom.length': 4.6}.
+    """Dotted names as rclpy delivers them: {'machine': {'boom': {'length': 4.6}}} ->
+    {'machine.boom.length': 4.6}.
 
     Lists are values, not levels; an empty mapping is kept as a value.
     """
@@ -150,7 +158,8 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
         for i, part in enumerate(parts[:-1]):
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
-                raise ValueError(f"parameter {name!r} conflicts with {'.'.join(parts[:i + 1])!r}, which holds a value")
+                raise ValueError(f"parameter {name!r} conflicts with {'.'.join(parts[:i + 1])!r}, "
+                                 f"which holds a value")
             node = child
         leaf = parts[-1]
         if leaf in node:

@@ -1,8 +1,9 @@
 """Start the payload weighing on a ROS 2 machine: the three nodes, or all three in one process.
 
     ros2 launch excavator_payload payload.launch.py params:=/path/to/params.yaml
-    ros2 launch excavator_payload payload.launch.py params:=params.yaml pipeline:=false use_sim_time:=true
-    ros2 launch excavator_payload payload.launch.py params:=params.yaml namespace:=site1
+    ros2 launch excavator_payload payload.launch.py params:=params.yaml pipeline:=false
+    use_sim_time:=true ros2 launch excavator_payload payload.launch.py params:=params.yaml
+    namespace:=site1
 
 `machine` defaults to the installed share/excavator_payload/config/machine.yaml;
 `params` is the PARAMS.yaml written by `excavator-payload identify`. No node is
@@ -32,17 +33,21 @@ def generate_launch_description() -> LaunchDescription:
                                     'truck_target_kg': LaunchConfiguration('truck_target_kg')}]
     actions = [
         DeclareLaunchArgument('machine', default_value=PathJoinSubstitution(
-            [FindPackageShare(PACKAGE), 'config', 'machine.yaml']), description='machine description YAML'),
-        DeclareLaunchArgument('params', description='PARAMS.yaml written by `excavator-payload identify`'),
+            [FindPackageShare(PACKAGE), 'config', 'machine.yaml']),
+                              description='machine description YAML'),
+        DeclareLaunchArgument('params',
+                              description='PARAMS.yaml written by `excavator-payload identify`'),
         DeclareLaunchArgument('pipeline', default_value='true',
-                              description='true: payload_pipeline (one process); false: the three nodes'),
+                              description='true: payload_pipeline (one process); false: '
+                                          'the three nodes'),
         DeclareLaunchArgument('use_sim_time', default_value='false',
                               description='follow /clock (a bag replayed with its clock)'),
-        DeclareLaunchArgument('truck_target_kg', default_value='0.0', description='load target per truck [kg]'),
+        DeclareLaunchArgument('truck_target_kg', default_value='0.0',
+                              description='load target per truck [kg]'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the suite (empty: the root namespace)'),
-        Node(package=PACKAGE, executable='payload_pipeline', output='screen', parameters=parameters,
-             namespace=namespace, condition=IfCondition(pipeline)),
+        Node(package=PACKAGE, executable='payload_pipeline', output='screen',
+             parameters=parameters, namespace=namespace, condition=IfCondition(pipeline)),
     ]
     actions += [Node(package=PACKAGE, executable=name, output='screen', parameters=parameters,
                      namespace=namespace, condition=UnlessCondition(pipeline)) for name in NODES]

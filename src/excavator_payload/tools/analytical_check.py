@@ -1,4 +1,5 @@
-"""Benchmark the second seed's analytical method beside the least-squares method on fresh simulated bags.
+"""Benchmark the second seed's analytical method beside the least-squares method on fresh simulated
+bags.
 
 Simulates empty static + dynamic bags, identifies both parameter sets from
 them, then simulates cycles bags (different seeds, one on a slope) and
@@ -55,7 +56,8 @@ def lift_errors(detected: list, truth_lifts: list[dict]) -> list[dict]:
                 best, overlap = lift, o
         est = None if best is None else float(best.mass_kg)
         out.append({'true_kg': float(tl['mass_kg']), 'est_kg': est,
-                    'error_pct': None if est is None else 100.0 * (est - tl['mass_kg']) / tl['mass_kg']})
+                    'error_pct': None if est is None else 100.0 * (est - tl['mass_kg'])
+                    / tl['mass_kg']})
     return out
 
 
@@ -77,8 +79,8 @@ def run(out: Path, friction_scale: float) -> dict:
     an, warnings = identify_analytical(machine, [static], [dynamic], log=quiet)
     truth = load_truth(out / 'dynamic_empty')
     report: dict = {'friction_scale': friction_scale, 'analytical_warnings': warnings,
-                    'analytical': an.to_parameters()['analytical_model'], 'truth_parameters': truth['parameters'],
-                    'cycles': [], 'loaded': []}
+                    'analytical': an.to_parameters()['analytical_model'],
+                    'truth_parameters': truth['parameters'], 'cycles': [], 'loaded': []}
     for spec in CYCLES:
         path = bag(spec)
         rec = load_record(machine, path, filt)
@@ -87,7 +89,8 @@ def run(out: Path, friction_scale: float) -> dict:
         row = {'bag': spec[0], 'pitch_deg': spec[5], 'roll_deg': spec[6]}
         for method, terms in (('least_squares', load_terms(machine, ls, sig)),
                               ('analytical', analytical_load_terms(machine, an, sig))):
-            weight = getattr(terms, 'weight', None)  # per-sample weights, where the method has them
+            # per-sample weights, where the method has them
+            weight = getattr(terms, 'weight', None)
             extra = {} if weight is None else {'weight': weight}
             lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid, **extra)
             errs = lift_errors(lifts, tl)
@@ -110,26 +113,33 @@ def run(out: Path, friction_scale: float) -> dict:
 
 def markdown(report: dict) -> str:
     lines = [f"friction scale {report['friction_scale']:g}; {report['seconds']:.0f} s", '',
-             '| bag | lift | true kg | least squares kg (err %) | analytical kg (err %) |', '|---|---|---|---|---|']
+             '| bag | lift | true kg | least squares kg (err %) | analytical kg (err %) |',
+             '|---|---|---|---|---|']
 
     def cell(e: dict) -> str:
         return '—' if e['est_kg'] is None else f"{e['est_kg']:.1f} ({e['error_pct']:+.2f})"
     every = {'least_squares': [], 'analytical': []}
     for row in report['cycles']:
-        for i, (a, b) in enumerate(zip(row['least_squares']['lifts'], row['analytical']['lifts'], strict=False)):
-            lines.append(f"| {row['bag']} | {i + 1} | {a['true_kg']:.1f} | {cell(a)} | {cell(b)} |")
+        for i, (a, b) in enumerate(zip(row['least_squares']['lifts'],
+                                       row['analytical']['lifts'], strict=False)):
+            lines.append(f"| {row['bag']} | {i + 1} | {a['true_kg']:.1f} | {cell(a)} "
+                         f"| {cell(b)} |")
         for m in every:
-            every[m] += [abs(e['error_pct']) for e in row[m]['lifts'] if e['error_pct'] is not None]
-        lines.append(f"| {row['bag']} | mean abs | | {row['least_squares']['mean_abs_error_pct']:.2f} % | "
+            every[m] += [abs(e['error_pct']) for e in row[m]['lifts']
+                         if e['error_pct'] is not None]
+        lines.append(f"| {row['bag']} | mean abs | | "
+                     f"{row['least_squares']['mean_abs_error_pct']:.2f} % | "
                      f"{row['analytical']['mean_abs_error_pct']:.2f} % |")
     lines.append(f"| all | mean abs | | {np.mean(every['least_squares']):.2f} % | "
                  f"{np.mean(every['analytical']):.2f} % |")
-    lines += ['', '| bag | true kg | method | static | windowed | moving | all |', '|---|---|---|---|---|---|---|']
+    lines += ['', '| bag | true kg | method | static | windowed | moving | all |',
+              '|---|---|---|---|---|---|---|']
     for row in report['loaded']:
         for m in ('least_squares', 'analytical'):
             v = row[m]
-            lines.append(f"| {row['bag']} | {row['true_kg']:.0f} | {m} | " + ' | '.join(
-                '—' if v[k] is None else f'{v[k]:.1f}' for k in ('static', 'windowed', 'moving', 'all')) + ' |')
+            cells = ' | '.join('—' if v[k] is None else f'{v[k]:.1f}'
+                               for k in ('static', 'windowed', 'moving', 'all'))
+            lines.append(f"| {row['bag']} | {row['true_kg']:.0f} | {m} | {cells} |")
     if report['analytical_warnings']:
         lines += ['', 'analytical warnings:'] + [f'- {w}' for w in report['analytical_warnings']]
     return '\n'.join(lines)

@@ -61,7 +61,8 @@ def derive() -> dict:
     for name in LINKS:
         mom[name] = dict(zip(
             ('m', 'mx', 'mz', 'xx', 'zz', 'xz', 'yy'),
-            sp.symbols(f'm_{name} mx_{name} mz_{name} Sxx_{name} Szz_{name} Sxz_{name} Syy_{name}'), strict=True))
+            sp.symbols(f'm_{name} mx_{name} mz_{name} Sxx_{name} Szz_{name} Sxz_{name} '
+                       f'Syy_{name}'), strict=True))
 
     def integrate(expr: sp.Expr, name: str) -> sp.Expr:
         """∫ expr dm over the link, expr polynomial in the element's (ξ, η, ζ)."""
@@ -78,9 +79,11 @@ def derive() -> dict:
         return total
 
     # Cabin frame: x forward, y left (pin axes), z up (slew axis through (-d, 0, 0)).
-    # Link frame at absolute angle u (CCW about -y): x_l = (cos u, 0, sin u), z_l = (-sin u, 0, cos u).
+    # Link frame at absolute angle u (CCW about -y): x_l = (cos u, 0, sin u), z_l = (-sin u, 0, cos
+    # u).
     def axes(u):
-        return sp.Matrix([sp.cos(u), 0, sp.sin(u)]), sp.Matrix([0, 1, 0]), sp.Matrix([-sp.sin(u), 0, sp.cos(u)])
+        return (sp.Matrix([sp.cos(u), 0, sp.sin(u)]), sp.Matrix([0, 1, 0]),
+                sp.Matrix([-sp.sin(u), 0, sp.cos(u)]))
 
     origins = [sp.zeros(3, 1)]
     origins.append(origins[0] + a2 * axes(q[0])[0])
@@ -94,7 +97,8 @@ def derive() -> dict:
         return out
 
     ez = sp.Matrix([0, 0, 1])
-    up = sp.Matrix([sp.cos(rho) * sp.sin(phi), sp.sin(rho), sp.cos(rho) * sp.cos(phi)])  # world z in C
+    # world z in C
+    up = sp.Matrix([sp.cos(rho) * sp.sin(phi), sp.sin(rho), sp.cos(rho) * sp.cos(phi)])
     kinetic = sp.Integer(0)
     potential = sp.Integer(0)
     for k, name in enumerate(LINKS):
@@ -105,7 +109,8 @@ def derive() -> dict:
         potential += integrate(g * up.dot(p), name)
     lagrangian = kinetic - potential
 
-    tau_q = [sp.expand(ddt(sp.diff(lagrangian, dq[k])) - sp.diff(lagrangian, q[k])) for k in range(3)]
+    tau_q = [sp.expand(ddt(sp.diff(lagrangian, dq[k])) - sp.diff(lagrangian, q[k]))
+             for k in range(3)]
 
     # π in terms of the link moments (the names of PARAM_NAMES).
     pi = sp.symbols(' '.join(PARAM_NAMES))
@@ -163,12 +168,14 @@ def check_against_module(n_samples: int = 200, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     errs, rels, stack = [], [], []
     for _ in range(n_samples):
-        geom = dyn.ArmGeometry(a2=rng.uniform(2, 7), a3=rng.uniform(1, 4), slew_offset=rng.uniform(-1, 1))
+        geom = dyn.ArmGeometry(a2=rng.uniform(2, 7), a3=rng.uniform(1, 4),
+                               slew_offset=rng.uniform(-1, 1))
         q = rng.uniform(-np.pi, np.pi, 3)
         dq, ddq = rng.normal(0, 1, 3), rng.normal(0, 3, 3)
         omega, domega = rng.normal(0, 1), rng.normal(0, 2)
         phi, rho, g = rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), 9.80665
-        y_sym = np.asarray(f(*q, *dq, *ddq, omega, domega, phi, g, rho, geom.a2, geom.a3, geom.slew_offset),
+        y_sym = np.asarray(f(*q, *dq, *ddq, omega, domega, phi, g, rho, geom.a2, geom.a3,
+                             geom.slew_offset),
                            dtype=float)
         motion = dyn.Motion(q + phi, dq, ddq, phi, g * np.cos(rho), omega)
         y_num = dyn.regressor(motion, geom)[0]
@@ -184,7 +191,8 @@ def check_against_module(n_samples: int = 200, seed: int = 0) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--print', action='store_true', help='print the simplified regressor entries')
+    parser.add_argument('--print', action='store_true',
+                        help='print the simplified regressor entries')
     args = parser.parse_args(argv)
     t0 = time.perf_counter()
     out = derive()
@@ -201,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f'derivation {t1 - t0:.2f} s, check {t2 - t1:.2f} s')
     print(f"leftover symbols after substituting pi: {report['leftover'] or 'none'}")
     print(f"Y·pi reproduces the Lagrangian torques exactly: {report['residual_zero']}")
-    print(f"max |Y_sympy - Y_numpy| = {report['max_abs_err']:.3e} (rel {report['max_rel_err']:.3e})")
+    print(f"max |Y_sympy - Y_numpy| = {report['max_abs_err']:.3e} (rel "
+          f"{report['max_rel_err']:.3e})")
     print(f"rank of stacked Y = {report['rank']} of {report['n_params']}")
     ok = (not report['leftover'] and report['residual_zero'] and report['max_rel_err'] < 1e-10
           and report['rank'] == report['n_params'])

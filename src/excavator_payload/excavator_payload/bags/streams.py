@@ -57,7 +57,8 @@ def stamp_seconds(sec: int, nsec: int) -> float:
 
 def _array(value: ArrayLike, shape: tuple[int, ...], what: str) -> FloatArray:
     a = np.ascontiguousarray(value, dtype=np.float64)
-    if a.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, a.shape, strict=True)):
+    if (a.ndim != len(shape)
+        or any(want not in (-1, got) for want, got in zip(shape, a.shape, strict=True))):
         raise ValueError(f'{what}: expected shape {shape}, got {a.shape}')
     return a
 

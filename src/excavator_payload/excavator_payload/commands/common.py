@@ -31,7 +31,8 @@ def analytical_arg(path: str, machine: Machine) -> AnalyticalParameters | None:
     """The second seed's parameters from PARAMS.yaml, or None when the file holds none."""
     try:
         tree = load_parameter_file(path)
-        if 'analytical_model' not in tree and not any(k.startswith('analytical_model.') for k in tree):
+        if ('analytical_model' not in tree
+            and not any(k.startswith('analytical_model.') for k in tree)):
             return None
         return load_analytical(path, machine.name)
     except ParameterFileError as exc:

@@ -90,10 +90,12 @@ def _installed_machine() -> list[Path]:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('demo', help='the whole job on the shipped machine and bags',
-                       description=__doc__, epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__, epilog=EXAMPLE,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--out', default='out/demo', help='folder for the parameters, report and plots')
     p.add_argument('--offline', action='store_true', help='skip the live part over DDS')
-    p.add_argument('--rate', type=float, default=4.0, help='replay speed of the live part (× real time)')
+    p.add_argument('--rate', type=float, default=4.0,
+                   help='replay speed of the live part (× real time)')
     p.set_defaults(run=run)
 
 
@@ -118,8 +120,8 @@ def plot_cycles(path: Path, machine, model, record, result, truth: dict) -> None
     den = np.convolve(np.where(ok, terms.y[:, 2] ** 2, 0.0), np.ones(w), 'same')
     t0 = sig.t[0]
     fig, ax = plt.subplots(figsize=(11, 4.5))
-    ax.plot(sig.t - t0, np.where(den > 0, num / np.maximum(den, 1e-9), np.nan), lw=0.7, color='0.6',
-            label='0.5 s estimate (τ23), incl. digging')
+    ax.plot(sig.t - t0, np.where(den > 0, num / np.maximum(den, 1e-9), np.nan),
+            lw=0.7, color='0.6', label='0.5 s estimate (τ23), incl. digging')
     tt = np.asarray(truth['payload']['t']) - t0
     ax.plot(tt, truth['payload']['mass_kg'], 'k--', lw=1, label='true load')
     for k, lift in enumerate(result.lifts):
@@ -167,15 +169,18 @@ def run(args: argparse.Namespace) -> int:
                 other = second.lifts[k - 1].mass_kg if k <= len(second.lifts) else None
                 lift_rows.append((name, k, true['mass_kg'], lift.mass_kg, round(lift.sigma_kg, 1),
                                   _pct(lift.mass_kg, true['mass_kg']), round(lift.tare_kg, 1),
-                                  float('nan') if other is None else other, _pct(other, true['mass_kg'])))
-            lift_rows.append((name, 'lifts found', len(truth['lifts']), len(result.lifts), float('nan'),
-                              float('nan'), float('nan'), len(second.lifts), float('nan')))
+                                  float('nan') if other is None else other,
+                                  _pct(other, true['mass_kg'])))
+            lift_rows.append((name, 'lifts found', len(truth['lifts']),
+                              len(result.lifts), float('nan'), float('nan'), float('nan'),
+                              len(second.lifts), float('nan')))
             plot_cycles(out / 'cycles.png', machine, ident.model, record, result, truth)
             cycles_lifts = result.lifts
             continue
         true = truth['payload_kg']
         row = [name, true]
-        found = {m: result.methods[m].mass_kg for m in METHODS} | {'analytical': second.estimate_kg}
+        found = ({m: result.methods[m].mass_kg for m in METHODS}
+                 | {'analytical': second.estimate_kg})
         for m in methods:
             est = found[m]
             row += [float('nan') if est is None else est, _pct(est, true)]
@@ -186,14 +191,17 @@ def run(args: argparse.Namespace) -> int:
 
     header = ['bag', 'true [kg]'] + [h for m in methods for h in (f'{m} [kg]', 'err [%]')]
     summary = [(m, round(float(np.mean(errors[m])), 2) if errors[m] else float('nan'),
-                round(float(np.max(errors[m])), 2) if errors[m] else float('nan'), PAPER[m]) for m in methods]
-    text = ['# excavator_payload demo', '', f'Machine `{machine.name}`, parameters `{params}`.', '',
+                round(float(np.max(errors[m])), 2) if errors[m] else float('nan'), PAPER[m])
+               for m in methods]
+    text = ['# excavator_payload demo', '',
+            f'Machine `{machine.name}`, parameters `{params}`.', '',
             '## Loaded bags: true vs estimated, per method', '', markdown_table(header, rows), '',
             '## Mean and max absolute error per method, beside the paper', '',
-            markdown_table(('method', 'mean abs. error [%]', 'max abs. error [%]', 'paper'), summary), '',
+            markdown_table(('method', 'mean abs. error [%]', 'max abs. error [%]', 'paper'),
+                           summary), '',
             '## Lifts in the cycles bag (dig, swing up to 40 deg/s, dump; on a slope)', '',
-            markdown_table(('bag', 'lift', 'true [kg]', 'least squares [kg]', '1σ [kg]', 'err [%]', 'tare [kg]',
-                            'analytical [kg]', 'err [%]'), lift_rows), '',
+            markdown_table(('bag', 'lift', 'true [kg]', 'least squares [kg]', '1σ [kg]',
+                            'err [%]', 'tare [kg]', 'analytical [kg]', 'err [%]'), lift_rows), '',
             '![cycles](cycles.png)', '']
     (out / 'demo.md').write_text('\n'.join(text))
     print('\n'.join(text[4:-2]))
@@ -202,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
         import sys
 
         from excavator_payload.nodes.demo_live import run_live_demo
-        live = run_live_demo(str(machine_path), str(params), str(bags / 'cycles'), args.rate, sys.stdout)
+        live = run_live_demo(str(machine_path), str(params), str(bags / 'cycles'),
+                             args.rate, sys.stdout)
         offline = [lift.mass_kg for lift in cycles_lifts]
         for k, (a, b) in enumerate(zip(live, offline, strict=False), 1):
             print(f'lift {k}: live {a:.1f} kg, offline {b:.1f} kg ({100 * (a - b) / b:+.2f} %)')

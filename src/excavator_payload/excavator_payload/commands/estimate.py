@@ -23,16 +23,20 @@ EXAMPLE = """example:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('estimate', help='weigh the load in each bag', description='Weigh the load in each bag '
-                       "by the paper's methods (static, windowed, moving, all) and the second seed's analytical "
-                       'method, and detect lifts.',
+    p = sub.add_parser('estimate', help='weigh the load in each bag',
+                       description="Weigh the load in each bag by the paper's methods (static, "
+                       "windowed, moving, all) and the second seed's analytical method, and "
+                       'detect lifts.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--machine', required=True, help='machine description YAML')
-    p.add_argument('--params', required=True, metavar='PARAMS.yaml', help='parameters written by identify')
+    p.add_argument('--params', required=True, metavar='PARAMS.yaml',
+                   help='parameters written by identify')
     p.add_argument('bags', nargs='+', metavar='BAG')
-    p.add_argument('--json', action='store_true', help='print one JSON object on stdout (contract section 6)')
+    p.add_argument('--json', action='store_true',
+                   help='print one JSON object on stdout (contract section 6)')
     p.add_argument('--no-tare', action='store_true',
-                   help="report lifts gross: no carry-back tare after the dump (the node's tare:=false)")
+                   help="report lifts gross: no carry-back tare after the dump (the "
+                        "node's tare:=false)")
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
     p.set_defaults(run=run)
 
@@ -50,7 +54,8 @@ def run(args: argparse.Namespace) -> int:
     for k, path in enumerate(paths, 1):
         progress(f'weighing {path} ({k}/{len(paths)})')
         record = load_record(machine, path, model.filter)
-        results.append(weigh_record(machine, model, record, config, analytical=analytical).as_json(str(path)))
+        result = weigh_record(machine, model, record, config, analytical=analytical)
+        results.append(result.as_json(str(path)))
     if args.json:
         json.dump({'bags': results}, sys.stdout)
         sys.stdout.write('\n')
@@ -62,8 +67,10 @@ def run(args: argparse.Namespace) -> int:
                 mass = '—' if m['mass_kg'] is None else f"{m['mass_kg']:.1f} kg"
                 print(f'  {name:<9} {mass:>10}  ({m["samples"]} samples)')
             for lift in r['lifts']:
-                print(f"  lift {lift['start']:.2f}–{lift['end']:.2f} s: {lift['mass_kg']:.1f} ± {lift['sigma_kg']:.1f} kg"
+                print(f"  lift {lift['start']:.2f}–{lift['end']:.2f} s: {lift['mass_kg']:.1f} ± "
+                      f"{lift['sigma_kg']:.1f} kg"
                       f" (gross {lift['gross_kg']:.1f}, tare {lift['tare_kg']:.1f})")
             for lift in r.get('analytical', {}).get('lifts', []):
-                print(f"  analytical lift {lift['start']:.2f}–{lift['end']:.2f} s: {lift['mass_kg']:.1f} kg")
+                print(f"  analytical lift {lift['start']:.2f}–{lift['end']:.2f} s: "
+                      f"{lift['mass_kg']:.1f} kg")
     return 0

@@ -25,17 +25,24 @@ EXAMPLE = """example:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('identify', help='fit the model from empty-bucket bags, write PARAMS.yaml',
-                       description='Identify the decoupled arm model (static poses, free-space motion, '
-                       "friction) and the second seed's analytical model from empty-bucket rosbag2 bags "
-                       'and write both into one ROS 2 parameter file.',
+                       description='Identify the decoupled arm model (static poses, free-space '
+                       "motion, friction) and the second seed's analytical model from "
+                       'empty-bucket rosbag2 bags and write both into one ROS 2 parameter file.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('--machine', required=True, help='machine description YAML (contract section 3)')
-    p.add_argument('--static', nargs='+', required=True, metavar='BAG', help='bags with rest poses (each rest ≥ 1 s)')
-    p.add_argument('--dynamic', nargs='+', required=True, metavar='BAG', help='bags with free-space motion')
-    p.add_argument('-o', '--output', required=True, metavar='PARAMS.yaml', help='parameter file to write')
-    p.add_argument('--report', metavar='DIR', help='write a markdown report with tables and plots here')
-    p.add_argument('--window', type=float, default=SavitzkyGolay().window_s, help='derivative filter window [s]')
-    p.add_argument('--order', type=int, default=SavitzkyGolay().order, help='derivative filter polynomial order')
+    p.add_argument('--machine', required=True,
+                   help='machine description YAML (contract section 3)')
+    p.add_argument('--static', nargs='+', required=True, metavar='BAG',
+                   help='bags with rest poses (each rest ≥ 1 s)')
+    p.add_argument('--dynamic', nargs='+', required=True, metavar='BAG',
+                   help='bags with free-space motion')
+    p.add_argument('-o', '--output', required=True, metavar='PARAMS.yaml',
+                   help='parameter file to write')
+    p.add_argument('--report', metavar='DIR',
+                   help='write a markdown report with tables and plots here')
+    p.add_argument('--window', type=float, default=SavitzkyGolay().window_s,
+                   help='derivative filter window [s]')
+    p.add_argument('--order', type=int, default=SavitzkyGolay().order,
+                   help='derivative filter polynomial order')
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
     p.set_defaults(run=run)
 

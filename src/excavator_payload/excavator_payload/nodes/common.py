@@ -45,12 +45,15 @@ from excavator_payload.nodes.params import (
 def qos(depth: int, reliable: bool, latched: bool = False) -> QoSProfile:
     """A keep-last profile: reliable or best effort, transient local (`latched`) or volatile."""
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+                      reliability=ReliabilityPolicy.RELIABLE if reliable
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched
+                      else DurabilityPolicy.VOLATILE)
 
 
 SENSOR_QOS = qos(2000, reliable=False)
-"""High-rate inputs: the sensor-data profile (best effort, keep last), 2000 deep (2 s of a 5x replay) to ride out a busy moment."""
+"""High-rate inputs: the sensor-data profile (best effort, keep last), 2000 deep (2 s of a 5x
+replay) to ride out a busy moment."""
 STREAM_QOS = qos(2000, reliable=True)
 """Our per-sample outputs (joint states, joint torques)."""
 MASS_QOS = qos(10, reliable=True)
@@ -86,7 +89,8 @@ def status_name(node: str, namespace: str = '/') -> str:
 
 
 class PayloadNode(Node):
-    """Base of the three nodes; subclasses declare parameters (`setup`) and inputs and outputs (`connect`).
+    """Base of the three nodes; subclasses declare parameters (`setup`) and inputs and outputs
+    (`connect`).
 
     chained: the node's input from the node before it in the pipeline does not wake the
     executor; a `LeanExecutor` takes it after every callback instead (one process only,
@@ -105,7 +109,8 @@ class PayloadNode(Node):
                 self, 'stale_timeout_s', 0.5, 0.001, 3600.0,
                 'an input with no message for this long is reported stale on /diagnostics [s]')
             self.diagnostics_period_s = declare_number(
-                self, 'diagnostics_period_s', 1.0, 0.01, 3600.0, 'period of the /diagnostics status [s]')
+                self, 'diagnostics_period_s', 1.0, 0.01, 3600.0,
+                'period of the /diagnostics status [s]')
             self.setup()
         except StartupError:
             self.destroy_node()
@@ -114,7 +119,8 @@ class PayloadNode(Node):
         status = status_name(name, self.get_namespace()).removeprefix('excavator_payload/')
         self.health = Health(status, self.machine.name, self.stale_timeout_s,
                              extra=self.extra_status)
-        self.mux = InputMux(self, ReceiveClock(sim and self.receive_times), self._batch, self.health)
+        self.mux = InputMux(self, ReceiveClock(sim and self.receive_times),
+                            self._batch, self.health)
         if sim and self.receive_times:
             self.mux.add_clock(CLOCK_QOS)
             self.health.before_clock = lambda: self.mux.before_clock
@@ -122,14 +128,16 @@ class PayloadNode(Node):
         self.health.inputs = self.mux.data_inputs()
         self._diagnostics = self.publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, DIAGNOSTICS_QOS)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_diagnostics, clock=self._steady)
+        self._diag_timer = self.create_timer(self.diagnostics_period_s, self._publish_diagnostics,
+                                             clock=self._steady)
         guard_changes(self, {
             'stale_timeout_s': (lambda v: check_number(v, 0.001, 3600.0), self._set_stale),
             'diagnostics_period_s': (lambda v: check_number(v, 0.01, 3600.0), self._set_period),
         } | self.live_parameters())
 
     receive_times = True
-    """Whether the node stamps its inputs with their receive times (then, in sim time, it follows /clock)."""
+    """Whether the node stamps its inputs with their receive times (then, in sim time, it follows
+    /clock)."""
 
     def setup(self) -> None:
         """Declare the node's own parameters (may raise StartupError)."""
@@ -143,11 +151,13 @@ class PayloadNode(Node):
     def extra_status(self) -> Extra:
         return Extra()
 
-    def live_parameters(self) -> dict[str, tuple[Callable[[Any], str | None], Callable[[Any], None]]]:
+    def live_parameters(self) -> dict[str,
+                                      tuple[Callable[[Any], str | None], Callable[[Any], None]]]:
         return {}
 
     def publisher(self, msg_type: type, topic: str, qos: QoSProfile):
-        """A publisher without rclpy's default QoS-event handlers: every waitable costs each executor wake-up."""
+        """A publisher without rclpy's default QoS-event handlers: every waitable costs each
+        executor wake-up."""
         return self.create_publisher(msg_type, topic, qos,
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
@@ -168,7 +178,8 @@ class PayloadNode(Node):
     def _set_period(self, value: Any) -> None:
         self.diagnostics_period_s = float(value)
         self.destroy_timer(self._diag_timer)
-        self._diag_timer = self.create_timer(float(value), self._publish_diagnostics, clock=self._steady)
+        self._diag_timer = self.create_timer(float(value), self._publish_diagnostics,
+                                             clock=self._steady)
 
     def _publish_diagnostics(self) -> None:
         self.health.guarded('diagnostics', self._diagnostics_now)
@@ -208,7 +219,8 @@ class LeanExecutor(SingleThreadedExecutor):
         if now >= self._next_full:
             self._next_full = now + self.FULL_SPIN_S
             super().spin_once(timeout_sec=0.0)
-            self._subs = [s for node in self.get_nodes() for s in node.subscriptions if self.can_execute(s)]
+            self._subs = [s for node in self.get_nodes() for s in node.subscriptions
+                          if self.can_execute(s)]
             self._wait_set = None
         else:
             wait = self._next_full - now

@@ -34,7 +34,8 @@ from excavator_payload.bags.streams import stamp_seconds as _stamp_float
 from excavator_payload.kinematics import ArmState
 
 JOINT_NAMES: tuple[str, ...] = ('boom', 'stick', 'bucket', 'cabin_pitch', 'cabin_roll', 'slew')
-"""Names of the JointState entries: position [θ2, θ3, θ4, φ, ρ, 0], velocity [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s]."""
+"""Names of the JointState entries: position [θ2, θ3, θ4, φ, ρ, 0], velocity [θ̇2, θ̇3, θ̇4,
+ε̇_cabin, 0, ω_s]."""
 N_JOINTS = len(JOINT_NAMES)
 MIN_QUATERNION_NORM = 1e-6
 
@@ -87,7 +88,8 @@ _CLOCK = _rclpy(Clock)
 
 
 def decode_imu(raw: bytes) -> ImuSample:
-    """An Imu message from its CDR bytes; BadMessage('undecodable'|'nonfinite'|'zero_quaternion')."""
+    """An Imu message from its CDR bytes;
+    BadMessage('undecodable'|'nonfinite'|'zero_quaternion')."""
     try:
         sec, nsec, v = codec.decode_imu(raw, _IMU)
     except codec.Undecodable:
@@ -101,7 +103,8 @@ def decode_imu(raw: bytes) -> ImuSample:
 
 
 def decode_pressures(raw: bytes) -> tuple[float, ...]:
-    """The `data` of a Float64MultiArray from its CDR bytes (any length); BadMessage('undecodable')."""
+    """The `data` of a Float64MultiArray from its CDR bytes (any length);
+    BadMessage('undecodable')."""
     try:
         return codec.decode_pressure(raw, _PRESSURES)
     except codec.Undecodable:
@@ -117,7 +120,8 @@ def decode_clock(raw: bytes) -> float:
 
 
 def joint_state_rows(state: ArmState, gyro_cabin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N,6) positions [θ2, θ3, θ4, φ, ρ, 0] and velocities [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s] of an ArmState."""
+    """(N,6) positions [θ2, θ3, θ4, φ, ρ, 0] and velocities [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s] of an
+    ArmState."""
     n = state.phi.shape[0]
     pos = np.zeros((n, N_JOINTS))
     vel = np.zeros((n, N_JOINTS))
@@ -132,7 +136,8 @@ def joint_state_rows(state: ArmState, gyro_cabin: np.ndarray) -> tuple[np.ndarra
 
 def raw_channels_from_joint_rows(gravity: float, position: np.ndarray, velocity: np.ndarray,
                                  effort: np.ndarray) -> np.ndarray:
-    """(N, signals.N_CHANNELS) raw channels, as `signals.raw_channels` lays them out, from joint-state rows.
+    """(N, signals.N_CHANNELS) raw channels, as `signals.raw_channels` lays them out, from
+    joint-state rows.
 
     Elevations ε2 = φ + θ2, ε23 = ε2 + θ3, ε234 = ε23 + θ4 (the sums `kinematics.arm_state`
     forms); in-plane gyro rates likewise from ε̇_cabin and the joint rates; g·cos ρ;
@@ -241,7 +246,8 @@ def decode_joint_state(raw: bytes) -> JointRows:
         raise BadMessage('undecodable') from None
     except Exception:  # noqa: BLE001 - rclpy's deserializer: any failure is one bad message
         raise BadMessage('undecodable') from None
-    return JointRows(stamp_seconds(msg.header.stamp), tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+    return JointRows(stamp_seconds(msg.header.stamp), tuple(msg.position), tuple(msg.velocity),
+                     tuple(msg.effort))
 
 
 def checked_rows(rows: JointRows, need_effort: bool) -> JointRows:
@@ -250,7 +256,8 @@ def checked_rows(rows: JointRows, need_effort: bool) -> JointRows:
     NaN values are allowed: they mark a sample whose angles are unknown (no IMU yet, a
     four-bar that cannot close), which the estimator counts as invalid, as offline.
     """
-    if len(rows.position) != N_JOINTS or len(rows.velocity) != N_JOINTS or (need_effort and len(rows.effort) < 3):
+    if (len(rows.position) != N_JOINTS or len(rows.velocity) != N_JOINTS
+        or (need_effort and len(rows.effort) < 3)):
         raise BadMessage('layout')
     return rows
 

@@ -28,8 +28,8 @@ def _level(value: int | bytes) -> int:
     return value[0] if isinstance(value, (bytes, bytearray)) else int(value)
 
 
-OK, WARN, ERROR, STALE = (_level(v) for v in (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR,
-                                              DiagnosticStatus.STALE))
+OK, WARN, ERROR, STALE = (_level(v) for v in (DiagnosticStatus.OK, DiagnosticStatus.WARN,
+                                              DiagnosticStatus.ERROR, DiagnosticStatus.STALE))
 LEVEL_NAMES = {OK: 'OK', WARN: 'WARN', ERROR: 'ERROR', STALE: 'STALE'}
 
 
@@ -106,7 +106,8 @@ class Health:
         values.extend(extra.values)
         new_bad = total_bad - self._reported_bad
         new_errors = self.errors - self._reported_errors
-        new_reasons = ', '.join(f'{r} {n - self._reported_reasons[r]}' for r, n in sorted(self.bad.items())
+        new_reasons = ', '.join(f'{r} {n - self._reported_reasons[r]}'
+                                for r, n in sorted(self.bad.items())
                                 if n > self._reported_reasons[r])
         self._reported_bad, self._reported_errors = total_bad, self.errors
         self._reported_reasons = Counter(self.bad)
@@ -115,17 +116,19 @@ class Health:
         elif extra.level == ERROR:
             level, message = ERROR, extra.message
         elif stale and (len(stale) < len(self.inputs) or extra.level == WARN):
-            level, message = ERROR, f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}'
+            level, message = (ERROR,
+                              f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}')
         elif stale:
-            level, message = STALE, f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}'
+            level, message = (STALE,
+                              f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}')
         elif new_bad:
             level, message = WARN, f'{new_bad} bad message(s) skipped: {new_reasons}'
         else:
             level, message = extra.level, extra.message or 'running'
         if level != OK and extra.level == WARN and extra.message and extra.message not in message:
             message = f'{message}; {extra.message}'
-        return DiagnosticStatus(level=bytes([level]), name=f'excavator_payload/{self.node}', message=message,
-                                hardware_id=self.hardware_id,
+        return DiagnosticStatus(level=bytes([level]), name=f'excavator_payload/{self.node}',
+                                message=message, hardware_id=self.hardware_id,
                                 values=[KeyValue(key=k, value=v) for k, v in values])
 
 

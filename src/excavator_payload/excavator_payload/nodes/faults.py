@@ -40,11 +40,13 @@ from excavator_payload.samples import PRESSURE_MAX_PA, PRESSURE_MIN_PA, pressure
 UNIT_TOLERANCE = 0.01
 """Largest |‖q‖ − 1| of an orientation accepted as a unit quaternion."""
 TIME_JUMP_S = 1.0
-"""A header stamp this much older than the IMU's latest is a restart of its clock, not a late message."""
+"""A header stamp this much older than the IMU's latest is a restart of its clock, not a late
+message."""
 
 
 def pressure_reason(values: Sequence[float], scale: float) -> str | None:
-    """None if the pressure message is usable, else why: 'length', 'nonfinite', 'negative', 'absurd'."""
+    """None if the pressure message is usable, else why: 'length', 'nonfinite', 'negative',
+    'absurd'."""
     reason = pressure_ok(values)
     if reason is not None:
         return reason
@@ -57,14 +59,16 @@ def pressure_reason(values: Sequence[float], scale: float) -> str | None:
 
 @dataclass
 class Frozen:
-    """Whether a stream has repeated exactly the same values for `timeout_s` of receive time (0: never)."""
+    """Whether a stream has repeated exactly the same values for `timeout_s` of receive time (0:
+    never)."""
 
     timeout_s: float
     _last: object = None
     _since: float | None = None
 
     def same_for(self, values: object, t: float) -> float:
-        """Feed one message (values, receive time t); how long [s] the stream has held these values."""
+        """Feed one message (values, receive time t); how long [s] the stream has held these
+        values."""
         if self._since is None or values != self._last or t < self._since:
             self._last, self._since = values, t
             return 0.0
@@ -138,7 +142,8 @@ class PressureGuard:
 
 @dataclass
 class Faults:
-    """Fault events of one node by kind: counted, the latest detail kept, WARN on /diagnostics while new.
+    """Fault events of one node by kind: counted, the latest detail kept, WARN on /diagnostics
+    while new.
 
     `active` conditions (e.g. a stale IMU) keep the WARN for as long as they hold.
     """
@@ -154,15 +159,18 @@ class Faults:
             self.detail[kind] = detail
 
     def extra(self, values: list[tuple[str, str]], ok_message: str = '') -> Extra:
-        """The node's Extra: its own `values` plus the faults; WARN naming what is new or active."""
+        """The node's Extra: its own `values` plus the faults; WARN naming what is new or
+        active."""
         new = [k for k, n in self.counts.items() if n > self._reported[k]]
         self._reported = Counter(self.counts)
         out = list(values)
         out.append(('faults', ', '.join(f'{k} {n}' for k, n in sorted(self.counts.items()))))
         out.extend((f'fault {k}', self.detail.get(k, '')) for k in sorted(self.counts))
-        out.append(('active_faults', '; '.join(f'{k}: {v}' if v else k for k, v in sorted(self.active.items()))))
+        out.append(('active_faults',
+                    '; '.join(f'{k}: {v}' if v else k for k, v in sorted(self.active.items()))))
         parts = [f'{k}: {v}' if v else k for k, v in sorted(self.active.items())]
-        parts += [f'{k}: {self.detail[k]}' if self.detail.get(k) else k for k in sorted(new) if k not in self.active]
+        parts += [f'{k}: {self.detail[k]}' if self.detail.get(k) else k for k in sorted(new)
+                  if k not in self.active]
         if parts:
             return Extra(WARN, '; '.join(parts), out)
         return Extra(OK, ok_message, out)

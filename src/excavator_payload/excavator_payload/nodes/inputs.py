@@ -59,12 +59,14 @@ TIMER_LAG_S = 0.002
 CLOCK_SILENT_S = 2.0
 """`ClockCheck` forgets its verdict when no clocked message came for this long (nothing plays)."""
 CLOCK_JUMP_S = 1.0
-"""A /clock value this much older than the latest is a jump back of the clock, not a late message."""
+"""A /clock value this much older than the latest is a jump back of the clock, not a late
+message."""
 
 
 @dataclass
 class ReceiveClock:
-    """Reception timestamps [ns, system clock] to ROS time [s]: the system clock live, /clock in sim time.
+    """Reception timestamps [ns, system clock] to ROS time [s]: the system clock live, /clock in
+    sim time.
 
     In sim time a message's receive time is the latest /clock value received before
     it, as the node's ROS clock would read on its arrival (`replay` publishes /clock
@@ -75,8 +77,9 @@ class ReceiveClock:
     _sim_last: float | None = None
 
     def on_clock(self, sim_s: float) -> None:
-        """A /clock message with value sim_s. One older than the latest by less than CLOCK_JUMP_S came late
-        (best effort, a busy moment) and is ignored; by more, the clock was set back (a bag looped)."""
+        """A /clock message with value sim_s. One older than the latest by less than CLOCK_JUMP_S
+        came late (best effort, a busy moment) and is ignored; by more, the clock was set back (a
+        bag looped)."""
         last = self._sim_last
         if last is not None and last - CLOCK_JUMP_S < sim_s < last:
             return
@@ -181,7 +184,8 @@ class _Input:
 
 @dataclass
 class InputMux:
-    """A node's inputs, drained together and handled in reception order (see the module docstring)."""
+    """A node's inputs, drained together and handled in reception order (see the module
+    docstring)."""
 
     node: Node
     clock: ReceiveClock
@@ -198,10 +202,10 @@ class InputMux:
     _clocked_seq: int = 0
     _clock_src_ns: int = 0
 
-    def add(self, name: str, msg_type: type, topic: str, qos: QoSProfile, handler: Handler, raw: bool,
-            priority: int = 1, clocked: bool = False, wakes: bool = True) -> None:
-        """Subscribe `topic`; handler(msg, t) gets each message with its receive time t [s]; it raises
-        BadMessage to have the message counted under `<name>.<reason>` and skipped.
+    def add(self, name: str, msg_type: type, topic: str, qos: QoSProfile, handler: Handler,
+            raw: bool, priority: int = 1, clocked: bool = False, wakes: bool = True) -> None:
+        """Subscribe `topic`; handler(msg, t) gets each message with its receive time t [s]; it
+        raises BadMessage to have the message counted under `<name>.<reason>` and skipped.
 
         Among equal timestamps lower priorities go first (IMUs before pressures). In sim time a
         `clocked` message (the pressures, before each of which a replay publishes /clock) that
@@ -215,7 +219,8 @@ class InputMux:
         """Follow /clock for ReceiveClock (only with use_sim_time)."""
         self._subscribe(_Input('clock', CLOCK_TOPIC, None, -1), Clock, qos, True, False)
 
-    def _subscribe(self, entry: _Input, msg_type: type, qos: QoSProfile, raw: bool, wakes: bool) -> None:
+    def _subscribe(self, entry: _Input, msg_type: type, qos: QoSProfile, raw: bool,
+                   wakes: bool) -> None:
         index = len(self.inputs)
         self.inputs.append(entry)
 
@@ -242,7 +247,8 @@ class InputMux:
         items = self._held
         self._held = []
         first = [] if index is None else [(index, msg, info)]
-        for k, m, inf in first + [(k, m, inf) for k, e in enumerate(self.inputs) for m, inf in drain(e.subscription)]:
+        for k, m, inf in first + [(k, m, inf) for k, e in enumerate(self.inputs)
+                                  for m, inf in drain(e.subscription)]:
             entry = self.inputs[k]
             entry.received += 1
             entry.window_count += 1
@@ -250,9 +256,12 @@ class InputMux:
             items.append([_stamp(inf, key), entry.priority, k, m, False])
         if len(items) > 1:
             items.sort(key=lambda it: (it[0], it[1]))
-        # a clocked message waits for a /clock still in flight only after the batch's last one: with a /clock
-        # after it, its own was lost (best effort, a busy moment), and holding it would hold all that follows
-        last_clock = max((i for i, it in enumerate(items) if self.inputs[it[2]].handler is None), default=-1)
+        # a clocked message waits for a /clock still in flight only after the batch's last one:
+        # with a /clock
+        # after it, its own was lost (best effort, a busy moment), and holding it would hold all
+        # that follows
+        last_clock = max((i for i, it in enumerate(items) if self.inputs[it[2]].handler is None),
+                         default=-1)
         for i, (wall_ns, _, k, m, held) in enumerate(items):
             entry = self.inputs[k]
             if entry.handler is None:
@@ -265,7 +274,8 @@ class InputMux:
                     self.health.count_bad(f'clock.{exc.reason}')
                 continue
             if sim and entry.clocked:
-                if self._clocked_seq == self._clock_seq and self._clock_seq and not held and i > last_clock:
+                if (self._clocked_seq == self._clock_seq and self._clock_seq and not held
+                    and i > last_clock):
                     self._held = [items[i][:4] + [True]] + items[i + 1:]
                     break
                 own = self._clocked_seq != self._clock_seq

@@ -107,14 +107,17 @@ class MonitorState:
             remaining = self.remaining_kg
             line += f' of {_kg(target)}'
             if remaining is not None:
-                line += f', remaining {_kg(remaining)}' if remaining >= 0 else f', OVER by {_kg(-remaining)}'
+                line += (f', remaining {_kg(remaining)}' if remaining >= 0
+                         else f', OVER by {_kg(-remaining)}')
         return line
 
     def status_line(self, now: float) -> str:
         fresh = self.mass_at is not None and now - self.mass_at < 1.0
         state = self.estimator.get('state', '?')
-        health = ', '.join(f'{name.rsplit("/", 1)[-1]} {level}' for name, (level, _) in sorted(self.statuses.items()))
-        return (f'mass {_kg(self.mass_kg) if fresh else "—"} | {state} | lifts {len(self.lifts)} | '
+        health = ', '.join(f'{name.rsplit("/", 1)[-1]} {level}'
+                           for name, (level, _) in sorted(self.statuses.items()))
+        return (f'mass {_kg(self.mass_kg) if fresh else "—"} | {state} | lifts '
+                f'{len(self.lifts)} | '
                 f'truck {self.truck_line()} | {health or "no /diagnostics yet"}')
 
     def render(self, now: float) -> str:
@@ -123,7 +126,8 @@ class MonitorState:
                  f'  current mass   {_kg(self.mass_kg) if fresh else "— (no valid estimate)"}',
                  f'  estimator      {self.estimator.get("state", "?")}',
                  f'  truck total    {self.truck_line()}', '', '  lifts']
-        lines += [f'    {k:3d}  {_kg(kg)}' for k, kg in enumerate(self.lifts[-15:], max(len(self.lifts) - 14, 1))]
+        lines += [f'    {k:3d}  {_kg(kg)}' for k, kg in enumerate(self.lifts[-15:],
+                                                                  max(len(self.lifts) - 14, 1))]
         if not self.lifts:
             lines.append('    (none yet)')
         lines += ['', '  nodes']
@@ -141,10 +145,12 @@ class MonitorNode(Node):
         super().__init__('excavator_payload_monitor', **kwargs)
         self.state = state if state is not None else MonitorState(namespace=self.get_namespace())
         self.create_subscription(Float64, OUR_TOPICS['topics.mass'], self._mass, MASS_QOS)
-        self.create_subscription(Float64, OUR_TOPICS['topics.lift'], lambda m: self.state.on_lift(m.data), LIFT_QOS)
-        self.create_subscription(Float64, OUR_TOPICS['topics.truck_total'], lambda m: self.state.on_total(m.data),
-                                 TOTAL_QOS)
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.state.on_diagnostics, DIAGNOSTICS_QOS)
+        self.create_subscription(Float64, OUR_TOPICS['topics.lift'],
+                                 lambda m: self.state.on_lift(m.data), LIFT_QOS)
+        self.create_subscription(Float64, OUR_TOPICS['topics.truck_total'],
+                                 lambda m: self.state.on_total(m.data), TOTAL_QOS)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.state.on_diagnostics,
+                                 DIAGNOSTICS_QOS)
 
     def _mass(self, msg: Float64) -> None:
         self.state.on_mass(msg.data, time.monotonic())
@@ -175,7 +181,8 @@ class View:
 
 def run_monitor(node: MonitorNode, executor, out: TextIO, lines: bool, duration: float | None,
                 interval: float = 1.0, stop=None) -> MonitorState:
-    """Spin `executor` (holding `node`) and show the view until duration, Ctrl-C or `stop()` is true."""
+    """Spin `executor` (holding `node`) and show the view until duration, Ctrl-C or `stop()` is
+    true."""
     view = View(out, lines, interval)
     end = None if duration is None else time.monotonic() + duration
     try:
@@ -196,12 +203,16 @@ EXAMPLE = """examples:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('monitor', help='live view: current mass, lifts, truck total vs target',
-                       description='Live terminal view of the payload nodes: current mass, each lift, the truck '
-                       'total against its target and the remaining mass, node health. Ctrl-C quits.',
+                       description='Live terminal view of the payload nodes: current mass, each '
+                       'lift, the truck total against its target and the remaining mass, node '
+                       'health. Ctrl-C quits.',
                        epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('--lines', action='store_true', help='plain lines instead of an in-place ANSI view')
-    p.add_argument('--duration', type=float, default=None, metavar='S', help='quit after S seconds')
-    p.add_argument('--interval', type=float, default=1.0, metavar='S', help='status line period in --lines mode')
+    p.add_argument('--lines', action='store_true',
+                   help='plain lines instead of an in-place ANSI view')
+    p.add_argument('--duration', type=float, default=None, metavar='S',
+                   help='quit after S seconds')
+    p.add_argument('--interval', type=float, default=1.0, metavar='S',
+                   help='status line period in --lines mode')
     p.add_argument('--namespace', default='/', metavar='NS',
                    help='the namespace the nodes run under (default: the root namespace)')
     p.set_defaults(run=run)
@@ -223,7 +234,8 @@ def run(args: argparse.Namespace) -> int:
     node = MonitorNode(context=context, namespace=namespace)
     executor.add_node(node)
     try:
-        run_monitor(node, executor, sys.stdout, args.lines or not sys.stdout.isatty(), args.duration, args.interval)
+        run_monitor(node, executor, sys.stdout, args.lines or not sys.stdout.isatty(),
+                    args.duration, args.interval)
     finally:
         executor.shutdown(timeout_sec=0.1)
         node.destroy_node()

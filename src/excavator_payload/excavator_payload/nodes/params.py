@@ -93,12 +93,15 @@ TOPIC_DESCRIPTIONS = {
     'topics.bucket': 'bucket or rocker IMU (sensor_msgs/Imu)',
     'topics.pressures': 'six chamber pressures (std_msgs/Float64MultiArray)',
     'topics.joint_states': 'arm state from sensor_ingest (sensor_msgs/JointState)',
-    'topics.joint_torques': 'arm state and joint torques from torque_computation (sensor_msgs/JointState)',
+    'topics.joint_torques': 'arm state and joint torques from torque_computation '
+                            '(sensor_msgs/JointState)',
     'topics.mass': 'current load estimate [kg] (std_msgs/Float64)',
     'topics.lift': 'one weight per completed lift [kg] (std_msgs/Float64, transient local)',
-    'topics.truck_total': 'sum of the lifts since the last reset [kg] (std_msgs/Float64, transient local)',
+    'topics.truck_total': 'sum of the lifts since the last reset [kg] (std_msgs/Float64, '
+                          'transient local)',
     'topics.lift_report': 'one report per lift (excavator_payload_msgs/Lift, transient local)',
-    'topics.truck_status': 'the truck being loaded (excavator_payload_msgs/TruckStatus, transient local)',
+    'topics.truck_status': 'the truck being loaded (excavator_payload_msgs/TruckStatus, '
+                           'transient local)',
     'topics.state': 'the live load for a display (excavator_payload_msgs/PayloadState)',
 }
 
@@ -109,15 +112,18 @@ _UNITS = {
     'base_link': 'link holding the cylinder base', 'rod_link': 'link holding the rod end',
     'base': 'base pin [x, z] in base_link [m]', 'rod_end': 'rod end pin [x, z] in rod_link [m]',
     'bore': 'equivalent bore diameter [m]', 'rod': 'equivalent rod diameter [m]',
-    'rocker_pivot': 'rocker pivot [x, z] in the stick frame [m]', 'rocker_length': 'rocker length [m]',
-    'link_length': 'link length [m]', 'bucket_pin': "link's bucket pin [x, z] in the bucket frame [m]",
-    'branch': 'four-bar closure, sign of (M - P) x (L - M): 1 or -1', 'link': 'link the IMU is mounted on',
+    'rocker_pivot': 'rocker pivot [x, z] in the stick frame [m]',
+    'rocker_length': 'rocker length [m]', 'link_length': 'link length [m]',
+    'bucket_pin': "link's bucket pin [x, z] in the bucket frame [m]",
+    'branch': 'four-bar closure, sign of (M - P) x (L - M): 1 or -1',
+    'link': 'link the IMU is mounted on',
     'mount_angle': 'IMU x axis from the link x axis, counter-clockwise [rad]',
 }
 _RANGES = {
-    'gravity': (0.0, 100.0), 'slew_offset': (-20.0, 20.0), 'length': (0.0, 100.0), 'bore': (0.0, 10.0),
-    'rod': (0.0, 10.0), 'rocker_length': (0.0, 100.0), 'link_length': (0.0, 100.0),
-    'mass_empty': (0.0, 1.0e6), 'pressure_scale': (0.0, 1.0e9), 'mount_angle': (-2 * math.pi, 2 * math.pi),
+    'gravity': (0.0, 100.0), 'slew_offset': (-20.0, 20.0), 'length': (0.0, 100.0),
+    'bore': (0.0, 10.0), 'rod': (0.0, 10.0), 'rocker_length': (0.0, 100.0),
+    'link_length': (0.0, 100.0), 'mass_empty': (0.0, 1.0e6), 'pressure_scale': (0.0, 1.0e9),
+    'mount_angle': (-2 * math.pi, 2 * math.pi),
 }
 
 
@@ -126,7 +132,8 @@ class StartupError(Exception):
 
 
 def default_machine_file() -> Path | None:
-    """The installed (share/excavator_payload/config) or source-tree default machine.yaml, if any."""
+    """The installed (share/excavator_payload/config) or source-tree default machine.yaml, if
+    any."""
     try:
         from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
         try:
@@ -153,11 +160,13 @@ def _template_machine() -> dict[str, Any]:
 
 def _template_model() -> dict[str, Any]:
     n, f = len(PARAM_NAMES), len(FRICTION_NAMES)
-    model = PayloadModel(machine_name='-', pi=np.zeros(n), pi_std=np.zeros(n), friction=np.zeros(f),
-                         friction_std=np.zeros(f), rest_friction=np.zeros(3), static_pi_s=np.zeros(len(STATIC_NAMES)),
-                         r4=0.0, alpha4=0.0, filter=SavitzkyGolay())
+    model = PayloadModel(machine_name='-', pi=np.zeros(n), pi_std=np.zeros(n),
+                         friction=np.zeros(f), friction_std=np.zeros(f), rest_friction=np.zeros(3),
+                         static_pi_s=np.zeros(len(STATIC_NAMES)), r4=0.0, alpha4=0.0,
+                         filter=SavitzkyGolay())
     tree = flatten(model.to_parameters())
-    return {k: v for k, v in tree.items() if not k.startswith((f'{MODEL_ROOT}.quality', f'{MODEL_ROOT}.provenance'))}
+    return {k: v for k, v in tree.items()
+            if not k.startswith((f'{MODEL_ROOT}.quality', f'{MODEL_ROOT}.provenance'))}
 
 
 def _overrides(node: Node) -> dict[str, Parameter]:
@@ -173,7 +182,8 @@ def _descriptor(name: str, example: Any) -> ParameterDescriptor:
         what = f'working range of the {leaf} joint [lo, hi] [rad]'
     if name.startswith(f'{MODEL_ROOT}.'):
         what = 'identified payload model (written by `excavator-payload identify`)'
-    desc.description = f'{what}; {"restart to change" if name.split(".")[0] in RESTART else ""}'.strip('; ')
+    restart = 'restart to change' if name.split('.')[0] in RESTART else ''
+    desc.description = f'{what}; {restart}'.strip('; ')
     if isinstance(example, str):
         desc.type = ParameterType.PARAMETER_STRING
     else:
@@ -216,7 +226,8 @@ def _reason(exc: Exception, node: Node, name: str, desc: ParameterDescriptor) ->
 
 
 def declare_machine(node: Node) -> Machine:
-    """Declare `machine.*` and parse it; StartupError naming the key if it is missing or invalid."""
+    """Declare `machine.*` and parse it; StartupError naming the key if it is missing or
+    invalid."""
     given = {k: p.value for k, p in _overrides(node).items() if k.startswith(f'{MACHINE_ROOT}.')}
     names = _template_machine() | given
     values = _declare(node, names)
@@ -228,8 +239,9 @@ def declare_machine(node: Node) -> Machine:
 
 def _declare_section(node: Node, machine: Machine, root: str, template: dict[str, Any],
                      parse: Callable[..., Any], required: bool) -> Any:
-    """Declare the `root.*` tree from its template and the files' values, parse it, check its machine name;
-    StartupError naming the key if it is missing or invalid; None if absent and not required."""
+    """Declare the `root.*` tree from its template and the files' values, parse it, check its
+    machine name; StartupError naming the key if it is missing or invalid; None if absent and not
+    required."""
     given = {k: p.value for k, p in _overrides(node).items() if k.startswith(f'{root}.')}
     if not given and not required:
         return None
@@ -246,11 +258,13 @@ def _declare_section(node: Node, machine: Machine, root: str, template: dict[str
 
 def declare_model(node: Node, machine: Machine) -> PayloadModel:
     """Declare `payload_model.*` (the least-squares model) and parse it."""
-    return _declare_section(node, machine, MODEL_ROOT, _template_model(), model_from_parameters, required=True)
+    return _declare_section(node, machine, MODEL_ROOT, _template_model(),
+                            model_from_parameters, required=True)
 
 
 def declare_analytical(node: Node, machine: Machine) -> AnalyticalParameters | None:
-    """Declare `analytical_model.*` when the parameter files hold it (the second seed's method); else None."""
+    """Declare `analytical_model.*` when the parameter files hold it (the second seed's method);
+    else None."""
     return _declare_section(node, machine, ANALYTICAL_ROOT, analytical.parameter_template(),
                             analytical.analytical_from_parameters, required=False)
 
@@ -281,7 +295,8 @@ def declare_topics(node: Node, names: Iterable[str]) -> dict[str, str]:
     return out
 
 
-def declare_number(node: Node, name: str, default: float, lo: float, hi: float, description: str) -> float:
+def declare_number(node: Node, name: str, default: float, lo: float, hi: float,
+                   description: str) -> float:
     """Declare a double in [lo, hi]; StartupError naming it if the files give something else.
 
     An integer given for it (`truck_target_kg:=30000`, `30000` in a file) is taken as that double,
@@ -291,8 +306,11 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float, 
     given = overrides.get(name) if isinstance(overrides, dict) else None
     if given is not None and given.type_ == Parameter.Type.INTEGER:
         overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
-    desc = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,
-                               floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi, step=0.0)],
+    desc = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE,
+                               description=description,
+                               floating_point_range=[FloatingPointRange(from_value=lo,
+                                                                        to_value=hi,
+                                                                        step=0.0)],
                                additional_constraints=f'{lo:g} <= value <= {hi:g}')
     try:
         value = node.declare_parameter(name, float(default), desc).value
@@ -302,7 +320,8 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float, 
 
 
 def check_parameter_files(argv: Sequence[str]) -> None:
-    """Read every --params-file of a command line as ROS will; StartupError (one line) if one cannot be.
+    """Read every --params-file of a command line as ROS will; StartupError (one line) if one
+    cannot be.
 
     rcl would otherwise fail inside rclpy.init with two lines and a parser location.
     """
@@ -317,7 +336,8 @@ def check_parameter_files(argv: Sequence[str]) -> None:
 
 def check_number(value: Any, lo: float, hi: float) -> str | None:
     """None if value is a finite number in [lo, hi], else the reason."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(float(value)):
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+        or not math.isfinite(float(value))):
         return f'must be a finite number, got {value!r}'
     if not lo <= float(value) <= hi:
         return f'must lie in [{lo:g}, {hi:g}], got {float(value):g}'
@@ -329,7 +349,8 @@ Apply = Callable[[Any], None]
 
 
 def guard_changes(node: Node, live: Mapping[str, tuple[Check, Apply]]) -> None:
-    """Reject run-time changes of the machine, model and topics; check, then apply, the `live` ones.
+    """Reject run-time changes of the machine, model and topics; check, then apply, the `live`
+    ones.
 
     A check returns None to accept or the reason to reject; the setters run once every
     parameter of the request is accepted.

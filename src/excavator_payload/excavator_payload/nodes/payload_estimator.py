@@ -110,18 +110,20 @@ from excavator_payload_msgs.msg import PayloadState, TruckStatus
 NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6
 LIFT_TIMEOUT_S = 5.0
-"""A lift in progress whose input stays silent this long (wall clock) is dropped without waiting for it."""
+"""A lift in progress whose input stays silent this long (wall clock) is dropped without waiting
+for it."""
 MAX_MASS_DELAY_S = 0.5
-"""A sample this much (beyond the filter lag) older than the newest input, as when a backlog is worked
-off at once (a node restarted, a busy moment), updates the estimate but is not published as the current mass."""
+"""A sample this much (beyond the filter lag) older than the newest input, as when a backlog is
+worked off at once (a node restarted, a busy moment), updates the estimate but is not published as
+the current mass."""
 RATE_ERROR_S = 2.0
 """The rate ERROR holds this long (wall clock) after the last valid sample at a wrong rate."""
 RATE_PERSIST_S = 1.0
 """A wrong rate is an ERROR once valid input has kept it this long (wall clock); shorter spells (a
 replay that starts late and catches up in a burst) only make their samples invalid."""
 RATE_TOLERANCE = 0.25
-"""Samples are invalid while their mean interval over the filter window is off the model's rate by more
-than this fraction (a flood, a wrong rate): the filter's taps assume that rate."""
+"""Samples are invalid while their mean interval over the filter window is off the model's rate by
+more than this fraction (a flood, a wrong rate): the filter's taps assume that rate."""
 
 
 class ShortWindow:
@@ -163,23 +165,28 @@ class PayloadEstimator(PayloadNode):
         self.model = declare_model(self, self.machine)
         self.analytical = declare_analytical(self, self.machine)
         self.method = self.declare_parameter('method', 'least_squares', ParameterDescriptor(
-            name='method', type=ParameterType.PARAMETER_STRING, additional_constraints='least_squares | analytical',
-            description='weighing method: least_squares (the paper, with friction) or analytical (the second '
+            name='method', type=ParameterType.PARAMETER_STRING,
+            additional_constraints='least_squares | analytical',
+            description='weighing method: least_squares (the paper, with friction) or '
+                        'analytical (the second '
                         'seed; needs analytical_model); may change live')).value
         reason = check_method(self.method, self.analytical is not None)
         if reason is not None:
             raise StartupError(f'method: {reason}')
         self.topics = declare_topics(self, ['topics.joint_torques', 'topics.mass', 'topics.lift',
-                                            'topics.truck_total', 'topics.lift_report', 'topics.truck_status',
-                                            'topics.state'])
+                                            'topics.truck_total', 'topics.lift_report',
+                                            'topics.truck_status', 'topics.state'])
         self.truck = lifts.Truck(target_kg=declare_number(
             self, 'truck_target_kg', 0.0, 0.0, TARGET_MAX_KG,
-            'load target of the current truck [kg]; 0 = none. Gives the remaining mass and an overload WARN'))
+            'load target of the current truck [kg]; 0 = none. Gives the remaining mass and an '
+            'overload WARN'))
         self.state_period_s = 1.0 / declare_number(
-            self, 'state_rate_hz', 20.0, 0.1, 200.0, 'rate of the PayloadState messages, in sample time [Hz]')
+            self, 'state_rate_hz', 20.0, 0.1, 200.0,
+            'rate of the PayloadState messages, in sample time [Hz]')
         tare = self.declare_parameter('tare', True, ParameterDescriptor(
             name='tare', type=ParameterType.PARAMETER_BOOL,
-            description='weigh the empty bucket after each dump and report the lift net of its carry-back; '
+            description='weigh the empty bucket after each dump and report the lift net of '
+                        'its carry-back; '
                         'restart to change')).value
         if not isinstance(tare, bool):
             raise StartupError(f'tare: must be true or false, got {tare!r}')
@@ -219,8 +226,8 @@ class PayloadEstimator(PayloadNode):
         return model_uncertainty(self.model)
 
     def connect(self) -> None:
-        self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS, self._on_torques,
-                     raw=True, wakes=not self.chained)
+        self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS,
+                     self._on_torques, raw=True, wakes=not self.chained)
         self.mass_pub = self.publisher(Float64, self.topics['mass'], MASS_QOS)
         self.lift_pub = self.publisher(Float64, self.topics['lift'], LIFT_QOS)
         self.total_pub = self.publisher(Float64, self.topics['truck_total'], TOTAL_QOS)
@@ -231,11 +238,14 @@ class PayloadEstimator(PayloadNode):
         self._publish_total()
 
     def live_parameters(self):
-        return {'truck_target_kg': (lambda v: check_number(v, 0.0, TARGET_MAX_KG), self._set_target),
-                'method': (lambda v: check_method(v, self.analytical is not None), self._set_method)}
+        return {'truck_target_kg': (lambda v: check_number(v, 0.0, TARGET_MAX_KG),
+                                    self._set_target),
+                'method': (lambda v: check_method(v, self.analytical is not None),
+                           self._set_method)}
 
     def _set_method(self, value: Any) -> None:
-        """Switch the weighing method live: the short window starts afresh, a lift in progress is dropped."""
+        """Switch the weighing method live: the short window starts afresh, a lift in progress is
+        dropped."""
         if value == self.method:
             return
         self.method = str(value)
@@ -263,7 +273,8 @@ class PayloadEstimator(PayloadNode):
         if not self._pending:
             return
         pending, self._pending = self._pending, []
-        raw = raw_channels_from_joint_rows(self.machine.gravity, np.array([p.position for p in pending]),
+        raw = raw_channels_from_joint_rows(self.machine.gravity,
+                                           np.array([p.position for p in pending]),
                                            np.array([p.velocity for p in pending]),
                                            np.array([p.effort[0:3] for p in pending]))
         times, outputs = self._ready_t, self._ready_x
@@ -283,7 +294,8 @@ class PayloadEstimator(PayloadNode):
             outputs.clear()
 
     def _checked(self, t: float, x: np.ndarray, times: list, outputs: list) -> np.ndarray | None:
-        """The sample's raw channels, NaN if its timing is off; None to skip it (a duplicate stamp).
+        """The sample's raw channels, NaN if its timing is off; None to skip it (a duplicate
+        stamp).
 
         A stamp going back (a bag looped, a sensor clock reset) ends the stream: what was
         collected is processed, then everything held is dropped (a lift in progress too).
@@ -318,7 +330,8 @@ class PayloadEstimator(PayloadNode):
                 return np.full_like(x, np.nan)
             self._rate_off = None
         if not valid_in:
-            self.reason = 'invalid samples from upstream (see sensor_ingest: stale or frozen input, unknown angles)'
+            self.reason = ('invalid samples from upstream (see sensor_ingest: stale or frozen '
+                           'input, unknown angles)')
         return x
 
     def _invalid(self, reason: str, kind: str, note: bool = True) -> None:
@@ -329,7 +342,8 @@ class PayloadEstimator(PayloadNode):
             self.faults.note(kind, reason)
 
     def _restart(self, reason: str) -> None:
-        """Forget the stream (filter, windows, detector); a lift in progress is dropped and reported."""
+        """Forget the stream (filter, windows, detector); a lift in progress is dropped and
+        reported."""
         self._invalid(reason, 'time_backwards')
         if self.detector.in_lift:
             self._drop(reason)
@@ -347,14 +361,15 @@ class PayloadEstimator(PayloadNode):
         self._state_t = -np.inf
 
     def _drop(self, reason: str) -> None:
-        """A lift in progress is not weighed (and, the detector having forgotten the dig, no lift is taken
-        up again before the next dig)."""
+        """A lift in progress is not weighed (and, the detector having forgotten the dig, no lift
+        is taken up again before the next dig)."""
         self.lifts_dropped += 1
         self.faults.note('lift_dropped', reason)
         self.get_logger().warning(f'lift in progress dropped, not weighed: {reason}')
 
     def _finish_tare(self) -> None:
-        """A lift weighed up to its dump and awaiting its tare is published with what the tare saw."""
+        """A lift weighed up to its dump and awaiting its tare is published with what the tare
+        saw."""
         if self.detector.awaiting_tare:
             self._publish_lift(self.detector.finish_tare())
 
@@ -363,9 +378,11 @@ class PayloadEstimator(PayloadNode):
             return
         filtered = np.stack(outputs)
         with np.errstate(invalid='ignore', divide='ignore'):
-            sig = signals.assemble(self.machine, np.array(times), filtered[:, 0], filtered[:, 1], self.bias)
+            sig = signals.assemble(self.machine, np.array(times), filtered[:, 0],
+                                   filtered[:, 1], self.bias)
             ldot = np.where(sig.valid[:, None], sig.ldot, 0.0)
-            directions = estimation.motion_directions(ldot, self.model.friction_shape.v_stribeck, self.directions)
+            directions = estimation.motion_directions(ldot, self.model.friction_shape.v_stribeck,
+                                                      self.directions)
             self.directions = directions[-1].copy()
             if self.method == 'analytical':
                 terms = analytical_load_terms(self.machine, self.analytical, sig)
@@ -376,7 +393,8 @@ class PayloadEstimator(PayloadNode):
         self._block_terms.append(terms)
         whole = len(self._block_t) // lifts.BLOCK * lifts.BLOCK
         held = LoadTerms.join(self._block_terms)
-        blocks = lifts.blocks(np.array(self._block_t[:whole]), held.take(slice(0, whole))) if whole else []
+        blocks = (lifts.blocks(np.array(self._block_t[:whole]), held.take(slice(0, whole)))
+                  if whole else [])
         self._block_t = self._block_t[whole:]
         self._block_terms = [held.take(slice(whole, None))]
         done = 0
@@ -391,10 +409,12 @@ class PayloadEstimator(PayloadNode):
         """The short-window mass of the sample just pushed, published unless it comes late."""
         mass = self.window.mass() if valid and not self.detector.contact else None
         self.mass_kg = mass
-        late = self._last_stamp is not None and self._last_stamp - t > self.model.filter.lag_s + MAX_MASS_DELAY_S
+        late = (self._last_stamp is not None
+                and self._last_stamp - t > self.model.filter.lag_s + MAX_MASS_DELAY_S)
         if mass is not None and late:
-            self.faults.note('late_samples', f'masses of samples over {MAX_MASS_DELAY_S:g} s behind the newest input '
-                                             'not published (a backlog worked off)')
+            self.faults.note('late_samples',
+                             f'masses of samples over {MAX_MASS_DELAY_S:g} s behind the newest '
+                             'input not published (a backlog worked off)')
         elif mass is not None:
             self.mass_pub.publish(Float64(data=float(mass)))
             self.count_published(self.topics['mass'])
@@ -443,7 +463,8 @@ class PayloadEstimator(PayloadNode):
         self.count_published(self.topics['lift_report'])
         self._publish_total()
         self.get_logger().info(f'lift {self.n_lifts}: {lift.mass_kg:.1f} ± {lift.sigma_kg:.1f} kg '
-                               f'({lift.start:.2f}–{lift.end:.2f} s, gross {lift.gross_kg:.1f}, tare '
+                               f'({lift.start:.2f}–{lift.end:.2f} s, gross '
+                               f'{lift.gross_kg:.1f}, tare '
                                f'{lift.tare_kg:.1f}{"" if lift.tared else " not subtracted"}), '
                                f'truck {self.truck.total_kg:.1f} kg')
 
@@ -456,7 +477,8 @@ class PayloadEstimator(PayloadNode):
         status.header.frame_id = self.machine.name
         status.truck_number = self.truck_number
         status.lifts = len(truck.lifts)
-        status.total_kg, status.sigma_kg, status.target_kg = truck.total_kg, truck.sigma_kg, truck.target_kg
+        status.total_kg, status.sigma_kg, status.target_kg = (truck.total_kg, truck.sigma_kg,
+                                                              truck.target_kg)
         status.remaining_kg = truck.remaining_kg if truck.target_kg > 0 else 0.0
         status.overloaded = truck.overloaded
         self.status_pub.publish(status)
@@ -495,11 +517,12 @@ class PayloadEstimator(PayloadNode):
         return problem
 
     def _check_stale(self) -> None:
-        """Run with every /diagnostics report: a lift in progress whose input is silent for stale_timeout_s
-        is reported at risk; silent for LIFT_TIMEOUT_S it is dropped. (Input that comes back late but whole,
-        a busy moment, loses nothing; input that comes back with a hole drops the lift then: a gap.)
-        Samples held for a hole (`timing`) whose input went silent are processed as they came; a lift
-        weighed up to its dump whose input went silent is published with the tare seen so far.
+        """Run with every /diagnostics report: a lift in progress whose input is silent for
+        stale_timeout_s is reported at risk; silent for LIFT_TIMEOUT_S it is dropped. (Input that
+        comes back late but whole, a busy moment, loses nothing; input that comes back with a hole
+        drops the lift then: a gap.) Samples held for a hole (`timing`) whose input went silent are
+        processed as they came; a lift weighed up to its dump whose input went silent is published
+        with the tare seen so far.
         """
         idle = self.sample_times.flush_idle()
         if idle:
@@ -541,14 +564,16 @@ class PayloadEstimator(PayloadNode):
         values += [('input_stalls_evened_out', str(self.sample_times.stalls)),
                    ('input_gaps', str(self.sample_times.gaps))]
         extra = self.faults.extra(
-            values, f'{state}, {"estimate valid" if self.mass_kg is not None else "no valid estimate"}')
+            values, f'{state}, '
+                    f'{"estimate valid" if self.mass_kg is not None else "no valid estimate"}')
         rate_problem = self._rate_problem()
         if rate_problem is not None:
             return Extra(ERROR, rate_problem, extra.values)
         if truck.overloaded:
             faults = f'; {extra.message}' if extra.level == WARN else ''
-            return Extra(WARN, f'truck overloaded: {truck.total_kg:.0f} kg > target {truck.target_kg:.0f} kg{faults}',
-                         extra.values)
+            return Extra(WARN,
+                         f'truck overloaded: {truck.total_kg:.0f} kg > target '
+                         f'{truck.target_kg:.0f} kg{faults}', extra.values)
         return extra
 
 

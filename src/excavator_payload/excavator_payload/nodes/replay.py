@@ -1,4 +1,5 @@
-"""`excavator-payload replay BAG [--rate X]`: publish a bag's contract topics live, at its recorded pace × X.
+"""`excavator-payload replay BAG [--rate X]`: publish a bag's contract topics live, at its recorded
+pace × X.
 
 The five contract topics (section 2) are read with rosbags in log-time order
 and published as the recorded serialized messages, so header stamps are kept
@@ -39,11 +40,12 @@ CLOCK_QOS = qos(100, reliable=False)
 MSG_TYPES = {'sensor_msgs/msg/Imu': Imu, 'std_msgs/msg/Float64MultiArray': Float64MultiArray}
 CLOCK_MAX_GAP_S = 0.05
 SETTLE_S = 1.0
-"""After the subscribers matched: a moment before the first message (the very first ones got lost without)."""
+"""After the subscribers matched: a moment before the first message (the very first ones got lost
+without)."""
 
 EXAMPLE = """examples:
   excavator-payload replay bags/cycles
-  excavator-payload replay bags/cycles --rate 5      # nodes started with use_sim_time:=true keep the bag's times
+  excavator-payload replay bags/cycles --rate 5   # nodes with use_sim_time:=true keep bag times
 """
 
 
@@ -54,10 +56,11 @@ CATCH_UP = 2.0
 class Pacer:
     """Wall-clock pacing of recorded messages at `rate` × their pace: `wait(t_ns)` before each one.
 
-    Message k is due at start + (t_k − t_0) / rate. Behind the pace (a slow read, a busy moment) the
-    late messages go out at no more than `catch_up` × the pace, never in one burst: hundreds of
-    messages at once overflow a receiver's transport queues (~50 ms of traffic at 10×). Sleeps shorter
-    than `min_sleep_s` are skipped. `behind_max_s`: the most a message went out after it was due.
+    Message k is due at start + (t_k − t_0) / rate. Behind the pace (a slow read, a busy moment)
+    the late messages go out at no more than `catch_up` × the pace, never in one burst: hundreds of
+    messages at once overflow a receiver's transport queues (~50 ms of traffic at 10×). Sleeps
+    shorter than `min_sleep_s` are skipped. `behind_max_s`: the most a message went out after it
+    was due.
     """
 
     def __init__(self, rate: float, catch_up: float = CATCH_UP, min_sleep_s: float = 0.0) -> None:
@@ -73,7 +76,8 @@ class Pacer:
             self._t0, self._last_t = t_ns, t_ns
             self._wall0 = self._last_wall = now
         due = self._wall0 + (t_ns - self._t0) * 1e-9 / self.rate
-        target = max(due, self._last_wall + (t_ns - self._last_t) * 1e-9 / (self.rate * self.catch_up))
+        target = max(due,
+                     self._last_wall + (t_ns - self._last_t) * 1e-9 / (self.rate * self.catch_up))
         if target - now > self.min_sleep_s:
             time.sleep(target - now)
             now = target
@@ -108,10 +112,11 @@ class BagReplay:
         self.status_sub: Any = None
 
     def wait_for_subscribers(self, timeout_s: float, clock_s: float = 2.0) -> bool:
-        """Wait up to timeout_s until every topic has a subscriber, up to clock_s more for one on /clock
-        (nodes in sim time have one, others none), and, where this suite's nodes listen, until their
-        /diagnostics say that their subscriptions matched this replay's publishers (best-effort
-        data reaches a reader only once the reader knows the writer, which can lag behind)."""
+        """Wait up to timeout_s until every topic has a subscriber, up to clock_s more for one on
+        /clock (nodes in sim time have one, others none), and, where this suite's nodes listen,
+        until their /diagnostics say that their subscriptions matched this replay's publishers
+        (best-effort data reaches a reader only once the reader knows the writer, which can lag
+        behind)."""
         deadline = time.monotonic() + timeout_s
         while not all(p.get_subscription_count() > 0 for p in self.publishers.values()):
             if time.monotonic() > deadline or self.stop.is_set():
@@ -167,7 +172,8 @@ class BagReplay:
             reader = Reader(self.path)
             reader.open()
         except Exception as exc:  # noqa: BLE001 - any storage failure is one line for the user
-            raise UserError(f'{self.path}: cannot read bag: {" ".join(str(exc).split())}') from None
+            reason = ' '.join(str(exc).split())
+            raise UserError(f'{self.path}: cannot read bag: {reason}') from None
         try:
             wanted = {topic: msgtype for _, topic, msgtype in self.topics.streams()}
             conns = [c for c in reader.connections if wanted.get(c.topic) == c.msgtype]
@@ -176,8 +182,10 @@ class BagReplay:
                 raise UserError(f'{self.path}: missing topic {missing[0]} ({wanted[missing[0]]})')
             try:
                 self._play(reader, conns, progress, on_sent)
-            except Exception as exc:  # noqa: BLE001 - a damaged bag found while playing is one line too
-                raise UserError(f'{self.path}: cannot read bag after {sum(self.sent.values())} messages: '
+            # a damaged bag found while playing is one line too
+            except Exception as exc:  # noqa: BLE001
+                raise UserError(f'{self.path}: cannot read bag after '
+                                f'{sum(self.sent.values())} messages: '
                                 f'{" ".join(str(exc).split()) or type(exc).__name__}') from None
         finally:
             reader.close()
@@ -200,7 +208,8 @@ class BagReplay:
             if self.stop.is_set():
                 break
             pacer.wait(t_ns)
-            if self.clock_pub is not None and (conn.topic == pressures or t_ns - last_clock >= max_gap):
+            if (self.clock_pub is not None
+                and (conn.topic == pressures or t_ns - last_clock >= max_gap)):
                 clock = Clock()
                 clock.clock.sec, clock.clock.nanosec = divmod(int(t_ns), 1_000_000_000)
                 self.clock_pub.publish(clock)
@@ -220,15 +229,20 @@ class BagReplay:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('replay', help='publish a bag live at its recorded pace (x --rate)',
-                       description='Publish the contract topics of a rosbag2 bag at the recorded pace times '
-                       '--rate, keeping the recorded header stamps; /clock carries the bag time for nodes '
-                       'with use_sim_time:=true.', epilog=EXAMPLE, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description='Publish the contract topics of a rosbag2 bag at the '
+                                   'recorded pace times '
+                       '--rate, keeping the recorded header stamps; /clock carries the bag '
+                       'time for nodes '
+                       'with use_sim_time:=true.', epilog=EXAMPLE,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('bag', metavar='BAG', help='rosbag2 bag (directory, .mcap or .db3)')
-    p.add_argument('--rate', type=float, default=1.0, metavar='X', help='speed factor (default 1.0)')
+    p.add_argument('--rate', type=float, default=1.0, metavar='X',
+                   help='speed factor (default 1.0)')
     p.add_argument('--no-clock', dest='clock', action='store_false',
                    help='do not publish /clock (nodes then stamp with their wall clock)')
     p.add_argument('--wait', type=float, default=2.0, metavar='S',
-                   help='wait up to S seconds for a subscriber on every topic before starting (default 2)')
+                   help='wait up to S seconds for a subscriber on every topic before '
+                        'starting (default 2)')
     p.add_argument('--namespace', default='/', metavar='NS',
                    help='publish under this namespace, where the nodes run (default: root)')
     p.add_argument('--quiet', action='store_true', help='no summary on stderr')
@@ -236,8 +250,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _check_bag(replay: BagReplay) -> None:
-    """Read the bag as `estimate` does first: a damaged one (a chunk whose data no checksum guards, an index
-    that does not match) is refused before any message goes out, not played as it decodes."""
+    """Read the bag as `estimate` does first: a damaged one (a chunk whose data no checksum guards,
+    an index that does not match) is refused before any message goes out, not played as it
+    decodes."""
     from excavator_payload.bags import BagError, read_bag
 
     try:
@@ -263,8 +278,10 @@ def run(args: argparse.Namespace) -> int:
         sent = replay.play()
         if not args.quiet:
             total = sum(sent.values())
-            sys.stderr.write(f'replayed {args.bag}: {total} messages in {time.monotonic() - started:.1f} s '
-                             f'at {args.rate:g}x ({", ".join(f"{t} {n}" for t, n in sorted(sent.items()))})\n')
+            sys.stderr.write(f'replayed {args.bag}: {total} messages in '
+                             f'{time.monotonic() - started:.1f} s '
+                             f'at {args.rate:g}x '
+                             f'({", ".join(f"{t} {n}" for t, n in sorted(sent.items()))})\n')
     except KeyboardInterrupt:
         sys.stderr.write('interrupted\n')
         return 130

@@ -56,14 +56,18 @@ class SensorIngest(PayloadNode):
         super().__init__(NAME, chained, **kwargs)
 
     def setup(self) -> None:
-        self.topics = declare_topics(self, [f'topics.{n}' for n in (*IMU_NAMES, 'pressures', 'joint_states')])
+        self.topics = declare_topics(self,
+                                     [f'topics.{n}' for n in (*IMU_NAMES, 'pressures',
+                                                              'joint_states')])
         self.pairer = LatestPairer(IMU_NAMES)
         self.max_imu_age_s = declare_number(
             self, 'max_imu_age_s', 0.05, 0.001, 10.0,
-            'a sample whose latest message of some IMU is older than this (or from its future) is invalid [s]')
+            'a sample whose latest message of some IMU is older than this (or from its future) '
+            'is invalid [s]')
         self.frozen_timeout_s = declare_number(
             self, 'frozen_timeout_s', 0.5, 0.0, 3600.0,
-            'a sensor repeating exactly the same values this long is frozen: its messages are skipped [s]; 0 = never')
+            'a sensor repeating exactly the same values this long is frozen: its messages are '
+            'skipped [s]; 0 = never')
         self.imu_guards = {name: ImuGuard(self.frozen_timeout_s) for name in IMU_NAMES}
         self.pressure_guard = PressureGuard(self.machine.pressure_scale, self.frozen_timeout_s)
         self.faults = Faults()
@@ -79,10 +83,10 @@ class SensorIngest(PayloadNode):
 
     def connect(self) -> None:
         for name in IMU_NAMES:
-            self.mux.add(name, Imu, self.topics[name], SENSOR_QOS, self._imu_handler(name), raw=True, priority=0,
-                         wakes=False)
-        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
-                     raw=True, priority=1, clocked=True)
+            self.mux.add(name, Imu, self.topics[name], SENSOR_QOS, self._imu_handler(name),
+                         raw=True, priority=0, wakes=False)
+        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS,
+                     self._on_pressure, raw=True, priority=1, clocked=True)
         self._pressure_topic = self.mux.inputs[-1].topic
         self.output = self.publisher(JointState, self.topics['joint_states'], STREAM_QOS)
 
@@ -143,7 +147,8 @@ class SensorIngest(PayloadNode):
             vel[np.array(invalid)] = np.nan
         topic = self.topics['joint_states']
         for k in range(len(rows)):
-            self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(), vel[k].tolist()))
+            self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(),
+                                                   vel[k].tolist()))
             self.count_published(topic)
 
     def extra_status(self) -> Extra:

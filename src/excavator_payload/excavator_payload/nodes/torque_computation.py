@@ -34,7 +34,8 @@ from excavator_payload.nodes.params import declare_topics
 NAME = 'torque_computation'
 HISTORY = 2000
 MATCH_S = 0.05
-"""A joint state takes the pressures received at most this far from its stamp [s] (else 'no_pressure')."""
+"""A joint state takes the pressures received at most this far from its stamp [s] (else
+'no_pressure')."""
 
 
 class TorqueComputation(PayloadNode):
@@ -44,17 +45,19 @@ class TorqueComputation(PayloadNode):
         super().__init__(NAME, chained, **kwargs)
 
     def setup(self) -> None:
-        self.topics = declare_topics(self, ['topics.pressures', 'topics.joint_states', 'topics.joint_torques'])
+        self.topics = declare_topics(self,
+                                     ['topics.pressures', 'topics.joint_states',
+                                      'topics.joint_torques'])
         self._times: list[float] = []
         self._values: list[tuple[float, ...]] = []
         self._pending: list[tuple[JointRows, tuple[float, ...]]] = []
         self.faults = Faults()
 
     def connect(self) -> None:
-        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
-                     raw=True, priority=0, clocked=True, wakes=False)
-        self.mux.add('joint_states', JointState, self.topics['joint_states'], STREAM_QOS, self._on_joint_state,
-                     raw=True, priority=1, wakes=not self.chained)
+        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS,
+                     self._on_pressure, raw=True, priority=0, clocked=True, wakes=False)
+        self.mux.add('joint_states', JointState, self.topics['joint_states'], STREAM_QOS,
+                     self._on_joint_state, raw=True, priority=1, wakes=not self.chained)
         self.output = self.publisher(JointState, self.topics['joint_torques'], STREAM_QOS)
 
     def _on_pressure(self, raw: bytes, t: float) -> None:
@@ -65,7 +68,8 @@ class TorqueComputation(PayloadNode):
         if self._times and t <= self._times[-1]:
             if t == self._times[-1]:
                 raise BadMessage('duplicate_time')
-            self.faults.note('time_backwards', f'receive time jumped back {self._times[-1] - t:.3f} s')
+            self.faults.note('time_backwards',
+                             f'receive time jumped back {self._times[-1] - t:.3f} s')
             self._times.clear()
             self._values.clear()
         if len(self._times) >= 2 * HISTORY:
@@ -81,7 +85,8 @@ class TorqueComputation(PayloadNode):
         self._pending.append((rows, pressure))
 
     def _match(self, t: float) -> tuple[float, ...] | None:
-        """The pressures received nearest t (the later one on a tie), if within MATCH_S (and stale_timeout_s)."""
+        """The pressures received nearest t (the later one on a tie), if within MATCH_S (and
+        stale_timeout_s)."""
         i = bisect.bisect_left(self._times, t)
         best, best_dt = None, min(self.stale_timeout_s, MATCH_S)
         for j in (i, i - 1):
@@ -101,7 +106,8 @@ class TorqueComputation(PayloadNode):
         topic = self.topics['joint_torques']
         for k, (rows, _) in enumerate(pending):
             effort = (float(tau[k, 0]), float(tau[k, 1]), float(tau[k, 2]), 0.0, 0.0, 0.0)
-            self.output.publish(encode_joint_state(rows.stamp, rows.position, rows.velocity, effort))
+            self.output.publish(encode_joint_state(rows.stamp, rows.position,
+                                                   rows.velocity, effort))
             self.count_published(topic)
 
     def extra_status(self) -> Extra:

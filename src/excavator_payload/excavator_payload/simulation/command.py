@@ -27,28 +27,37 @@ The ground truth goes to BAG.truth.json beside the bag directory.
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        'simulate', help='write a bag of a simulated machine (contract section 2) and its ground truth',
+        'simulate',
+        help='write a bag of a simulated machine (contract section 2) and its ground truth',
         description='Simulate the machine of M.yaml with a true arm, cylinder friction and noisy, '
         'biased, quantised sensors, and write a contract bag (rosbag2, mcap) plus BAG.truth.json.',
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument('--machine', required=True, metavar='M.yaml', help='machine description (ROS 2 parameter file)')
+    p.add_argument('--machine', required=True, metavar='M.yaml',
+                   help='machine description (ROS 2 parameter file)')
     p.add_argument('--scenario', required=True, choices=SCENARIOS,
-                   help='static: rest poses; dynamic: free-space motion; cycles: dig, lift, swing, dump')
+                   help='static: rest poses; dynamic: free-space motion; cycles: dig, '
+                        'lift, swing, dump')
     p.add_argument('--payload', type=float, default=0.0, metavar='KG',
                    help='load in the bucket [kg] (cycles: the mean bucketful, ±25%%); default 0')
-    p.add_argument('--seed', type=int, default=0, metavar='N', help='random seed; same seed, same bag (default 0)')
+    p.add_argument('--seed', type=int, default=0, metavar='N',
+                   help='random seed; same seed, same bag (default 0)')
     p.add_argument('-o', '--output', required=True, metavar='BAG', help='bag directory to create')
     p.add_argument('--duration', type=float, default=None, metavar='S',
-                   help='length [s] (default: ' + ', '.join(f'{k} {v:g}' for k, v in DEFAULT_DURATION.items()) + ')')
+                   help='length [s] (default: '
+                   + ', '.join(f'{k} {v:g}' for k, v in DEFAULT_DURATION.items()) + ')')
     p.add_argument('--pitch', type=float, default=0.0, metavar='DEG',
                    help='undercarriage slope: cabin pitch at slew angle 0, nose up positive [deg]')
     p.add_argument('--roll', type=float, default=0.0, metavar='DEG',
-                   help='undercarriage slope: cabin roll at slew angle 0, left side up positive [deg]')
+                   help='undercarriage slope: cabin roll at slew angle 0, left side up '
+                        'positive [deg]')
     p.add_argument('--friction-scale', type=float, default=1.0, metavar='X',
-                   help='multiplies cylinder friction (Coulomb ~1.4-1.6 kN, static 1.3x, viscous ~20 kN s/m); 0 = none')
+                   help='multiplies cylinder friction (Coulomb ~1.4-1.6 kN, static 1.3x, viscous '
+                        '~20 kN s/m); 0 = none')
     p.add_argument('--noise-scale', type=float, default=1.0, metavar='X',
-                   help='multiplies sensor noise, biases and stamp jitter; 0 = perfect (still quantised)')
-    p.add_argument('--overwrite', action='store_true', help='replace BAG (and its truth file) if it exists')
+                   help='multiplies sensor noise, biases and stamp jitter; 0 = perfect '
+                        '(still quantised)')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace BAG (and its truth file) if it exists')
     p.set_defaults(run=run)
 
 
@@ -84,8 +93,9 @@ def run(args: argparse.Namespace) -> int:
         machine = load_machine(args.machine)
     except (ValueError, OSError) as exc:  # MachineError, ParameterFileError, unreadable file
         raise UserError(str(exc)) from exc
-    options = Options(duration=args.duration, pitch=math.radians(args.pitch), roll=math.radians(args.roll),
-                      friction_scale=args.friction_scale, noise_scale=args.noise_scale)
+    options = Options(duration=args.duration, pitch=math.radians(args.pitch),
+                      roll=math.radians(args.roll), friction_scale=args.friction_scale,
+                      noise_scale=args.noise_scale)
     try:
         result = simulate(machine, args.scenario, args.payload, args.seed, options)
     except ValueError as exc:

@@ -73,12 +73,14 @@ class Style:
         if not 0.0 <= self.reach <= 1.0:
             raise ValueError(f'reach: a fraction in [0, 1], got {self.reach!r}')
         if self.swing_rate is not None and not 5 * DEG <= self.swing_rate <= 90 * DEG:
-            raise ValueError(f'swing_rate: 5..90 deg/s, got {np.rad2deg(self.swing_rate):.1f} deg/s')
+            raise ValueError(f'swing_rate: 5..90 deg/s, got '
+                             f'{np.rad2deg(self.swing_rate):.1f} deg/s')
 
 
 @dataclass(frozen=True)
 class Rest:
-    """A rest pose: from start to end [s], joint angles [rad], approach direction per joint (±1, 0 unknown)."""
+    """A rest pose: from start to end [s], joint angles [rad], approach direction per joint (±1, 0
+    unknown)."""
 
     start: float
     end: float
@@ -117,7 +119,8 @@ class Script:
         return tuple(np.stack([p[k] for p in parts], axis=1) for k in range(3))
 
 
-def working_range(machine: Machine, margin: float = 4.0 * DEG, lever_fraction: float = 0.2) -> Array:
+def working_range(machine: Machine, margin: float = 4.0 * DEG,
+                  lever_fraction: float = 0.2) -> Array:
     """(3,2) joint ranges [rad] the simulator may use (see module docstring)."""
     from excavator_payload.kinematics import drocker_dbucket
 
@@ -137,7 +140,8 @@ def working_range(machine: Machine, margin: float = 4.0 * DEG, lever_fraction: f
             ratio = np.abs(drocker_dbucket(machine.linkage, machine.a3, grid))
             ok &= np.isfinite(ratio) & (ratio > 0.45) & (ratio < 4.0)
         if not ok.any():
-            raise ValueError(f'no usable range for joint {j + 2}: cylinder lever vanishes everywhere')
+            raise ValueError(f'no usable range for joint {j + 2}: cylinder lever '
+                             f'vanishes everywhere')
         edges = np.flatnonzero(np.diff(np.concatenate(([0], ok.astype(int), [0]))))
         starts, ends = edges[0::2], edges[1::2] - 1
         k = int(np.argmax(grid[ends] - grid[starts]))
@@ -284,12 +288,13 @@ def dynamic_script(machine: Machine, payload: float, duration: float, rng: np.ra
         profile = _wander(float(start[j]), t0, end, work[j, 0], work[j, 1], rng,
                           (6.0 * DEG, 28.0 * DEG), 0.2, (0.3, 1.0), 15.0 * DEG, 30.0 * DEG)
         joints.append(profile)
-    slew = _wander(0.0, t0, end, -60.0 * DEG, 60.0 * DEG, rng, (10.0 * DEG, 28.0 * DEG), 0.5, (1.0, 4.0),
-                   20.0 * DEG, 30.0 * DEG)
+    slew = _wander(0.0, t0, end, -60.0 * DEG, 60.0 * DEG, rng, (10.0 * DEG, 28.0 * DEG),
+                   0.5, (1.0, 4.0), 20.0 * DEG, 30.0 * DEG)
     if not style.slew:
         slew = _constant(0.0)
     rests = [Rest(0.0, t0, tuple(float(s) for s in start), (0, 0, 0))]
-    return Script('dynamic', duration, tuple(joints), slew, _constant(payload), _constant(0.0), rests, [])
+    return Script('dynamic', duration, tuple(joints), slew, _constant(payload),
+                  _constant(0.0), rests, [])
 
 
 # --- cycles -----------------------------------------------------------------------
@@ -381,7 +386,8 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
         # lift and swing loaded
         lift = rng.uniform(2.5, 3.2)
         joints_to(pose(_CARRY), lift)
-        swing = min_jerk_duration(dump_slew - slew.value, swing_peak(rng.uniform(32.0, 40.0), 40.0), 2.0)
+        swing = min_jerk_duration(dump_slew - slew.value,
+                                  swing_peak(rng.uniform(32.0, 40.0), 40.0), 2.0)
         if operator != 'swing_lift':
             slew.hold(0.4)
         slew.move(dump_slew, swing)
@@ -398,7 +404,9 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
         # swing back empty, boom down toward the next dig
         back = rng.uniform(3.0, 4.0)
         joints_to(pose(_APPROACH), back)
-        slew.move(0.0, max(back, min_jerk_duration(slew.value, swing_peak(rng.uniform(30.0, 38.0), 40.0))))
+        slew.move(0.0, max(back,
+                           min_jerk_duration(slew.value,
+                                             swing_peak(rng.uniform(30.0, 38.0), 40.0))))
         hold_all(pens + [slew, mass, force], max(pens[0].end, slew.end))
     t_end = pens[0].end
     _finish(pens + [slew, mass, force], duration)
@@ -432,11 +440,13 @@ def swing_script(machine: Machine, payload: float, duration: float, rng: np.rand
     side = float(rng.choice([-1.0, 1.0]))
     while True:
         target = side * rng.uniform(60.0, 100.0) * DEG
-        peak = rng.uniform(40.0, 60.0) * DEG if style.swing_rate is None else style.swing_rate * rng.uniform(0.8, 1.0)
+        peak = (rng.uniform(40.0, 60.0) * DEG if style.swing_rate is None else style.swing_rate
+                * rng.uniform(0.8, 1.0))
         seconds = min_jerk_duration(target - slew.value, peak, 1.5)
         goal = pose()
         current = np.array([pen.value for pen in pens])
-        repose = max(rng.uniform(0.8, 1.5), float(np.max(1.875 * np.abs(goal - current) / _PEAK_RATE)))
+        repose = max(rng.uniform(0.8, 1.5),
+                     float(np.max(1.875 * np.abs(goal - current) / _PEAK_RATE)))
         if slew.end + seconds + repose + 0.5 > duration - 1.0:
             break
         slew.move(target, seconds)
@@ -454,11 +464,12 @@ def swing_script(machine: Machine, payload: float, duration: float, rng: np.rand
                   _constant(payload), _constant(0.0), rests, [])
 
 
-BUILDERS = {'static': static_script, 'dynamic': dynamic_script, 'cycles': cycles_script, 'swing': swing_script}
+BUILDERS = {'static': static_script, 'dynamic': dynamic_script, 'cycles': cycles_script,
+            'swing': swing_script}
 
 
-def build(scenario: str, machine: Machine, payload: float, duration: float | None, rng: np.random.Generator,
-          style: Style = Style()) -> Script:
+def build(scenario: str, machine: Machine, payload: float, duration: float | None,
+          rng: np.random.Generator, style: Style = Style()) -> Script:
     if scenario not in BUILDERS:
         raise ValueError(f'unknown scenario {scenario!r}; choose one of {", ".join(SCENARIOS)}')
     length = DEFAULT_DURATION[scenario] if duration is None else duration

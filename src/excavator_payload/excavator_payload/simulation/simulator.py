@@ -53,8 +53,8 @@ T0_NS = 1_700_000_000 * 1_000_000_000
 PRESSURE_LIMIT = 30.0e6
 """Dig forces are scaled down (per bag) so that no chamber exceeds this pressure [Pa]."""
 IMU_NAMES = ('cabin', 'boom', 'stick', 'bucket')
-_STREAMS = ('arm', 'script', 'friction', 'pressure_clock', 'pressure_noise', 'back_pressure') + tuple(
-    f'imu_{n}' for n in IMU_NAMES)
+_STREAMS = ('arm', 'script', 'friction', 'pressure_clock', 'pressure_noise', 'back_pressure',
+            *(f'imu_{n}' for n in IMU_NAMES))
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,8 @@ class Options:
 
 @dataclass(frozen=True)
 class Truth:
-    """True signals at the pressure samples (relative time t [s]); joint quantities are [θ2, θ3, θ4] order."""
+    """True signals at the pressure samples (relative time t [s]); joint quantities are [θ2, θ3,
+    θ4] order."""
 
     t: Array
     theta: Array
@@ -132,7 +133,8 @@ class Result:
 
 def _rngs(seed: int) -> dict[str, np.random.Generator]:
     children = np.random.SeedSequence(int(seed)).spawn(len(_STREAMS))
-    return {name: np.random.default_rng(child) for name, child in zip(_STREAMS, children, strict=True)}
+    return {name: np.random.default_rng(child) for name, child in zip(_STREAMS,
+                                                                      children, strict=True)}
 
 
 def _log(message: str) -> None:
@@ -143,7 +145,8 @@ def _cumulative(x: Array) -> Array:
     return np.cumsum(x, axis=1)
 
 
-def _tip_force(machine: Machine, script: Script, t: Array, q: Array, dq: Array) -> tuple[Array, Array]:
+def _tip_force(machine: Machine, script: Script, t: Array, q: Array,
+               dq: Array) -> tuple[Array, Array]:
     """Planar contact force (N,2) at the tip [N] and the decoupled torques (N,3) it takes."""
     magnitude = script.dig_force(t)[0]
     if not np.any(magnitude):
@@ -184,8 +187,8 @@ def _dig_scale(machine: Machine, f_other: Array, f_contact: Array, back: Array) 
     return float(np.clip(np.min(room), 0.0, 1.0)) if room.size else 1.0
 
 
-def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, friction: dict, options: Options,
-                    t: Array, tilt, rngs: dict) -> Truth:
+def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, friction: dict,
+                    options: Options, t: Array, tilt, rngs: dict) -> Truth:
     theta, dtheta, ddtheta = script.joint_motion(t)
     slew, slew_rate, _ = script.slew(t)
     phi, roll, _ = sensors.cabin_attitude(tilt, slew)
@@ -193,7 +196,8 @@ def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, fricti
     motion = Motion(phi[:, None] + q, dq, ddq, phi, machine.gravity * np.cos(roll), slew_rate)
     y = regressor(motion, arm.geometry)
     payload = script.payload(t)[0]
-    tau_arm = y @ arm.parameters + payload[:, None] * (y @ point_mass_delta(arm.geometry, arm.load_point))
+    tau_arm = (y @ arm.parameters + payload[:, None]
+               * (y @ point_mass_delta(arm.geometry, arm.load_point)))
     tip_force, tau_contact = _tip_force(machine, script, t, q, dq)
     lever = length_jacobians(machine, theta)
     back = _back_pressure(options, t, rngs['back_pressure'])
@@ -202,16 +206,18 @@ def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, fricti
                            for k, name in enumerate(CYLINDERS)], axis=1)
     f_arm = joint_torques_from_decoupled(tau_arm) / lever
     f_contact = joint_torques_from_decoupled(tau_contact) / lever
-    scale = _dig_scale(machine, f_arm + f_friction, f_contact, back) if np.any(tau_contact) else 1.0
+    scale = (_dig_scale(machine, f_arm + f_friction, f_contact, back)
+             if np.any(tau_contact) else 1.0)
     tip_force, f_contact = tip_force * scale, f_contact * scale
     force = f_arm + f_contact + f_friction
     raw = chamber_pressures(machine, force, back)
     return Truth(t=t, theta=theta, dtheta=dtheta, ddtheta=ddtheta,
                  theta_r=(rocker_angle_from_bucket(machine.linkage, machine.a3, theta[:, 2])
                           if machine.linkage is not None else np.full(t.size, np.nan)),
-                 slew=slew, slew_rate=slew_rate, phi=phi, roll=roll, payload=payload, tip_force=tip_force,
-                 tau_rigid=(f_arm + f_contact) * lever, tau_friction=f_friction * lever, tau=force * lever,
-                 force=force, friction_force=f_friction, lever=lever, pressures=raw, dig_scale=scale)
+                 slew=slew, slew_rate=slew_rate, phi=phi, roll=roll, payload=payload,
+                 tip_force=tip_force, tau_rigid=(f_arm + f_contact) * lever,
+                 tau_friction=f_friction * lever, tau=force * lever, force=force,
+                 friction_force=f_friction, lever=lever, pressures=raw, dig_scale=scale)
 
 
 def _link_terms(machine: Machine, name: str, theta: Array, dtheta: Array, ddtheta: Array,
@@ -240,7 +246,8 @@ def _link_terms(machine: Machine, name: str, theta: Array, dtheta: Array, ddthet
         dd_r = dratio * dtheta[:, 2] ** 2 + ratio * ddtheta[:, 2]
         angle, rate, accel = q[:, 1] + th_r, dq[:, 1] + d_r, ddq[:, 1] + dd_r
         pivot = complex(*link.rocker_pivot)
-        return [boom_pin, (pivot, q[:, 1], dq[:, 1], ddq[:, 1]), (r, angle, rate, accel)], angle, rate
+        return ([boom_pin, (pivot, q[:, 1], dq[:, 1], ddq[:, 1]), (r, angle, rate, accel)], angle,
+                rate)
     return [boom_pin, stick_pin, (r, q[:, 2], dq[:, 2], ddq[:, 2])], q[:, 2], dq[:, 2]
 
 
@@ -251,8 +258,9 @@ class _ImuTruth:
     accel_bias: Array
 
 
-def _imu_stream(machine: Machine, name: str, script: Script, options: Options, noise: SensorNoise, tilt,
-                duration: float, rng: np.random.Generator) -> tuple[bags.ImuStream, _ImuTruth]:
+def _imu_stream(machine: Machine, name: str, script: Script, options: Options,
+                noise: SensorNoise, tilt, duration: float,
+                rng: np.random.Generator) -> tuple[bags.ImuStream, _ImuTruth]:
     yaw = float(rng.uniform(-np.pi, np.pi))
     lo, hi = noise.gyro_bias
     gyro_bias = rng.uniform(lo, hi, 3) * rng.choice([-1.0, 1.0], 3)
@@ -262,13 +270,16 @@ def _imu_stream(machine: Machine, name: str, script: Script, options: Options, n
     theta, dtheta, ddtheta = script.joint_motion(t)
     slew, slew_rate, slew_accel = script.slew(t)
     _, _, up = sensors.cabin_attitude(tilt, slew)
-    terms, angle, rate = _link_terms(machine, name, theta, dtheta, ddtheta, truth.imu_positions(machine)[name])
+    terms, angle, rate = _link_terms(machine, name, theta, dtheta, ddtheta,
+                                     truth.imu_positions(machine)[name])
     mounted = angle + machine.imus[name].mount_angle
     quat = sensors.imu_orientation(tilt, yaw, slew, mounted, noise.orientation, rng)
     gyro = sensors.gyro_rates(mounted, rate, slew_rate, gyro_bias, noise.gyro, rng)
     accel_cabin = sensors.point_acceleration(terms, machine.slew_offset, slew_rate, slew_accel)
-    accel = sensors.specific_force(mounted, accel_cabin, up, machine.gravity, accel_bias, noise.accel, rng)
-    stream = bags.ImuStream(t_log=_abs(clock.log), t_stamp=_abs(clock.sample), quat=quat, gyro=gyro, accel=accel)
+    accel = sensors.specific_force(mounted, accel_cabin, up, machine.gravity, accel_bias,
+                                   noise.accel, rng)
+    stream = bags.ImuStream(t_log=_abs(clock.log), t_stamp=_abs(clock.sample), quat=quat,
+                            gyro=gyro, accel=accel)
     return stream, _ImuTruth(yaw, gyro_bias, accel_bias)
 
 
@@ -276,11 +287,13 @@ def _abs(t: Array) -> Array:
     return bags.ns_to_s(T0_NS + np.round(np.asarray(t) * 1e9).astype(np.int64))
 
 
-def simulate(machine: Machine, scenario: str, payload: float, seed: int, options: Options = Options()) -> Result:
+def simulate(machine: Machine, scenario: str, payload: float, seed: int,
+             options: Options = Options()) -> Result:
     """Simulate one bag's worth of the machine (see module docstring)."""
     rngs = _rngs(seed)
     arm = truth.true_arm(machine, rngs['arm'], options.load_offset, options.arm_seed)
-    script = scenarios.build(scenario, machine, float(payload), options.duration, rngs['script'], options.style)
+    script = scenarios.build(scenario, machine, float(payload), options.duration,
+                             rngs['script'], options.style)
     duration = script.duration
     noise = SensorNoise().scaled(options.noise_scale)
     friction = truth.true_friction(machine, options.friction_scale)
@@ -295,14 +308,17 @@ def simulate(machine: Machine, scenario: str, payload: float, seed: int, options
     pressures = bags.PressureStream(t_log=_abs(clock.log), data=measured)
     imus, imu_truth = {}, {}
     for name in IMU_NAMES:
-        imus[name], imu_truth[name] = _imu_stream(machine, name, script, options, noise, tilt, duration,
-                                                  rngs[f'imu_{name}'])
-    record = _record(machine, scenario, payload, seed, options, script, arm, friction, noise, imu_truth, real)
-    return Result(machine, scenario, float(payload), int(seed), options, script, arm, imus, pressures, real, record)
+        imus[name], imu_truth[name] = _imu_stream(machine, name, script, options,
+                                                  noise, tilt, duration, rngs[f'imu_{name}'])
+    record = _record(machine, scenario, payload, seed, options, script, arm, friction, noise,
+                     imu_truth, real)
+    return Result(machine, scenario, float(payload), int(seed), options, script, arm, imus,
+                  pressures, real, record)
 
 
-def _record(machine: Machine, scenario: str, payload: float, seed: int, options: Options, script: Script,
-            arm: truth.TrueArm, friction: dict, noise: SensorNoise, imu_truth: dict, real: Truth) -> dict:
+def _record(machine: Machine, scenario: str, payload: float, seed: int,
+            options: Options, script: Script, arm: truth.TrueArm, friction: dict,
+            noise: SensorNoise, imu_truth: dict, real: Truth) -> dict:
     """The ground-truth file's content (see the package docstring)."""
     t10 = np.arange(0.0, script.duration + 1e-9, 0.1)
     boom, stick, bucket = arm.boom, arm.stick, arm.bucket
@@ -321,11 +337,12 @@ def _record(machine: Machine, scenario: str, payload: float, seed: int, options:
         'lifts': [{'start': float(_abs(lift.start)), 'end': float(_abs(lift.end)),
                    'mass_kg': float(lift.mass_kg), 'gross_kg': float(lift.gross_kg),
                    'operator': lift.operator} for lift in script.lifts],
-        'rests': [{'start': float(_abs(r.start)), 'end': float(_abs(r.end)), 'theta': list(r.theta),
-                   'approach': list(r.approach)} for r in script.rests],
+        'rests': [{'start': float(_abs(r.start)), 'end': float(_abs(r.end)),
+                   'theta': list(r.theta), 'approach': list(r.approach)} for r in script.rests],
         'load_cog': list(arm.load_point),
         'load_cog_offset': float(math.dist(arm.load_point, bucket.com)),
-        'links': {'boom': truth.link_dict(boom), 'stick': truth.link_dict(stick), 'bucket': truth.link_dict(bucket)},
+        'links': {'boom': truth.link_dict(boom), 'stick': truth.link_dict(stick),
+                  'bucket': truth.link_dict(bucket)},
         'parameters': dict(zip(PARAM_NAMES, (float(v) for v in arm.parameters), strict=True)),
         'friction': {name: f.as_dict() for name, f in friction.items()},
         'sensors': {
@@ -334,7 +351,8 @@ def _record(machine: Machine, scenario: str, payload: float, seed: int, options:
                            'linear_acceleration': sensors.ACCEL_LSB,
                            'pressure_raw': sensors.pressure_lsb(machine.pressure_scale)},
             'imus': {name: {'position': list(truth.imu_positions(machine)[name]), 'yaw': it.yaw,
-                            'gyro_bias': it.gyro_bias.tolist(), 'accel_bias': it.accel_bias.tolist()}
+                            'gyro_bias': it.gyro_bias.tolist(),
+                            'accel_bias': it.accel_bias.tolist()}
                      for name, it in imu_truth.items()},
         },
         'pressure_range_mpa': [float(pressure_mpa.min()), float(pressure_mpa.max())],
@@ -345,7 +363,8 @@ def _record(machine: Machine, scenario: str, payload: float, seed: int, options:
 
 
 def write(result: Result, path: str | Path, overwrite: bool = False) -> Path:
-    """Write the bag (mcap) and its ground truth `<bag>.truth.json` beside it; returns the bag path."""
+    """Write the bag (mcap) and its ground truth `<bag>.truth.json` beside it; returns the bag
+    path."""
     from excavator_payload.simulation import truth_path
 
     path = Path(path)

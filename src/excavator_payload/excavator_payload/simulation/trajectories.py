@@ -58,8 +58,10 @@ class Profile:
         seg = np.clip(np.searchsorted(self.t, time, side='right') - 1, 0, self.t.size - 2)
         s = np.clip(time - self.t[seg], 0.0, np.diff(self.t)[seg])
         c = coef[seg]
-        value = c[:, 0] + s * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5]))))
-        rate = c[:, 1] + s * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5])))
+        value = (c[:, 0] + s
+                 * (c[:, 1] + s * (c[:, 2] + s * (c[:, 3] + s * (c[:, 4] + s * c[:, 5])))))
+        rate = (c[:, 1] + s
+                * (2 * c[:, 2] + s * (3 * c[:, 3] + s * (4 * c[:, 4] + s * 5 * c[:, 5]))))
         accel = 2 * c[:, 2] + s * (6 * c[:, 3] + s * (12 * c[:, 4] + s * 20 * c[:, 5]))
         before = time < self.t[0]
         after = time > self.t[-1]

@@ -31,7 +31,8 @@ if TYPE_CHECKING:
 CYLINDER_NAMES = ('boom', 'stick', 'bucket')
 
 
-def _box_inertia(mass: float, length: float, height: float, width: float, ixz: float = 0.0) -> np.ndarray:
+def _box_inertia(mass: float, length: float, height: float, width: float,
+                 ixz: float = 0.0) -> np.ndarray:
     """Inertia tensor about the CoG of a box (x: length, y: width, z: height)."""
     ixx = mass * (width**2 + height**2) / 12.0
     iyy = mass * (length**2 + height**2) / 12.0
@@ -46,11 +47,13 @@ NOMINAL_SHAPE = {
 }
 """The nominal proportions (module docstring); masses per metre at a 4.6 m boom."""
 SHAPE_RANGE = {
-    'boom_mass': (240.0, 360.0), 'boom_cx': (0.36, 0.50), 'boom_cz': (0.03, 0.12), 'boom_h': (0.10, 0.17),
-    'boom_ixz': (-0.010, 0.006), 'stick_mass': (190.0, 300.0), 'stick_cx': (0.32, 0.48),
-    'stick_cz': (0.02, 0.09), 'stick_h': (0.11, 0.18), 'bucket_cx': (0.32, 0.48), 'bucket_cz': (0.15, 0.30),
+    'boom_mass': (240.0, 360.0), 'boom_cx': (0.36, 0.50), 'boom_cz': (0.03, 0.12),
+    'boom_h': (0.10, 0.17), 'boom_ixz': (-0.010, 0.006), 'stick_mass': (190.0, 300.0),
+    'stick_cx': (0.32, 0.48), 'stick_cz': (0.02, 0.09), 'stick_h': (0.11, 0.18),
+    'bucket_cx': (0.32, 0.48), 'bucket_cz': (0.15, 0.30),
 }
-"""The ranges an arm_seed draws from: booms and sticks of other makers (heavier, bent more, ...)."""
+"""The ranges an arm_seed draws from: booms and sticks of other makers (heavier, bent more,
+...)."""
 
 
 def arm_shape(arm_seed: int | None) -> dict[str, float]:
@@ -61,7 +64,8 @@ def arm_shape(arm_seed: int | None) -> dict[str, float]:
     return {k: float(rng.uniform(*SHAPE_RANGE[k])) for k in NOMINAL_SHAPE}
 
 
-def true_links(machine: Machine, arm_seed: int | None = None) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
+def true_links(machine: Machine,
+               arm_seed: int | None = None) -> tuple[LinkInertia, LinkInertia, LinkInertia]:
     """Boom, stick and bucket inertias of the simulated machine (see module docstring).
 
     Masses per metre grow with the square of the boom length (a 4.6 m boom is the
@@ -74,10 +78,12 @@ def true_links(machine: Machine, arm_seed: int | None = None) -> tuple[LinkInert
     m3 = k['stick_mass'] * a3 * size
     m4 = float(machine.bucket_mass_empty)
     boom = LinkInertia(m2, (k['boom_cx'] * a2, k['boom_cz'] * a2),
-                       _box_inertia(m2, 1.05 * a2, k['boom_h'] * a2, 0.10 * a2, ixz=k['boom_ixz'] * m2 * a2**2))
+                       _box_inertia(m2, 1.05 * a2, k['boom_h'] * a2, 0.10 * a2,
+                                    ixz=k['boom_ixz'] * m2 * a2**2))
     stick = LinkInertia(m3, (k['stick_cx'] * a3, k['stick_cz'] * a3),
                         _box_inertia(m3, 1.25 * a3, k['stick_h'] * a3, 0.12 * a3))
-    bucket = LinkInertia(m4, (k['bucket_cx'] * a4, k['bucket_cz'] * a4), _box_inertia(m4, a4, 0.7 * a4, 0.65 * a4))
+    bucket = LinkInertia(m4, (k['bucket_cx'] * a4, k['bucket_cz'] * a4),
+                         _box_inertia(m4, a4, 0.7 * a4, 0.65 * a4))
     return boom, stick, bucket
 
 
@@ -130,7 +136,8 @@ class TrueArm:
 
 def true_arm(machine: Machine, rng: np.random.Generator, load_offset: float | None = None,
              arm_seed: int | None = None) -> TrueArm:
-    """The machine's true arm plus a load CoG 3–8 cm (or load_offset) from the empty bucket's CoG (per seed)."""
+    """The machine's true arm plus a load CoG 3–8 cm (or load_offset) from the empty bucket's CoG
+    (per seed)."""
     boom, stick, bucket = true_links(machine, arm_seed)
     distance = rng.uniform(0.03, 0.08)
     if load_offset is not None:
