@@ -17,7 +17,7 @@ MSGS_ENV   := AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $
 MSGS_CMAKE := -DPython3_EXECUTABLE=$(abspath $(BIN))/python -DCMAKE_BUILD_TYPE=Release \
               -DBUILD_TESTING=OFF -DCMAKE_PROJECT_INCLUDE=$(abspath $(MSGS))/cmake/jazzy_wheels.cmake
 
-.PHONY: all venv test demo bench bags clean
+.PHONY: all venv check lint typecheck layers test demo bench bags clean
 
 all: test
 
@@ -43,7 +43,20 @@ $(MSGS_STAMP): $(STAMP) $(MSGS)/package.xml $(MSGS)/CMakeLists.txt $(MSGS)/cmake
 
 venv: $(STAMP) $(MSGS_STAMP)
 
-test: $(STAMP) $(MSGS_STAMP)
+# Lint, types and layers, configured at the root (ruff.toml, mypy.ini, .importlinter). `test`
+# runs `check` first; typecheck and layers join it once they are clean (issue 15).
+check: lint
+
+lint: $(STAMP)
+	$(BIN)/ruff check src benchmarks
+
+typecheck: $(STAMP) $(MSGS_STAMP)
+	$(BIN)/mypy
+
+layers: $(STAMP)
+	$(BIN)/lint-imports
+
+test: $(STAMP) $(MSGS_STAMP) check
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(PKG)/test
 
 demo: $(STAMP) $(MSGS_STAMP)

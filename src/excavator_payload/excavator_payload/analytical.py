@@ -514,7 +514,7 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record],
     names = [str(r.path) for r in records]
     poses, pose_counts = _poses(static_records, geom)
     log(f'analytical: {len(poses.tau)} rest poses in {n_static} static bag(s)')
-    for name, n in zip(names, pose_counts, strict=True):
+    for name, n in zip(names[:n_static], pose_counts, strict=True):
         if n < config.min_poses:
             warn(f'{name}: {n} rest poses of 1 s or more (want {config.min_poses}): '
                  'the weight moments rest on the other bags')
