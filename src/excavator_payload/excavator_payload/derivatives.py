@@ -13,10 +13,10 @@ rates (their constant bias drops out), rates from differentiating the angles
 """
 from __future__ import annotations
 
+import itertools
+import math
 from collections import deque
 from dataclasses import dataclass, field
-
-import math
 
 import numpy as np
 
@@ -38,7 +38,7 @@ class SavitzkyGolay:
 
     @property
     def half(self) -> int:
-        return max(int(round(self.window_s * self.rate_hz / 2.0)), (self.order + 2) // 2)
+        return max(round(self.window_s * self.rate_hz / 2.0), (self.order + 2) // 2)
 
     @property
     def length(self) -> int:
@@ -64,7 +64,8 @@ class SavitzkyGolay:
                 continue
             seg = x2[lo:hi]
             for k in range(seg.shape[1]):
-                out[lo + self.half:hi - self.half, k] = np.convolve(seg[:, k], taps[::-1], mode='valid')
+                out[lo + self.half:hi - self.half, k] = np.convolve(seg[:, k],
+                                                                    taps[::-1], mode='valid')
         return out[:, 0] if squeeze else out
 
 
@@ -75,7 +76,7 @@ def segments(t: np.ndarray, rate_hz: float) -> list[tuple[int, int]]:
         return []
     breaks = np.flatnonzero(np.diff(t) > GAP_FACTOR / rate_hz) + 1
     edges = np.concatenate(([0], breaks, [t.size]))
-    return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    return [(int(a), int(b)) for a, b in itertools.pairwise(edges)]
 
 
 @dataclass
@@ -126,7 +127,8 @@ def savgol_taps(length: int, order: int, deriv: int, delta: float) -> np.ndarray
     return np.linalg.lstsq(a, y, rcond=None)[0]
 
 
-def smoothing_spline(t: np.ndarray, x: np.ndarray, lam: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def smoothing_spline(t: np.ndarray, x: np.ndarray,
+                     lam: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The paper's method (section 5.1): a smoothing spline of x(t) and its first two derivatives.
 
     lam None picks the smoothing by generalised cross-validation. Each gap-free

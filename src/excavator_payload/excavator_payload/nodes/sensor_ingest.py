@@ -35,7 +35,12 @@ from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import kinematics
 from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
-from excavator_payload.nodes.conversions import decode_imu, decode_pressures, encode_joint_state, joint_state_rows
+from excavator_payload.nodes.conversions import (
+    decode_imu,
+    decode_pressures,
+    encode_joint_state,
+    joint_state_rows,
+)
 from excavator_payload.nodes.diagnostics import ERROR, Extra
 from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
 from excavator_payload.nodes.params import declare_number, declare_topics
@@ -51,14 +56,18 @@ class SensorIngest(PayloadNode):
         super().__init__(NAME, chained, **kwargs)
 
     def setup(self) -> None:
-        self.topics = declare_topics(self, [f'topics.{n}' for n in (*IMU_NAMES, 'pressures', 'joint_states')])
+        self.topics = declare_topics(self,
+                                     [f'topics.{n}' for n in (*IMU_NAMES, 'pressures',
+                                                              'joint_states')])
         self.pairer = LatestPairer(IMU_NAMES)
         self.max_imu_age_s = declare_number(
             self, 'max_imu_age_s', 0.05, 0.001, 10.0,
-            'a sample whose latest message of some IMU is older than this (or from its future) is invalid [s]')
+            'a sample whose latest message of some IMU is older than this (or from its future) '
+            'is invalid [s]')
         self.frozen_timeout_s = declare_number(
             self, 'frozen_timeout_s', 0.5, 0.0, 3600.0,
-            'a sensor repeating exactly the same values this long is frozen: its messages are skipped [s]; 0 = never')
+            'a sensor repeating exactly the same values this long is frozen: its messages are '
+            'skipped [s]; 0 = never')
         self.imu_guards = {name: ImuGuard(self.frozen_timeout_s) for name in IMU_NAMES}
         self.pressure_guard = PressureGuard(self.machine.pressure_scale, self.frozen_timeout_s)
         self.faults = Faults()
@@ -74,10 +83,10 @@ class SensorIngest(PayloadNode):
 
     def connect(self) -> None:
         for name in IMU_NAMES:
-            self.mux.add(name, Imu, self.topics[name], SENSOR_QOS, self._imu_handler(name), raw=True, priority=0,
-                         wakes=False)
-        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS, self._on_pressure,
-                     raw=True, priority=1, clocked=True)
+            self.mux.add(name, Imu, self.topics[name], SENSOR_QOS, self._imu_handler(name),
+                         raw=True, priority=0, wakes=False)
+        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS,
+                     self._on_pressure, raw=True, priority=1, clocked=True)
         self._pressure_topic = self.mux.inputs[-1].topic
         self.output = self.publisher(JointState, self.topics['joint_states'], STREAM_QOS)
 
@@ -98,7 +107,7 @@ class SensorIngest(PayloadNode):
         if not row.valid[0]:
             self.waiting += 1
         previous, self._previous_t = self._previous_t, t
-        since = t - previous if previous is not None and 0.0 < t - previous else 0.0
+        since = t - previous if previous is not None and t - previous > 0.0 else 0.0
         self._pressures_seen += 1
         refused = self.mux.clock_check.verdict() == 'timer'
         self.refused += refused
@@ -138,7 +147,8 @@ class SensorIngest(PayloadNode):
             vel[np.array(invalid)] = np.nan
         topic = self.topics['joint_states']
         for k in range(len(rows)):
-            self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(), vel[k].tolist()))
+            self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(),
+                                                   vel[k].tolist()))
             self.count_published(topic)
 
     def extra_status(self) -> Extra:
