@@ -201,7 +201,7 @@ class PayloadEstimator(PayloadNode):
         self.truck_number = 1
         self._state_t = -np.inf  # sample time the next PayloadState is due
         self.lag = self.model.filter.half
-        self.process_every = max(int(round(PROCESS_S * self.model.filter.rate_hz)), 1)
+        self.process_every = max(round(PROCESS_S * self.model.filter.rate_hz), 1)
         self._times: deque[float] = deque(maxlen=self.lag + 1)
         self._nan_row = np.full((2, signals.N_CHANNELS), np.nan)
         self.directions = np.zeros(3)
