@@ -318,21 +318,9 @@ def load_analytical(path: str | Path, machine_name: str | None = None) -> Analyt
 # --- weighing -------------------------------------------------------------------------------------
 
 
-def _finite(sig: ArmSignals) -> ArmSignals:
-    """Invalid samples replaced by a resting state, so the formulas never see NaN."""
-    if np.all(sig.valid):
-        return sig
-    ok, m = sig.valid, sig.motion
-    motion = Motion(eps=np.where(ok[:, None], m.eps, 0.0), deps=np.where(ok[:, None], m.deps, 0.0),
-                    ddeps=np.where(ok[:, None], m.ddeps, 0.0), phi=np.where(ok, m.phi, 0.0),
-                    g_plane=np.where(ok, m.g_plane, 0.0), omega_s=np.where(ok, m.omega_s, 0.0))
-    return replace(sig, motion=motion, dtheta=np.where(ok[:, None], sig.dtheta, 0.0),
-                   tau_dec=np.where(ok[:, None], sig.tau_dec, 0.0))
-
-
 def no_load_torques(machine: Machine, params: AnalyticalParameters, sig: ArmSignals) -> Array:
     """(N,3) the seed's empty-bucket torques in decoupled rows: rigid body (eq. 1 without the load) + b·θ̇."""
-    clean = _finite(sig)
+    clean = sig.finite()
     geom = geometry(machine)
     tau = decoupled_torques(clean.motion, geom, params.pi(geom))
     return tau + decouple(clean.dtheta * params.damping)
@@ -346,7 +334,7 @@ def analytical_load_terms(machine: Machine, params: AnalyticalParameters, sig: A
     centrifugal terms about the boom joint); `estimation.lsq_mass` takes its
     least-squares form over a set of samples.
     """
-    clean = _finite(sig)
+    clean = sig.finite()
     y = point_load_regressor(clean.motion, geometry(machine), params.load_point)
     dtau = clean.tau_dec - no_load_torques(machine, params, sig)
     valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)

@@ -24,7 +24,7 @@ poses, eq. 13, Table 3), `windowed` (5 s moving windows, Table 7), `moving`
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -120,7 +120,7 @@ class LoadTerms:
 def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
                     directions: np.ndarray | None = None) -> np.ndarray:
     """(N,3) predicted empty-bucket decoupled torques: rigid body + friction (+ held friction)."""
-    clean = _finite(sig)
+    clean = sig.finite()
     return _friction(model, clean, directions, decoupled_torques(clean.motion, geometry(machine), model.pi))
 
 
@@ -137,7 +137,7 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
                directions: np.ndarray | None = None) -> LoadTerms:
     """Δτ = τ_L − τ_NL and y (torque per kg at the load point) for every sample (eq. 20), with the
     variance of each sample's no-load prediction and its sensitivities (LoadTerms)."""
-    clean = _finite(sig)
+    clean = sig.finite()
     geom = geometry(machine)
     shape = model.friction_shape
     if directions is None:
@@ -177,19 +177,6 @@ def load_point_derivatives(point: tuple[float, float]) -> tuple[np.ndarray, np.n
     dx[D1], dx[S1], dx[W1], dx[W2] = 2.0 * x, 1.0, 2.0 * x, z
     dz[D1], dz[S2], dz[W1], dz[W2] = 2.0 * z, 1.0, -2.0 * z, x
     return dx, dz
-
-
-def _finite(sig: ArmSignals) -> ArmSignals:
-    """Invalid samples replaced by a harmless state, so vectorised formulas never see NaN."""
-    if np.all(sig.valid):
-        return sig
-    m = sig.motion
-    ok = sig.valid[:, None]
-    motion = type(m)(eps=np.where(ok, m.eps, 0.0), deps=np.where(ok, m.deps, 0.0),
-                     ddeps=np.where(ok, m.ddeps, 0.0), phi=np.where(sig.valid, m.phi, 0.0),
-                     g_plane=np.where(sig.valid, m.g_plane, 0.0), omega_s=np.where(sig.valid, m.omega_s, 0.0))
-    return replace(sig, motion=motion, jac=np.where(ok, sig.jac, 0.0), ldot=np.where(ok, sig.ldot, 0.0),
-                   tau_dec=np.where(ok, sig.tau_dec, 0.0))
 
 
 @dataclass(frozen=True)

@@ -30,6 +30,7 @@ import numpy as np
 
 from . import cylinders as _cyl
 from . import kinematics as _kin
+from .errors import one_line
 from .yamlio import flatten, load_parameter_file, unflatten
 
 DEFAULT_GRAVITY = 9.80665
@@ -52,7 +53,7 @@ class MachineError(ValueError):
 
     def __init__(self, key: str, reason: str, source: str | None = None) -> None:
         self.key = key
-        self.reason = ' '.join(reason.split())
+        self.reason = one_line(reason)
         self.source = source
         prefix = f'{source}: ' if source else ''
         super().__init__(f'{prefix}{key}: {self.reason}')

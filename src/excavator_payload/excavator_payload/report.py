@@ -21,7 +21,9 @@ PAPER_TABLE5 = dict(zip(TAU23_NAMES, (28827.71, 298.04, 592.86, 8228.37, 2571.05
 PAPER_TABLE6 = (4.20, 5.24, 5.67, 3.85)
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no screen needed)."""
+    # matplotlib (0.8 s) only when a plot is drawn: every verb's module is imported by the CLI
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -40,7 +42,7 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> s
 
 def plot_torque_fit(path: Path, machine: Machine, ident: Identification, record: Record) -> None:
     """Measured vs predicted no-load torques over one bag (the paper's Figure 4), with residuals."""
-    plt = _pyplot()
+    plt = pyplot()
     sig = record.signals
     pred = no_load_torques(machine, ident.model, sig)
     t = sig.t - sig.t[0]

@@ -17,7 +17,7 @@ same taps, so both get the same numbers, the node `lag_s` later.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -80,6 +80,20 @@ class ArmSignals:
                           jac=self.jac[index], ldot=self.ldot[index], tau=self.tau[index],
                           tau_dec=self.tau_dec[index], gyro_rates=self.gyro_rates[index],
                           valid=self.valid[index])
+
+    def finite(self) -> ArmSignals:
+        """Invalid samples replaced by a resting state (zero angles, rates, Jacobians and torques), so
+        that vectorised formulas never see NaN; their results there are discarded by `valid`."""
+        if np.all(self.valid):
+            return self
+        ok, m = self.valid, self.motion
+        rows = ok[:, None]
+        motion = Motion(eps=np.where(rows, m.eps, 0.0), deps=np.where(rows, m.deps, 0.0),
+                        ddeps=np.where(rows, m.ddeps, 0.0), phi=np.where(ok, m.phi, 0.0),
+                        g_plane=np.where(ok, m.g_plane, 0.0), omega_s=np.where(ok, m.omega_s, 0.0))
+        return replace(self, motion=motion, dtheta=np.where(rows, self.dtheta, 0.0),
+                       jac=np.where(rows, self.jac, 0.0),
+                       ldot=np.where(rows, self.ldot, 0.0), tau_dec=np.where(rows, self.tau_dec, 0.0))
 
 
 def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarray,

@@ -18,6 +18,8 @@ import numpy as np
 from ruamel.yaml import YAML
 from ruamel.yaml.error import MarkedYAMLError, YAMLError
 
+from excavator_payload.errors import one_line
+
 WILDCARD_NODE = '/**'
 
 
@@ -32,16 +34,12 @@ def _yaml() -> YAML:
     return y
 
 
-def _one_line(text: str) -> str:
-    return ' '.join(str(text).split())
-
-
 def _yaml_reason(exc: YAMLError) -> str:
     if isinstance(exc, MarkedYAMLError) and exc.problem:
         mark = exc.problem_mark
         where = f' at line {mark.line + 1}, column {mark.column + 1}' if mark is not None else ''
-        return _one_line(f'not valid YAML: {exc.problem}{where}')
-    return _one_line(f'not valid YAML: {exc}')
+        return one_line(f'not valid YAML: {exc.problem}{where}')
+    return one_line(f'not valid YAML: {exc}')
 
 
 def _node_parameters(doc: Any, path: str) -> dict[str, Any]:
@@ -78,7 +76,7 @@ def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     except FileNotFoundError:
         raise ParameterFileError(f'{p}: no such file') from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterFileError(_one_line(f'{p}: cannot read: {exc}')) from None
+        raise ParameterFileError(one_line(f'{p}: cannot read: {exc}')) from None
     try:
         doc = _yaml().load(text)
     except YAMLError as exc:

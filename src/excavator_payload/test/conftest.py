@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from excavator_payload.nodes.processes import executable
+from excavator_payload.live.processes import executable
 
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'

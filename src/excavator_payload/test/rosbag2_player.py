@@ -33,6 +33,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rosbags.rosbag2 import Reader
 from rosgraph_msgs.msg import Clock
 
+from excavator_payload.nodes.replay import wait_for_subscribers
+
 CLOCK_TOPIC = '/clock'
 CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
@@ -159,13 +161,7 @@ class Rosbag2Player:
     ) -> bool:
         """Until each of `topics` has a subscriber (a user starts the nodes, then plays), then
         settle_s more; False after timeout_s."""
-        end = time.monotonic() + timeout_s
-        while not all(self.publishers[t].get_subscription_count() > 0 for t in topics):
-            if time.monotonic() > end:
-                return False
-            time.sleep(0.05)
-        time.sleep(settle_s)
-        return True
+        return wait_for_subscribers([self.publishers[t] for t in topics], timeout_s, settle_s=settle_s)
 
     def _publish_clock(self) -> None:
         msg = Clock()

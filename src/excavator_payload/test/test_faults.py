@@ -47,11 +47,11 @@ from std_msgs.msg import Float64, Float64MultiArray
 from excavator_payload import bags
 from excavator_payload.bags import ImuStream, PressureStream, Topics, read_bag, write_bag
 from excavator_payload.derivatives import SavitzkyGolay
-from excavator_payload.nodes.common import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS, qos
+from excavator_payload.live.processes import NodeProcesses, executable, private_domain, ros_env
+from excavator_payload.live.session import Session
 from excavator_payload.nodes.diagnostics import key_values, level_name
-from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain, ros_env
-from excavator_payload.nodes.replay import BagReplay
-from excavator_payload.nodes.session import Session
+from excavator_payload.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS, qos
+from excavator_payload.nodes.replay import BagReplay, wait_for_subscribers
 from excavator_payload.samples import IMU_NAMES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -264,7 +264,7 @@ class Harness(Session):
         self.torques.append((int(info['source_timestamp']), sec + nsec * 1e-9))
 
     def wait_for_nodes(self, timeout: float = 45.0, alive: Callable[[], bool] = lambda: True) -> None:
-        if not self.wait_for_subscribers([*self.pubs.values(), self.clock], timeout, alive):
+        if not wait_for_subscribers([*self.pubs.values(), self.clock], timeout, alive, settle_s=0.5):
             raise AssertionError('the nodes did not come up')
 
     def play(self, events: list[Ev], hooks: dict[int, Callable[[], None]] | None = None) -> None:

@@ -22,9 +22,9 @@ from rosidl_parser.parser import parse_idl_file
 from std_msgs.msg import Header
 
 import excavator_payload_msgs
-from excavator_payload.nodes.common import qos
-from excavator_payload.nodes.processes import private_domain, ros_env
-from excavator_payload.nodes.session import Session
+from excavator_payload.live.processes import private_domain, ros_env
+from excavator_payload.live.session import Session
+from excavator_payload.nodes.qos import qos
 from excavator_payload_msgs.msg import Lift, PayloadState, TruckStatus
 
 ROOT = Path(__file__).resolve().parents[3]

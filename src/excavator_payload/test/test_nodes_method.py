@@ -11,8 +11,8 @@ from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
 
 from excavator_payload.bags import TYPESTORE
+from excavator_payload.live.processes import executable, private_domain
 from excavator_payload.nodes.diagnostics import key_values
-from excavator_payload.nodes.processes import executable, private_domain
 
 from test_nodes_pipeline import CYCLES, MACHINE, InProcess
 

@@ -25,9 +25,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from bag_cuts import first_seconds
 from excavator_payload.bags import Topics
-from excavator_payload.nodes.common import DIAGNOSTICS_QOS
-from excavator_payload.nodes.processes import node_command, private_domain, ros_env
-from excavator_payload.nodes.session import Session
+from excavator_payload.live.processes import node_command, private_domain, ros_env
+from excavator_payload.live.session import Session
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS
 from rosbag2_player import Rosbag2Player
 
 pytestmark = pytest.mark.dds
@@ -67,14 +67,12 @@ OFFLINE_MODULES = (
     'excavator_payload.cli',
     'excavator_payload.identification',
     'excavator_payload.report',
-    'excavator_payload.bench',
     'excavator_payload.simulation',
     'excavator_payload.production',
     'excavator_payload.records',
     'excavator_payload.security',
     'excavator_payload.nodes.replay',
-    'excavator_payload.nodes.soak',
-    'excavator_payload.nodes.live_bench',
+    'excavator_payload.live',
     'excavator_payload.nodes.monitor',
 )
 

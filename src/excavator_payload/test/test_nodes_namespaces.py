@@ -24,16 +24,11 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload.bags import Topics
-from excavator_payload.nodes.common import (
-    DIAGNOSTICS_QOS,
-    LIFT_QOS,
-    MASS_QOS,
-    TOTAL_QOS,
-    status_name,
-)
+from excavator_payload.live.processes import NodeProcesses, executable, private_domain
+from excavator_payload.live.session import Session
+from excavator_payload.nodes.common import status_name
 from excavator_payload.nodes.diagnostics import key_values
-from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain
-from excavator_payload.nodes.session import Session
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, TOTAL_QOS
 from bag_cuts import first_seconds
 from rosbag2_player import Rosbag2Player
 

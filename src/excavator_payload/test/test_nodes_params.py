@@ -16,9 +16,9 @@ from rclpy.parameter import Parameter
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
 from excavator_payload.friction import FRICTION_NAMES
+from excavator_payload.live.processes import executable, private_domain, ros_env
 from excavator_payload.model import STATIC_NAMES, PayloadModel
 from excavator_payload.nodes.payload_estimator import PayloadEstimator
-from excavator_payload.nodes.processes import executable, private_domain, ros_env
 from excavator_payload.nodes.sensor_ingest import SensorIngest
 from excavator_payload.yamlio import write_parameter_file
 

@@ -21,16 +21,17 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
+import live_bench
 from excavator_payload.bags import TYPESTORE, Topics
-from excavator_payload.nodes import live_bench
-from excavator_payload.nodes.common import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, RESET_SERVICE, SENSOR_QOS, TOTAL_QOS
+from excavator_payload.live.processes import NodeProcesses, executable, private_domain, ros_env
+from excavator_payload.live.session import Session
+from excavator_payload.nodes.common import RESET_SERVICE
 from excavator_payload.nodes.conversions import BadMessage
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.payload_estimator import PayloadEstimator
-from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain, ros_env
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, SENSOR_QOS, TOTAL_QOS
 from excavator_payload.nodes.replay import BagReplay
 from excavator_payload.nodes.sensor_ingest import SensorIngest
-from excavator_payload.nodes.session import Session
 from excavator_payload.nodes.torque_computation import TorqueComputation
 from excavator_payload.simulation import load_truth
 

@@ -18,10 +18,10 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, Float64MultiArray
 
 from excavator_payload.bags import ImuStream, PressureStream, read_bag, write_bag
-from excavator_payload.nodes.common import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS
+from excavator_payload.live.processes import executable, private_domain, ros_env
 from excavator_payload.nodes.conversions import stamp_seconds
 from excavator_payload.nodes.monitor import MonitorState, View
-from excavator_payload.nodes.processes import executable, private_domain, ros_env
+from excavator_payload.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS
 from excavator_payload.nodes.replay import BagReplay
 
 REPO = Path(__file__).resolve().parents[1]

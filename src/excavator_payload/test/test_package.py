@@ -193,7 +193,7 @@ def test_ros2_run_finds_every_executable_through_the_ament_index(
     code = (
         'import os, sys\n'
         'from ament_index_python.packages import get_package_prefix\n'
-        'from excavator_payload.nodes.processes import executable\n'
+        'from excavator_payload.live.processes import executable\n'
         'lib = os.path.join(get_package_prefix("excavator_payload"), "lib", "excavator_payload")\n'
         'for name in sys.argv[1:]:\n'
         '    path = os.path.join(lib, name)\n'

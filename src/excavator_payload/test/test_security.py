@@ -37,8 +37,8 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload import security
-from excavator_payload.nodes.common import STREAM_QOS
-from excavator_payload.nodes.processes import executable, node_command, ros_env
+from excavator_payload.live.processes import executable, node_command, ros_env
+from excavator_payload.nodes.qos import STREAM_QOS
 from excavator_payload.nodes.sensor_ingest import SensorIngest
 from excavator_payload.security import Endpoint, Policy
 

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from excavator_payload.nodes import soak
-from excavator_payload.nodes.processes import private_domain
+import soak
+from excavator_payload.live.processes import private_domain
 
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'

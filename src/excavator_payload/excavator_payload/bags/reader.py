@@ -34,6 +34,7 @@ from excavator_payload.bags.codec import ImuColumns, PressureColumns, Serialized
 from excavator_payload.bags.streams import (BagData, BagError, ImuStream, PressureStream, ns_to_s,
                                             stamp_to_s)
 from excavator_payload.bags.typestore import definition_hash, jazzy, own_typestore
+from excavator_payload.errors import one_line
 from excavator_payload.samples import IMU_NAMES, PRESSURE_COUNT
 from excavator_payload.topics import IMU_TYPE, Topics
 
@@ -96,22 +97,18 @@ def read_bag(path: str | Path, topics: Topics = Topics(), progress: Progress | N
         reader = Reader(p)
         reader.open()
     except Exception as exc:  # noqa: BLE001 - every failure of a bag's storage becomes one line
-        raise BagError(f'{p}: cannot read bag: {_one_line(exc)}') from None
+        raise BagError(f'{p}: cannot read bag: {one_line(exc)}') from None
     try:
         return _read(p, reader, topics, progress, engine == 'auto')
     except BagError:
         raise
     except Exception as exc:  # noqa: BLE001 - damage found while reading is one line too
-        raise BagError(f'{p}: cannot read bag: {_one_line(exc)}') from None
+        raise BagError(f'{p}: cannot read bag: {one_line(exc)}') from None
     finally:
         try:
             reader.close()
         except Exception:  # noqa: BLE001, S110 - closing a damaged bag must not hide the reason
             pass
-
-
-def _one_line(exc: BaseException) -> str:
-    return ' '.join(str(exc).split()) or type(exc).__name__
 
 
 def _read(p: Path, reader: Reader, topics: Topics, progress: Progress | None,

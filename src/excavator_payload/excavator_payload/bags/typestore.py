@@ -18,6 +18,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 from rosbags.typesys.store import Typestore
 
 from excavator_payload.bags.streams import BagError
+from excavator_payload.errors import one_line
 
 
 @functools.cache
@@ -57,7 +58,7 @@ def own_typestore(connection: Connection, where: str) -> Typestore:
         store = get_typestore(Stores.EMPTY)
         store.register(types)
     except Exception as exc:  # noqa: BLE001 - any parse failure is one line for the user
-        reason = ' '.join(str(exc).split())[:200] or type(exc).__name__
+        reason = one_line(exc)[:200]
         raise BagError(f'{what} cannot be parsed: {reason}') from None
     return store
 
@@ -73,7 +74,7 @@ def definition_hash(connection: Connection, where: str) -> str:
     try:
         return store.hash_rihs01(connection.msgtype)
     except Exception as exc:  # noqa: BLE001 - an incomplete definition is one line for the user
-        reason = ' '.join(str(exc).split())[:200] or type(exc).__name__
+        reason = one_line(exc)[:200]
         raise BagError(f'{where}: topic {connection.topic}: its definition of '
                        f'{connection.msgtype} is incomplete: {reason}') from None
 

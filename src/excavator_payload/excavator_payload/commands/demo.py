@@ -10,9 +10,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 
 from excavator_payload.analytical import identify_analytical
 from excavator_payload.commands.common import Progress, machine_arg
@@ -21,7 +23,7 @@ from excavator_payload.errors import UserError
 from excavator_payload.estimation import METHODS, load_terms
 from excavator_payload.identification import identify
 from excavator_payload.records import load_record
-from excavator_payload.report import markdown_table, write_identification_report
+from excavator_payload.report import markdown_table, pyplot, write_identification_report
 from excavator_payload.weighing import weigh_record
 from excavator_payload.yamlio import write_parameter_file
 
@@ -48,13 +50,9 @@ def _bag_folders() -> list[tuple[Path, str]]:
     if os.environ.get(BAGS_ENV):
         out.append((Path(os.environ[BAGS_ENV]), f'${BAGS_ENV}'))
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            share = Path(get_package_share_directory('excavator_payload'))
-            out.append((share / 'bags', 'the installed share'))
-        except (PackageNotFoundError, OSError, ValueError, KeyError):
-            pass
-    except ImportError:
+        share = Path(get_package_share_directory('excavator_payload'))
+        out.append((share / 'bags', 'the installed share'))
+    except (PackageNotFoundError, OSError, ValueError, KeyError):
         pass
     out.append((Path(__file__).resolve().parents[2] / 'bags', 'the source tree'))
     out.append((Path.cwd() / 'src' / 'excavator_payload' / 'bags', 'the workspace here'))
@@ -82,7 +80,6 @@ def shipped_paths() -> tuple[Path, Path]:
 
 def _installed_machine() -> list[Path]:
     try:
-        from ament_index_python.packages import get_package_share_directory
         return [Path(get_package_share_directory('excavator_payload')) / 'config' / 'machine.yaml']
     except Exception:  # noqa: BLE001 - no ament index: no installed machine file
         return []
@@ -107,9 +104,7 @@ def _pct(est: float | None, true: float) -> float:
 
 def plot_cycles(path: Path, machine, model, record, result, truth: dict) -> None:
     """Short-window mass over the cycles bag, with the weighed lifts against the truth."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     sig = record.signals
     terms = load_terms(machine, model, sig)
     w = 100
@@ -199,9 +194,8 @@ def run(args: argparse.Namespace) -> int:
     print('\n'.join(text[4:-2]))
     progress(f'wrote {out / "demo.md"}')
     if not args.offline:
-        import sys
-
-        from excavator_payload.nodes.demo_live import run_live_demo
+        # rclpy and the live helpers only for the live part: `demo --offline` runs without DDS
+        from excavator_payload.live.demo import run_live_demo
         live = run_live_demo(str(machine_path), str(params), str(bags / 'cycles'), args.rate, sys.stdout)
         offline = [lift.mass_kg for lift in cycles_lifts]
         for k, (a, b) in enumerate(zip(live, offline), 1):

@@ -9,6 +9,7 @@ from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.identification import identify
 from excavator_payload.records import load_record
+from excavator_payload.report import write_identification_report
 from excavator_payload.yamlio import write_parameter_file
 
 EXAMPLE = """example:
@@ -64,7 +65,6 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f'{args.output}: cannot write ({exc.strerror})') from None
     progress(f'wrote {args.output}')
     if args.report:
-        from excavator_payload.report import write_identification_report
         path = write_identification_report(args.report, machine, result, static, dynamic)
         progress(f'wrote {path}')
     return 0

@@ -1,4 +1,4 @@
-"""What the three nodes share: QoS profiles, the base node, and the process entry point.
+"""What the three nodes share: the base node and the process entry point (QoS: nodes/qos.py).
 
 `PayloadNode` declares and validates the machine and the common parameters,
 owns the node's `Health`, its `InputMux` (inputs drained in reception order)
@@ -21,36 +21,22 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
 
-from excavator_payload.errors import UserError
+from excavator_payload.errors import UserError, one_line
 from excavator_payload.machine import Machine
 from excavator_payload.nodes.diagnostics import Extra, Health
 from excavator_payload.nodes.inputs import InputMux, ReceiveClock
 from excavator_payload.nodes.params import (StartupError, check_number, check_parameter_files, declare_machine,
                                             declare_number, guard_changes)
-
-def qos(depth: int, reliable: bool, latched: bool = False) -> QoSProfile:
-    """A keep-last profile: reliable or best effort, transient local (`latched`) or volatile."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+from excavator_payload.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS
+from excavator_payload.nodes.rclpy_private import take, time_source, wait_set, wants_info
 
 
-SENSOR_QOS = qos(2000, reliable=False)
-"""High-rate inputs: the sensor-data profile (best effort, keep last), 2000 deep (2 s of a 5x replay) to ride out a busy moment."""
-STREAM_QOS = qos(2000, reliable=True)
-"""Our per-sample outputs (joint states, joint torques)."""
-MASS_QOS = qos(10, reliable=True)
-LIFT_QOS = qos(20, reliable=True, latched=True)
-TOTAL_QOS = qos(1, reliable=True, latched=True)
-DIAGNOSTICS_QOS = qos(10, reliable=True)
-CLOCK_QOS = qos(2000, reliable=False)
 DIAGNOSTICS_TOPIC = '/diagnostics'
 """Absolute, as ROS tools (rqt_robot_monitor, the aggregator) expect it."""
 RESET_SERVICE = 'excavator/payload/reset_truck'
@@ -216,7 +202,7 @@ class LeanExecutor(SingleThreadedExecutor):
             time.sleep(wait_s)
             return
         if self._wait_set is None:
-            self._wait_set = _rclpy.WaitSet(len(self._subs), 0, 0, 0, 0, 0, self.context.handle)
+            self._wait_set = wait_set(len(self._subs), self.context)
         ws = self._wait_set
         with ExitStack() as stack:
             for sub in self._subs:
@@ -229,11 +215,11 @@ class LeanExecutor(SingleThreadedExecutor):
             taken = []
             for sub in self._subs:
                 if sub.handle.pointer in ready:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                    got = take(sub)
                     if got is not None:
                         taken.append((sub, got))
         for sub, (msg, info) in taken:
-            if getattr(sub, '_callback_type', None) is Subscription.CallbackType.WithMessageInfo:
+            if wants_info(sub):
                 sub.callback(msg, info)
             else:
                 sub.callback(msg)
@@ -257,7 +243,7 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
     try:
         rclpy.init(args=argv)
     except Exception as exc:  # noqa: BLE001 - rcl reports a bad --params-file here
-        sys.stderr.write(f'{prog}: error: {_one_line(exc)}\n')
+        sys.stderr.write(f'{prog}: error: {one_line(exc)}\n')
         return 1
     nodes: list[Node] = []
     executor = LeanExecutor()
@@ -290,18 +276,13 @@ def _share_time_source(first: Node, others: Sequence[Node]) -> None:
 
     Every node's rclpy TimeSource follows /clock; in the pipeline that is three Python
     callbacks per clock message (one per pressure message of a replay). The others' clocks
-    are driven by the first node's TimeSource instead (rclpy keeps it in `_time_source`).
+    are driven by the first node's TimeSource instead.
     """
-    source = getattr(first, '_time_source', None)
+    source = time_source(first)
     if source is None or not source.ros_time_is_active:
         return
     for node in others:
-        own = getattr(node, '_time_source', None)
+        own = time_source(node)
         if own is not None and own.ros_time_is_active:
             own.detach_node()
             source.attach_clock(node.get_clock())
-
-
-def _one_line(exc: BaseException) -> str:
-    text = ' '.join(str(exc).split())
-    return text or type(exc).__name__

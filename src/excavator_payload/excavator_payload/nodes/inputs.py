@@ -45,6 +45,7 @@ from rosgraph_msgs.msg import Clock
 
 from excavator_payload.nodes.conversions import BadMessage, decode_clock
 from excavator_payload.nodes.diagnostics import Health
+from excavator_payload.nodes.rclpy_private import take
 
 CLOCK_TOPIC = '/clock'
 CLOCK_FIX = '--clock-topics /excavator/hydraulics/pressures'
@@ -303,14 +304,13 @@ def drain(subscription: Any) -> list[tuple[Any, Any]]:
     """Take every message waiting on a subscription, with its message info, without the executor.
 
     rclpy has no public `take`; this is what its executor does for one message
-    (`Subscription.handle.take_message`). Messages the executor is about to hand out
-    are taken here instead; it then finds nothing and skips the callback.
+    (`rclpy_private.take`). Messages the executor is about to hand out are taken here
+    instead; it then finds nothing and skips the callback.
     """
     out = []
-    handle = subscription.handle
-    with handle:
+    with subscription.handle:
         while True:
-            taken = handle.take_message(subscription.msg_type, subscription.raw)
+            taken = take(subscription)
             if taken is None:
                 return out
             out.append(taken)

@@ -18,16 +18,18 @@ import time
 from dataclasses import dataclass, field
 from typing import TextIO
 
+import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import ExternalShutdownException
+from rclpy.context import Context
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64
 
 from excavator_payload.errors import UserError
-from excavator_payload.nodes.common import (DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC, LIFT_QOS, MASS_QOS,
-                                            TOTAL_QOS, checked_namespace, status_name)
+from excavator_payload.nodes.common import DIAGNOSTICS_TOPIC, checked_namespace, status_name
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.params import OUR_TOPICS
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, TOTAL_QOS
 
 ESTIMATOR_STATUS = 'excavator_payload/payload_estimator'
 """The estimator's status name in the root namespace (see `status_name`)."""
@@ -201,10 +203,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError('--duration must be a positive number of seconds', 2)
     if not (math.isfinite(args.interval) and args.interval > 0):

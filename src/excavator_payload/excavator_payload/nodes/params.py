@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, ParameterException
 from rclpy.node import Node
@@ -30,11 +31,13 @@ from excavator_payload import analytical
 from excavator_payload.analytical import AnalyticalParameters
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.dynamics import PARAM_NAMES
+from excavator_payload.errors import one_line
 from excavator_payload.friction import FRICTION_NAMES
 from excavator_payload.machine import Machine, MachineError, load_machine, machine_from_parameters
 from excavator_payload.model import ROOT as MODEL_ROOT
 from excavator_payload.model import STATIC_NAMES, ModelError, PayloadModel, model_from_parameters
 from excavator_payload.nodes.conversions import plain
+from excavator_payload.nodes.rclpy_private import parameter_overrides
 from excavator_payload.topics import Topics
 from excavator_payload.yamlio import ParameterFileError, flatten, load_parameter_file
 
@@ -119,14 +122,10 @@ class StartupError(Exception):
 def default_machine_file() -> Path | None:
     """The installed (share/excavator_payload/config) or source-tree default machine.yaml, if any."""
     try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-        try:
-            candidate = Path(get_package_share_directory(PACKAGE)) / 'config' / 'machine.yaml'
-            if candidate.is_file():
-                return candidate
-        except (PackageNotFoundError, ValueError, KeyError, OSError):
-            pass
-    except ImportError:
+        candidate = Path(get_package_share_directory(PACKAGE)) / 'config' / 'machine.yaml'
+        if candidate.is_file():
+            return candidate
+    except (PackageNotFoundError, ValueError, KeyError, OSError):
         pass
     source = Path(__file__).resolve().parents[2] / 'config' / 'machine.yaml'
     return source if source.is_file() else None
@@ -152,8 +151,8 @@ def _template_model() -> dict[str, Any]:
 
 
 def _overrides(node: Node) -> dict[str, Parameter]:
-    # rclpy keeps the --params-file values here; no public accessor exists in Jazzy.
-    return dict(getattr(node, '_parameter_overrides', {}) or {})
+    """A copy of the --params-file and -p values the node was started with."""
+    return dict(parameter_overrides(node) or {})
 
 
 def _descriptor(name: str, example: Any) -> ParameterDescriptor:
@@ -203,7 +202,7 @@ def _reason(exc: Exception, node: Node, name: str, desc: ParameterDescriptor) ->
     if isinstance(exc, InvalidParameterTypeException):
         wanted = Parameter.Type(desc.type).name.lower() if desc.type else 'another type'
         return f'must be a {wanted}, got {type(value).__name__} {value!r}'
-    return ' '.join(str(exc).split()) or type(exc).__name__
+    return one_line(exc)
 
 
 def declare_machine(node: Node) -> Machine:
@@ -278,8 +277,8 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float, 
     An integer given for it (`truck_target_kg:=30000`, `30000` in a file) is taken as that double,
     as people write numbers; rclpy alone would refuse it as the wrong type.
     """
-    overrides = getattr(node, '_parameter_overrides', None)  # the files' and -p values: _overrides
-    given = overrides.get(name) if isinstance(overrides, dict) else None
+    overrides = parameter_overrides(node)
+    given = overrides.get(name) if overrides is not None else None
     if given is not None and given.type_ == Parameter.Type.INTEGER:
         overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
     desc = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE, description=description,

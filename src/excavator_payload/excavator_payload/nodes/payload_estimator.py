@@ -76,8 +76,7 @@ from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
 from excavator_payload.rates import GyroBias
-from excavator_payload.nodes.common import (LIFT_QOS, MASS_QOS, RESET_SERVICE, STREAM_QOS, TOTAL_QOS, PayloadNode,
-                                            run_nodes)
+from excavator_payload.nodes.common import RESET_SERVICE, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (JointRows, checked_rows, decode_joint_state,
                                                  raw_channels_from_joint_rows, rows_finite)
 from excavator_payload.nodes.diagnostics import ERROR, WARN, Extra
@@ -87,6 +86,7 @@ from excavator_payload.nodes.timing import SampleTimes
 from excavator_payload.analytical import analytical_load_terms
 from excavator_payload.nodes.params import (StartupError, check_method, check_number, declare_analytical, declare_model,
                                             declare_number, declare_topics)
+from excavator_payload.nodes.qos import LIFT_QOS, MASS_QOS, STREAM_QOS, TOTAL_QOS
 
 NAME = 'payload_estimator'
 TARGET_MAX_KG = 1.0e6

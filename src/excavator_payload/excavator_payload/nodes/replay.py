@@ -19,23 +19,26 @@ import sys
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray
 
-from excavator_payload.errors import UserError
-from excavator_payload.nodes.common import checked_namespace, qos
+from excavator_payload import bags
+from excavator_payload.errors import UserError, one_line
+from excavator_payload.nodes.common import DIAGNOSTICS_TOPIC, checked_namespace
+from excavator_payload.nodes.inputs import drain
 from excavator_payload.nodes.params import relative
+from excavator_payload.nodes.qos import CLOCK_PUBLISH_QOS, DIAGNOSTICS_QOS, PUBLISH_QOS
 from excavator_payload.topics import Topics
 
-PUBLISH_QOS = qos(1000, reliable=False)
-"""As a sensor driver offers it (and `ros2 bag record` stores it): best effort, keep last."""
-CLOCK_QOS = qos(100, reliable=False)
 MSG_TYPES = {'sensor_msgs/msg/Imu': Imu, 'std_msgs/msg/Float64MultiArray': Float64MultiArray}
 CLOCK_MAX_GAP_S = 0.05
 SETTLE_S = 1.0
@@ -45,6 +48,20 @@ EXAMPLE = """examples:
   excavator-payload replay bags/cycles
   excavator-payload replay bags/cycles --rate 5      # nodes started with use_sim_time:=true keep the bag's times
 """
+
+
+def wait_for_subscribers(publishers: Iterable[Any], timeout_s: float,
+                         alive: Callable[[], bool] = lambda: True, settle_s: float = 0.0) -> bool:
+    """Until every one of `publishers` has a subscriber (the nodes fed are up and discovered), then
+    settle_s more for the matching to settle; False after timeout_s or once `alive()` is false."""
+    publishers = list(publishers)
+    end = time.monotonic() + timeout_s
+    while not all(p.get_subscription_count() > 0 for p in publishers):
+        if time.monotonic() > end or not alive():
+            return False
+        time.sleep(0.02)
+    time.sleep(settle_s)
+    return True
 
 
 CATCH_UP = 2.0
@@ -102,7 +119,7 @@ class BagReplay:
             self.publishers[topic] = node.create_publisher(msg_type, relative(topic), PUBLISH_QOS)
         self.published_names = {p.topic_name for p in self.publishers.values()}
         """The fully qualified names published on: the bag's topics under the node's namespace."""
-        self.clock_pub = node.create_publisher(Clock, '/clock', CLOCK_QOS) if clock else None
+        self.clock_pub = node.create_publisher(Clock, '/clock', CLOCK_PUBLISH_QOS) if clock else None
         self.start_log: float | None = None
         self.end_log: float | None = None
         self.status_sub: Any = None
@@ -113,10 +130,8 @@ class BagReplay:
         /diagnostics say that their subscriptions matched this replay's publishers (best-effort
         data reaches a reader only once the reader knows the writer, which can lag behind)."""
         deadline = time.monotonic() + timeout_s
-        while not all(p.get_subscription_count() > 0 for p in self.publishers.values()):
-            if time.monotonic() > deadline or self.stop.is_set():
-                return False
-            time.sleep(0.02)
+        if not wait_for_subscribers(self.publishers.values(), timeout_s, lambda: not self.stop.is_set()):
+            return False
         clock_deadline = min(time.monotonic() + clock_s, deadline)
         while (self.clock_pub is not None and self.clock_pub.get_subscription_count() == 0
                and time.monotonic() < clock_deadline):
@@ -129,12 +144,8 @@ class BagReplay:
         """Until every excavator_payload status seen lists >= 1 publisher on each replayed topic
         (at once if none appears within first_status_s: no node of this suite is listening).
         The /diagnostics subscription stays until the play ends: one graph for the whole replay."""
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from excavator_payload.nodes.inputs import drain
-
         seen: list = []
-        sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
+        sub = self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, seen.append, DIAGNOSTICS_QOS)
         self.status_sub = sub
         first, started = None, time.monotonic()
         while time.monotonic() < deadline and not self.stop.is_set():
@@ -161,13 +172,14 @@ class BagReplay:
         progress(fraction) is called every tenth of the bag; on_sent(topic, wall_ns) after each
         message, with the system time just before it was published.
         """
-        from rosbags.rosbag2 import Reader  # rosbags once a bag is played: the nodes never need it
+        # rosbags (0.1 s) only once a bag is played: the CLI imports this module for every verb
+        from rosbags.rosbag2 import Reader
 
         try:
             reader = Reader(self.path)
             reader.open()
         except Exception as exc:  # noqa: BLE001 - any storage failure is one line for the user
-            raise UserError(f'{self.path}: cannot read bag: {" ".join(str(exc).split())}') from None
+            raise UserError(f'{self.path}: cannot read bag: {one_line(exc)}') from None
         try:
             wanted = {topic: msgtype for _, topic, msgtype in self.topics.streams()}
             conns = [c for c in reader.connections if wanted.get(c.topic) == c.msgtype]
@@ -178,7 +190,7 @@ class BagReplay:
                 self._play(reader, conns, progress, on_sent)
             except Exception as exc:  # noqa: BLE001 - a damaged bag found while playing is one line too
                 raise UserError(f'{self.path}: cannot read bag after {sum(self.sent.values())} messages: '
-                                f'{" ".join(str(exc).split()) or type(exc).__name__}') from None
+                                f'{one_line(exc)}') from None
         finally:
             reader.close()
             if self.status_sub is not None:
@@ -238,18 +250,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _check_bag(replay: BagReplay) -> None:
     """Read the bag as `estimate` does first: a damaged one (a chunk whose data no checksum guards, an index
     that does not match) is refused before any message goes out, not played as it decodes."""
-    from excavator_payload.bags import BagError, read_bag
-
     try:
-        read_bag(replay.path, replay.topics)
-    except BagError as exc:
+        bags.read_bag(replay.path, replay.topics)
+    except bags.BagError as exc:
         raise UserError(str(exc)) from None
 
 
 def run(args: argparse.Namespace) -> int:
-    import rclpy
-    from rclpy.context import Context
-
     namespace = checked_namespace(args.namespace)
     context = Context()
     rclpy.init(args=[], context=context)

@@ -34,11 +34,12 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import kinematics
-from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
+from excavator_payload.nodes.common import PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import decode_imu, decode_pressures, encode_joint_state, joint_state_rows
 from excavator_payload.nodes.diagnostics import ERROR, Extra
 from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
 from excavator_payload.nodes.params import declare_number, declare_topics
+from excavator_payload.nodes.qos import SENSOR_QOS, STREAM_QOS
 from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples
 
 NAME = 'sensor_ingest'

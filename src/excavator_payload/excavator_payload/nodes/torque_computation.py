@@ -18,12 +18,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import cylinders
-from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
+from excavator_payload.nodes.common import PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (BadMessage, JointRows, checked_rows, decode_joint_state,
                                                  decode_pressures, encode_joint_state)
 from excavator_payload.nodes.diagnostics import Extra
 from excavator_payload.nodes.faults import Faults, pressure_reason
 from excavator_payload.nodes.params import declare_topics
+from excavator_payload.nodes.qos import SENSOR_QOS, STREAM_QOS
 
 NAME = 'torque_computation'
 HISTORY = 2000

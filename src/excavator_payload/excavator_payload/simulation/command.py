@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from excavator_payload.errors import UserError
+from excavator_payload.machine import load_machine
 from excavator_payload.simulation import truth_path
 from excavator_payload.simulation.scenarios import DEFAULT_DURATION, SCENARIOS
 
@@ -71,7 +72,7 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from excavator_payload.machine import load_machine
+    # the simulator (0.4 s) only for `simulate`: the CLI imports every verb's module
     from excavator_payload.simulation.simulator import Options, simulate, write
 
     _check(args)

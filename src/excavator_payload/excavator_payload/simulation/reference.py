@@ -13,6 +13,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from excavator_payload.machine import load_machine
+from excavator_payload.simulation import truth_path
+from excavator_payload.simulation.simulator import Options, simulate, write
+
 DEG = math.pi / 180.0
 
 
@@ -44,10 +48,6 @@ def _size(path: Path) -> int:
 
 
 def generate(machine_path: str, out: Path) -> list[tuple[Reference, int]]:
-    from excavator_payload.machine import load_machine
-    from excavator_payload.simulation import truth_path
-    from excavator_payload.simulation.simulator import Options, simulate, write
-
     machine = load_machine(machine_path)
     out.mkdir(parents=True, exist_ok=True)
     sizes = []

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from excavator_payload.cylinders import length_jacobians
+from excavator_payload.kinematics import drocker_dbucket
 from excavator_payload.simulation.trajectories import KnotBuilder, Profile, min_jerk_duration
 
 if TYPE_CHECKING:
@@ -119,8 +120,6 @@ class Script:
 
 def working_range(machine: Machine, margin: float = 4.0 * DEG, lever_fraction: float = 0.2) -> Array:
     """(3,2) joint ranges [rad] the simulator may use (see module docstring)."""
-    from excavator_payload.kinematics import drocker_dbucket
-
     limits = np.array([machine.limits.boom, machine.limits.stick, machine.limits.bucket], float)
     out = np.empty((3, 2))
     mid = limits.mean(axis=1)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from excavator_payload.cylinders import CYLINDERS, PRESSURE_ORDER, chamber_press
 from excavator_payload.dynamics import (PARAM_NAMES, Motion, joint_torques_from_decoupled, point_mass_delta,
                                         regressor)
 from excavator_payload.kinematics import drocker_dbucket, rocker_angle_from_bucket
-from excavator_payload.simulation import scenarios, sensors, truth
+from excavator_payload.simulation import scenarios, sensors, truth, truth_path
 from excavator_payload.simulation.scenarios import Script
 from excavator_payload.simulation.sensors import SensorNoise
 
@@ -332,11 +333,8 @@ def _record(machine: Machine, scenario: str, payload: float, seed: int, options:
 
 def write(result: Result, path: str | Path, overwrite: bool = False) -> Path:
     """Write the bag (mcap) and its ground truth `<bag>.truth.json` beside it; returns the bag path."""
-    from excavator_payload.simulation import truth_path
-
     path = Path(path)
     if overwrite and path.exists():
-        import shutil
         shutil.rmtree(path)
     bags.write_bag(path, result.imus, result.pressures)
     truth_path(path).write_text(json.dumps(result.record, indent=1) + '\n')

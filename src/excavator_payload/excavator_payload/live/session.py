@@ -1,29 +1,34 @@
-"""The other side of DDS for benchmarks and tests: a private rclpy context whose nodes spin in a thread.
+"""The other side of DDS: a private rclpy context with its nodes and their executor.
 
-A benchmark or a test drives the nodes under test from its own process: it publishes their inputs
-and listens to their outputs while its main thread keeps the pace. `Session` owns the context (on
-a given ROS_DOMAIN_ID, nothing global touched), its nodes, and the executor spinning them, and
-gathers `/diagnostics` when asked.
+The live demo, a benchmark or a test drives the nodes under test from its own process: it
+publishes their inputs and listens to their outputs while its main thread keeps the pace.
+`Session` owns the context (on a given ROS_DOMAIN_ID, nothing global touched), its nodes, and the
+executor, spun in a daemon thread from `start()` (or by the caller's own loop), and gathers
+`/diagnostics` when asked.
 """
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterable
 from typing import Any
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from excavator_payload.nodes.common import DIAGNOSTICS_TOPIC
 from excavator_payload.nodes.diagnostics import key_values, statuses
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS
 
 
 class Session:
     """rclpy context on `domain` with one node per name (`self.nodes`; `self.node` is the first),
-    spun by a SingleThreadedExecutor in a daemon thread from `start()` until `close()`."""
+    spun by a SingleThreadedExecutor in a daemon thread from `start()` until `close()` (or by the
+    caller, `self.executor.spin_once`, without `start()`)."""
 
     def __init__(self, domain: int, *names: str) -> None:
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-
         self.context = Context()
         rclpy.init(args=[], context=self.context, domain_id=domain)
         self.nodes = [rclpy.create_node(name, context=self.context) for name in names]
@@ -46,24 +51,14 @@ class Session:
         self._thread.start()
         return self
 
-    def wait_for_subscribers(self, publishers: Iterable[Any], timeout_s: float,
-                             alive: Callable[[], bool] = lambda: True) -> bool:
-        """Until every one of `publishers` has a subscriber (the nodes under test are up and discovered), and
-        half a second more for the matching to settle; False after timeout_s or once `alive()` is false."""
-        publishers = list(publishers)
-        end = time.monotonic() + timeout_s
-        while not all(p.get_subscription_count() > 0 for p in publishers):
-            if time.monotonic() > end or not alive():
-                return False
-            time.sleep(0.05)
-        time.sleep(0.5)
-        return True
+    def add(self, node: Node) -> Node:
+        """Spin `node` (created on `self.context`) with the others, and destroy it on `close()`."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
 
     def listen_diagnostics(self) -> None:
         """Keep every DiagnosticArray published on /diagnostics in `self.diagnostics`."""
-        from diagnostic_msgs.msg import DiagnosticArray
-
-        from excavator_payload.nodes.common import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
         self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.diagnostics.append, DIAGNOSTICS_QOS)
 
     def settled(self, settle_s: float = 2.5, timeout_s: float = 60.0) -> dict[str, Any]:
@@ -82,7 +77,6 @@ class Session:
         return statuses(list(self.diagnostics))
 
     def close(self) -> None:
-        import rclpy
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)

@@ -20,6 +20,8 @@ a dict of figures (the bench prints them):
   use_sim_time; per topic what the replay sent against what the nodes
   received (their /diagnostics key/values), and per internal hop what one
   node published against what the next received.
+
+`live_params` identifies the model these runs (and the soak) start the nodes with.
 """
 from __future__ import annotations
 
@@ -29,22 +31,50 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import psutil
+from std_msgs.msg import Float64, Float64MultiArray
 
+from excavator_payload.analytical import identify_analytical
+from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.identification import identify
+from excavator_payload.live.processes import (NODE_EXECUTABLES, PIPELINE, NodeProcesses, executable,
+                                              private_domain, ros_env)
+from excavator_payload.live.session import Session
+from excavator_payload.machine import load_machine
 from excavator_payload.nodes.diagnostics import key_values
 from excavator_payload.nodes.params import INPUT_TOPICS, OUR_TOPICS, absolute
-from excavator_payload.nodes.processes import NODE_EXECUTABLES, PIPELINE, NodeProcesses, private_domain
-from excavator_payload.nodes.session import Session
+from excavator_payload.nodes.qos import MASS_QOS, SENSOR_QOS
+from excavator_payload.nodes.replay import BagReplay
+from excavator_payload.records import load_record
+from excavator_payload.yamlio import write_parameter_file
 
+PACKAGE = Path(__file__).resolve().parents[1] / 'src' / 'excavator_payload'
+"""The package's source tree: its shipped machine files and bags."""
+MACHINE = PACKAGE / 'config' / 'machine.yaml'
+BAGS = PACKAGE / 'bags'
 START_TIMEOUT_S = 30.0
 WARMUP_S = 3.0
 
 
+def live_params(tmp: Path, machine_yaml: Path = MACHINE) -> Path:
+    """PARAMS.yaml (both models) identified from the shipped empty-bucket bags, for the DDS figures."""
+    machine = load_machine(machine_yaml)
+    filt = SavitzkyGolay()
+    static, dynamic = [load_record(machine, BAGS / 'static_empty', filt)], \
+        [load_record(machine, BAGS / 'dynamic_empty', filt)]
+    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
+    analytical, _ = identify_analytical(machine, static, dynamic, log=lambda m: None)
+    params = tmp / 'live_params.yaml'
+    write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
+    return params
+
+
 def _replay(session: Session, bag: str | os.PathLike[str], rate: float, clock: bool,
             on_sent: Callable[[str, int], None] | None = None, nodes: NodeProcesses | None = None):
-    from excavator_payload.nodes.replay import BagReplay
     replay = BagReplay(session.nodes[1], bag, rate, clock=clock)
     if not replay.wait_for_subscribers(START_TIMEOUT_S) or (nodes is not None and not nodes.alive()):
         raise RuntimeError('the nodes did not come up' + ('' if nodes is None else f':\n{nodes.output()}'))
@@ -58,11 +88,6 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     Both ends are DDS reception times in this process (the rmw's received_timestamp,
     taken by its receive thread), of the pressure messages and of the mass messages.
     """
-    from std_msgs.msg import Float64, Float64MultiArray
-
-    from excavator_payload.nodes.common import MASS_QOS, SENSOR_QOS
-    from excavator_payload.nodes.processes import executable, ros_env
-
     domain = private_domain(21) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     pressures: list[int] = []
@@ -130,8 +155,6 @@ def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
 def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
         pipeline: bool = True, duration_s: float = 30.0, domain: int | None = None) -> dict[str, Any]:
     """CPU use (% of one core) of the pipeline or the three nodes while the bag plays at 1×."""
-    import psutil
-
     domain = private_domain(31 if pipeline else 41) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=False)

@@ -10,7 +10,7 @@ a 5° slope). Then the node suite over DDS: latency, CPU, loss, and the soak
 lifts missed or duplicated). Prints one table and writes it to OUT/bench.md
 and bench.json.
 
-    python -m excavator_payload.bench --out out/bench [--seeds 2] [--quick] [--soak-hours 1]
+    python benchmarks/bench.py --out out/bench [--seeds 2] [--quick] [--soak-hours 1]
 """
 from __future__ import annotations
 
@@ -36,7 +36,10 @@ from excavator_payload.report import markdown_table
 from excavator_payload.simulation.simulator import Options, simulate, write
 from excavator_payload.weighing import weigh_record
 
-ROOT = Path(__file__).resolve().parents[1]
+import live_bench
+import soak
+
+ROOT = live_bench.PACKAGE
 MACHINES = ('config/machine.yaml', 'config/generic-20t.yaml')
 PAPER = {'static': (9.4, None, 'Table 3: 9.4–14 % MAPE'), 'windowed': (1.24, 4.62, 'Table 7'),
          'moving': (3.13, 9.86, 'Table 8'), 'all': (8.0, 17.39, 'Table 9')}
@@ -168,23 +171,8 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
 
 
-def live_params(tmp: Path) -> Path:
-    """PARAMS.yaml (both models) identified from the shipped empty-bucket bags, for the DDS figures."""
-    from excavator_payload.yamlio import write_parameter_file
-    machine = load_machine(ROOT / MACHINES[0])
-    filt = SavitzkyGolay()
-    static, dynamic = [load_record(machine, ROOT / 'bags/static_empty', filt)], \
-        [load_record(machine, ROOT / 'bags/dynamic_empty', filt)]
-    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
-    analytical, _ = identify_analytical(machine, static, dynamic, log=lambda m: None)
-    params = tmp / 'live_params.yaml'
-    write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
-    return params
-
-
 def bench_live(params: Path, quick: bool) -> dict:
-    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (nodes/live_bench.py)."""
-    from excavator_payload.nodes import live_bench
+    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (benchmarks/live_bench.py)."""
     machine_path = ROOT / MACHINES[0]
     seconds = 15.0 if quick else 30.0
     log('live: latency (payload_pipeline, 1x)')
@@ -198,8 +186,7 @@ def bench_live(params: Path, quick: bool) -> dict:
 
 
 def bench_soak(params: Path, hours: float) -> dict:
-    """Simulated hours of cycles at 10× through payload_pipeline (nodes/soak.py)."""
-    from excavator_payload.nodes import soak
+    """Simulated hours of cycles at 10× through payload_pipeline (benchmarks/soak.py)."""
     log(f'soak: {hours:g} h of cycles at {SOAK_RATE:g}x through payload_pipeline')
     fig = soak.soak(ROOT / MACHINES[0], params, hours=hours, rate=SOAK_RATE, log=log)
     log(soak.summary(fig))
@@ -286,7 +273,7 @@ def summarize(results: list[MachineResult], speed: dict[str, float], live: dict 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='python -m excavator_payload.bench', description=__doc__,
+    parser = argparse.ArgumentParser(prog='python benchmarks/bench.py', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--out', default='out/bench')
     parser.add_argument('--seeds', type=int, default=2, help='seeds per loaded-bag condition')
@@ -303,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
         results = [bench_machine(m, args.seeds, Path(tmp), args.quick) for m in MACHINES]
         log('speed')
         speed = bench_speed(Path(tmp), args.quick)
-        params = None if args.no_live else live_params(Path(tmp))
+        params = None if args.no_live else live_bench.live_params(Path(tmp))
         live = None if params is None else bench_live(params, args.quick)
         soak = None if params is None or soak_hours <= 0 else bench_soak(params, soak_hours)
     text, figures = summarize(results, speed, live, soak)

@@ -15,10 +15,10 @@
    sent vs received by the pipeline (its /diagnostics), what the nodes counted as bad or faulty,
    and whether the publisher kept the pace.
 
-    python -m excavator_payload.nodes.soak --out out/soak [--hours 1] [--rate 10] [--seed 31]
+    python benchmarks/soak.py --out out/soak [--hours 1] [--rate 10] [--seed 31]
 
 writes OUT/soak.json (and OUT/live_params.yaml when --params is not given: identified from the
-shipped empty-bucket bags) and prints a summary. `make bench` runs it (`bench.py --soak-hours`).
+shipped empty-bucket bags) and prints a summary. `make bench` runs it (`benchmarks/bench.py --soak-hours`).
 """
 from __future__ import annotations
 
@@ -33,11 +33,23 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import psutil
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64, Float64MultiArray
 
 from excavator_payload.bags import encode_clock, encode_imus, encode_pressures, s_to_ns
+from excavator_payload.live.processes import NodeProcesses, private_domain
+from excavator_payload.live.session import Session
+from excavator_payload.machine import load_machine
 from excavator_payload.nodes.diagnostics import key_values, level_name
-from excavator_payload.nodes.processes import NodeProcesses, private_domain
-from excavator_payload.nodes.session import Session
+from excavator_payload.nodes.params import OUR_TOPICS
+from excavator_payload.nodes.qos import CLOCK_PUBLISH_QOS, LIFT_QOS, PUBLISH_QOS, TOTAL_QOS
+from excavator_payload.nodes.replay import Pacer, wait_for_subscribers
+from excavator_payload.simulation.simulator import Options, simulate
+from excavator_payload.topics import Topics
+
+from live_bench import MACHINE, live_params
 
 PAYLOAD_KG = 800.0
 WINDOW_S = 1.0
@@ -45,7 +57,6 @@ WINDOW_S = 1.0
 RSS_EVERY_S = 2.0
 """Wall seconds between RSS samples."""
 START_TIMEOUT_S = 45.0
-MACHINE = Path(__file__).resolve().parents[2] / 'config' / 'machine.yaml'
 LIFT_SLACK_S = 4.0
 """A reported lift (the interval the estimator weighed it over, from its log line) matches the true lift it
 overlaps, allowing it to start up to this after the true end."""
@@ -60,21 +71,12 @@ class _Session(Session):
     """This process's rclpy side: publishers of the five topics and /clock; lifts, totals, diagnostics."""
 
     def __init__(self, domain: int) -> None:
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import Imu
-        from std_msgs.msg import Float64, Float64MultiArray
-
-        from excavator_payload.nodes.common import LIFT_QOS, TOTAL_QOS
-        from excavator_payload.nodes.params import OUR_TOPICS
-        from excavator_payload.nodes.replay import CLOCK_QOS, PUBLISH_QOS
-        from excavator_payload.topics import Topics
-
         super().__init__(domain, 'excavator_payload_soak')
         topics = Topics()
         self.topics = [topics.imu(n) for n in ('cabin', 'boom', 'stick', 'bucket')] + [topics.pressures]
         self.pubs = [self.node.create_publisher(Imu, t, PUBLISH_QOS) for t in self.topics[:4]]
         self.pubs.append(self.node.create_publisher(Float64MultiArray, self.topics[4], PUBLISH_QOS))
-        self.clock = self.node.create_publisher(Clock, '/clock', CLOCK_QOS)
+        self.clock = self.node.create_publisher(Clock, '/clock', CLOCK_PUBLISH_QOS)
         self.lifts: list[float] = []
         self.totals: list[float] = []
         self.node.create_subscription(Float64, OUR_TOPICS['topics.lift'],
@@ -139,11 +141,6 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
          rate: float = 10.0, seed: int = 31, warmup_s: float = 300.0, domain: int | None = None,
          log: Callable[[str], None] = _log) -> dict[str, Any]:
     """Run the soak (see the module docstring); the figures as a dict (JSON-ready)."""
-    import psutil
-
-    from excavator_payload.machine import load_machine
-    from excavator_payload.simulation.simulator import Options, simulate
-
     machine = load_machine(machine_yaml)
     duration = float(hours) * 3600.0
     started = time.monotonic()
@@ -161,14 +158,14 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     rss: list[tuple[float, float]] = []
     try:
         nodes.start()
-        if not session.wait_for_subscribers([*session.pubs, session.clock], START_TIMEOUT_S, nodes.alive):
+        if not wait_for_subscribers([*session.pubs, session.clock], START_TIMEOUT_S, nodes.alive,
+                                    settle_s=0.5):
             raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
         proc = psutil.Process(nodes.pids[0])
         log(f'payload_pipeline up (pid {proc.pid}); playing at {rate:g}x')
         me = psutil.Process()
         cpu0 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
         clock_pub = session.clock
-        from excavator_payload.nodes.replay import Pacer
         pacer = Pacer(rate, min_sleep_s=0.002)
         wall0 = time.monotonic()
         next_rss = 0.0
@@ -267,10 +264,10 @@ def summary(fig: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='python -m excavator_payload.nodes.soak',
+    parser = argparse.ArgumentParser(prog='python benchmarks/soak.py',
                                      description='Soak: simulated hours of cycles through payload_pipeline over DDS; '
                                      'memory growth and lifts reported vs true.',
-                                     epilog='example: python -m excavator_payload.nodes.soak --out out/soak --hours 1 '
+                                     epilog='example: python benchmarks/soak.py --out out/soak --hours 1 '
                                      '--rate 10')
     parser.add_argument('--out', required=True, metavar='DIR')
     parser.add_argument('--machine', default=None, metavar='M.yaml', help='default: the shipped machine')
@@ -286,7 +283,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.params:
         params = Path(args.params)
     else:
-        from excavator_payload.bench import live_params
         params = live_params(out)
     fig = soak(args.machine or MACHINE, params, args.hours, args.rate, args.seed, args.warmup)
     (out / 'soak.json').write_text(json.dumps(fig, indent=1) + '\n')

@@ -17,6 +17,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
 NODE_EXECUTABLES = ('sensor_ingest', 'torque_computation', 'payload_estimator')
 PIPELINE = 'payload_pipeline'
 
@@ -41,10 +43,6 @@ PACKAGE = 'excavator_payload'
 
 def installed_prefix() -> Path | None:
     """The install prefix of excavator_payload in the ament index (a sourced workspace), if any."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-    except ImportError:
-        return None
     try:
         return Path(get_package_prefix(PACKAGE))
     except (PackageNotFoundError, OSError, ValueError, KeyError):

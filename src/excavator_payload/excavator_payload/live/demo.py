@@ -14,9 +14,12 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from excavator_payload.live.processes import NodeProcesses, private_domain
+from excavator_payload.live.session import Session
 from excavator_payload.nodes.diagnostics import key_values, statuses
+from excavator_payload.nodes.monitor import MonitorNode, View
 from excavator_payload.nodes.params import OUR_TOPICS, absolute
-from excavator_payload.nodes.processes import NodeProcesses, private_domain
+from excavator_payload.nodes.replay import BagReplay
 
 SETTLE_S = 2.5
 MAX_DRAIN_S = 60.0
@@ -35,31 +38,18 @@ def run_live_demo(machine_yaml: str | os.PathLike[str], params_yaml: str | os.Pa
                   bag: str | os.PathLike[str], rate: float, out: TextIO, pipeline: bool = True,
                   domain: int | None = None) -> list[float]:
     """Weigh `bag` live through the node executables; returns the lift masses [kg] they published."""
-    import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-
-    from excavator_payload.nodes.common import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
-    from excavator_payload.nodes.monitor import MonitorNode, View
-    from excavator_payload.nodes.replay import BagReplay
-
     domain = private_domain(11) if domain is None else domain
     out.write(f'live: {"payload_pipeline" if pipeline else "three nodes"} on ROS domain {domain}, '
               f'replaying {Path(bag).name} at {rate:g}x\n')
     out.flush()
-    context = Context()
-    rclpy.init(args=[], context=context, domain_id=domain)
-    executor = SingleThreadedExecutor(context=context)
-    monitor = MonitorNode(context=context)
-    replay_node = rclpy.create_node('excavator_payload_demo_replay', context=context)
-    arrays: list = []
-    monitor.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, arrays.append, DIAGNOSTICS_QOS)
-    executor.add_node(monitor)
+    session = Session(domain, 'excavator_payload_demo_replay')
+    monitor = session.add(MonitorNode(context=session.context))
+    session.listen_diagnostics()
+    executor = session.executor
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=True)
     try:
         nodes.start()
-        replay = BagReplay(replay_node, bag, rate)
+        replay = BagReplay(session.node, bag, rate)
         if not replay.wait_for_subscribers(START_TIMEOUT_S) or not nodes.alive():
             raise RuntimeError(f'the nodes did not come up:\n{nodes.output()}')
         view = View(out, lines=True, interval=max(1.0, 2.0 / rate))
@@ -69,7 +59,7 @@ def run_live_demo(machine_yaml: str | os.PathLike[str], params_yaml: str | os.Pa
         while not done.is_set():
             executor.spin_once(timeout_sec=0.05)
             view.update(monitor.state, time.monotonic())
-        _drain(executor, monitor, view, arrays)
+        _drain(executor, monitor, view, session.diagnostics)
         view.update(monitor.state, time.monotonic(), force=True)
         lifts = list(monitor.state.lifts)
         out.write(f'live: {len(lifts)} lifts, truck total {monitor.state.truck_line()}\n')
@@ -77,10 +67,7 @@ def run_live_demo(machine_yaml: str | os.PathLike[str], params_yaml: str | os.Pa
         return lifts
     finally:
         nodes.close()
-        executor.shutdown(timeout_sec=0.1)
-        monitor.destroy_node()
-        replay_node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        session.close()
 
 
 def _drain(executor, monitor, view, arrays: list) -> None:
