@@ -17,7 +17,7 @@ MSGS_ENV   := AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $
 MSGS_CMAKE := -DPython3_EXECUTABLE=$(abspath $(BIN))/python -DCMAKE_BUILD_TYPE=Release \
               -DBUILD_TESTING=OFF -DCMAKE_PROJECT_INCLUDE=$(abspath $(MSGS))/cmake/jazzy_wheels.cmake
 
-.PHONY: all venv test demo bench bags clean
+.PHONY: all venv test test-fast demo bench bags clean
 
 all: test
 
@@ -45,6 +45,11 @@ venv: $(STAMP) $(MSGS_STAMP)
 
 test: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(PKG)/test
+
+# The unit subset: no DDS (the `dds` marker), nothing slow (`slow`: colcon builds, CLI runs over
+# the shipped bags, simulations); under a minute on two cores.
+test-fast: $(STAMP) $(MSGS_STAMP)
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m 'not dds and not slow' $(PKG)/test
 
 demo: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/excavator-payload demo --out $(OUT)/demo

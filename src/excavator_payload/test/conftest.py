@@ -1,4 +1,5 @@
-"""Fixtures shared by the node test modules: the model identified once per run, the offline lifts."""
+"""Fixtures shared by the test modules: the model identified once per run, the offline lifts, the
+fault tests' cycles bag and files."""
 from __future__ import annotations
 
 import json
@@ -7,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from excavator_payload import bags
 from excavator_payload.live.processes import executable
+from fault_files import make_files
 
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'
@@ -31,3 +34,15 @@ def offline_lifts(params_yaml: Path) -> list[float]:
                         str(params_yaml), str(BAGS / 'cycles'), '--json', '--quiet'], capture_output=True, text=True,
                        check=True, timeout=300)
     return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
+
+
+@pytest.fixture(scope='session')
+def cycles_data() -> bags.BagData:
+    """The shipped cycles bag, read once per run: the fault tests build their streams and files from it."""
+    return bags.read_bag(BAGS / 'cycles')
+
+
+@pytest.fixture(scope='session')
+def fault_files(cycles_data: bags.BagData, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """The fault tests' bags and machine files by name (fault_files.make_files)."""
+    return make_files(cycles_data, tmp_path_factory.mktemp('fault_files'))

@@ -99,6 +99,7 @@ def representative_damping(records, k: int, viscous: float) -> float:
     return num / den
 
 
+@pytest.mark.slow
 def test_recursive_identification_recovers_weight_moments_and_damping(machine, viscous_bags, viscous_fit):
     params, warnings = viscous_fit
     tr = load_truth(viscous_bags['dynamic'].path)
@@ -123,6 +124,7 @@ def test_recursive_identification_recovers_weight_moments_and_damping(machine, v
     assert all(w.startswith(str(viscous_bags['dynamic'].path)) for w in warnings), warnings
 
 
+@pytest.mark.slow
 def test_identified_model_predicts_the_empty_torques(machine, viscous_bags, viscous_fit):
     """The seed's model, built on the suite's regressor, explains an empty free-space bag: Δτ ≈ 0."""
     params, _ = viscous_fit
@@ -134,6 +136,7 @@ def test_identified_model_predicts_the_empty_torques(machine, viscous_bags, visc
     assert np.all(rms < np.array([0.10, 0.05, 0.015]) * scale), (rms, scale)
 
 
+@pytest.mark.slow
 def test_weighs_a_free_space_load_with_the_suites_methods(machine, viscous_bags, viscous_fit):
     params, _ = viscous_fit
     sig = viscous_bags['loaded'].signals
@@ -147,6 +150,7 @@ def test_weighs_a_free_space_load_with_the_suites_methods(machine, viscous_bags,
     assert detect_lifts(sig.t, terms, LiftConfig.for_machine(machine.bucket_mass_empty)) == []
 
 
+@pytest.mark.slow
 def test_load_point_is_the_identified_bucket_cog_or_the_bucket_joint(machine, viscous_bags, viscous_fit):
     params, _ = viscous_fit
     tr = load_truth(viscous_bags['dynamic'].path)
@@ -169,6 +173,7 @@ def _fields(params: an.AnalyticalParameters) -> dict:
 
 # --- parameter files ----------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_parameters_round_trip_beside_the_payload_model(machine, viscous_fit, tmp_path):
     params, _ = viscous_fit
     tree = params.to_parameters()
@@ -187,6 +192,7 @@ def test_parameters_round_trip_beside_the_payload_model(machine, viscous_fit, tm
         an.load_analytical(path, 'another-machine')
 
 
+@pytest.mark.slow
 def test_parameter_template_names_what_a_node_declares(viscous_fit):
     params, _ = viscous_fit
     template = an.parameter_template()
@@ -200,6 +206,7 @@ def test_parameter_template_names_what_a_node_declares(viscous_fit):
 _DROP = object()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('key, value, message', [
     ('', _DROP, 'missing'),
     ('joints.stick.damping', _DROP, 'missing'),
@@ -230,6 +237,7 @@ def test_bad_parameters_give_one_line_naming_the_key(viscous_fit, key, value, me
     assert isinstance(err.value, UserError)
 
 
+@pytest.mark.slow
 def test_pi_uses_the_regressor_columns_of_the_seeds_parameter_set(machine, viscous_fit):
     params, _ = viscous_fit
     pi = params.pi(geometry(machine))
@@ -244,6 +252,7 @@ def test_pi_uses_the_regressor_columns_of_the_seeds_parameter_set(machine, visco
 
 # --- warnings and refusals ------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_too_few_segments_or_poses_are_warned_about_or_refused(machine, viscous_bags):
     static, dynamic = viscous_bags['static'], viscous_bags['dynamic']
     logged: list[str] = []

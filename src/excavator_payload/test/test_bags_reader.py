@@ -644,6 +644,7 @@ def _excerpt(data: BagData, seconds: float) -> tuple[dict[str, ImuStream], Press
     return imus, PressureStream(data.pressures.t_log[k], data.pressures.data[k])
 
 
+@pytest.mark.slow
 def test_every_form_weighs_as_the_plain_bag(tmp_path: Path, params_yaml: Path, capsys) -> None:
     """`estimate --json` on the shipped cycles bag's first lift, in every form rosbag2 writes: the
     same figures as the plain bag; and a real rosbag2 bag without the contract topics is one line,

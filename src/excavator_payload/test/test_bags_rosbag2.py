@@ -98,6 +98,7 @@ def test_offline_commands_say_it_in_one_line(name: str, rosbag2: Path) -> None:
     assert err.value.exit_code == 1 and 'no contract topics' in message and '\n' not in message
 
 
+@pytest.mark.slow
 def test_estimate_exits_1_with_one_line(rosbag2: Path, params_yaml: Path, capsys) -> None:
     bag = rosbag2 / 'mcap' / 'bag_with_topics_and_service_events'
     argv = ['estimate', '--machine', str(ROOT / 'config' / 'machine.yaml'), '--params', str(params_yaml),

@@ -30,6 +30,8 @@ from excavator_payload.records import load_record
 from excavator_payload.simulation import load_truth
 from excavator_payload.yamlio import load_parameter_file, write_parameter_file
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 EXE = Path(sys.executable).with_name('excavator-payload')
 MACHINE = ROOT / 'config' / 'machine.yaml'

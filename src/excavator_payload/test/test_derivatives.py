@@ -141,6 +141,7 @@ def test_streaming_single_derivative_uses_the_same_taps():
         assert o.shape == (1, 1) and o[0, 0] == pytest.approx(3.0, rel=1e-9)
 
 
+@pytest.mark.slow
 def test_smoothing_spline_recovers_the_rate_of_a_noisy_sine():
     """0.5 rad at 0.3 Hz with 1 mrad noise at 200 Hz: a finite difference of the raw samples is
     σ√2·rate = 0.28 rad/s noisy, 30 % of the true peak rate (0.94 rad/s); the GCV spline must be

@@ -362,6 +362,7 @@ def load_derivation():
     return module
 
 
+@pytest.mark.slow
 def test_sympy_derivation_agrees_with_module():
     derivation = load_derivation()
     report = derivation.check_against_module(n_samples=200, seed=1)

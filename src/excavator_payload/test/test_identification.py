@@ -100,6 +100,7 @@ def _rel(est: np.ndarray, true: np.ndarray) -> np.ndarray:
 # --- ideal bags: the truth ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_ideal_bags_recover_the_true_pi(ideal):
     ident, _, _, truth = ideal
     true = _true_pi(truth)
@@ -118,6 +119,7 @@ def test_ideal_bags_recover_the_true_pi(ideal):
     assert ident.model.quality['static_poses'] >= MIN_POSES
 
 
+@pytest.mark.slow
 def test_ideal_bags_give_the_true_bucket_cog(ideal, machine):
     """Eq. 22–23: π_s1 = M_bu r4 cos α4, π_s2 = M_bu r4 sin α4 with the known empty mass."""
     ident, _, _, truth = ideal
@@ -130,6 +132,7 @@ def test_ideal_bags_give_the_true_bucket_cog(ideal, machine):
     assert ident.model.load_point == pytest.approx((cx, cz), abs=0.005 * r4)
 
 
+@pytest.mark.slow
 def test_ideal_bags_find_no_friction(ideal):
     """Friction off in the simulator: Coulomb and held friction far below a real cylinder's ~1.5 kN."""
     model = ideal[0].model
@@ -141,6 +144,7 @@ def test_ideal_bags_find_no_friction(ideal):
 # --- realistic shipped bags ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_shipped_bags_static_parameters(shipped):
     """Each link's first moment (m·cx, m·cz) within 2 % (as a vector: its size and its direction,
     which is what the torques see), and the dominant components within 2 % each."""
@@ -154,6 +158,7 @@ def test_shipped_bags_static_parameters(shipped):
         assert model.pi[PI[name]] == pytest.approx(true[PI[name]], rel=0.02), name
 
 
+@pytest.mark.slow
 def test_shipped_bags_coulomb_friction(shipped):
     model, truth = shipped
     for cyl in ('boom', 'stick', 'bucket'):
@@ -223,6 +228,7 @@ def _one_line(exc: BaseException) -> str:
     return msg
 
 
+@pytest.mark.slow
 def test_too_few_poses_is_a_user_error(ideal, machine):
     _, static, dynamic, _ = ideal
     rec = static[0]
@@ -233,6 +239,7 @@ def test_too_few_poses_is_a_user_error(ideal, machine):
     assert 'rest poses' in msg and str(MIN_POSES) in msg
 
 
+@pytest.mark.slow
 def test_no_dynamic_motion_is_a_user_error(ideal, machine):
     _, static, dynamic, _ = ideal
     rec = dynamic[0]
@@ -248,6 +255,7 @@ def test_no_dynamic_motion_is_a_user_error(ideal, machine):
 # --- the model file ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_model_file_round_trips(ideal, machine, tmp_path):
     model = ideal[0].model
     path = tmp_path / 'params.yaml'
@@ -265,6 +273,7 @@ def test_model_file_round_trips(ideal, machine, tmp_path):
     assert text.startswith('/**:') and 'ros__parameters:' in text and 'payload_model:' in text
 
 
+@pytest.mark.slow
 def test_model_from_another_machine_is_refused(ideal, tmp_path):
     path = tmp_path / 'params.yaml'
     ideal[0].model.save(path)
@@ -289,6 +298,7 @@ def _mutated(tree: dict, key: str, value) -> dict:
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('key, value', [
     ('parameters', ...),
     ('bucket_cog.r4', ...),
@@ -384,6 +394,7 @@ def calibrations(tmp_path_factory, machine):
     return paper, swung, parameters_from_links(truth_geometry(machine), *true_links(machine))
 
 
+@pytest.mark.slow
 def test_slew_terms_come_from_the_prior_exactly_when_nothing_swings(calibrations):
     paper, swung, true = calibrations
     slew = [n for n in PARAM_NAMES if n.startswith('pi_w')]
@@ -404,6 +415,7 @@ def test_slew_terms_come_from_the_prior_exactly_when_nothing_swings(calibrations
     assert swung.slew_lift_error_kg[60.0] < paper.slew_lift_error_kg[60.0]
 
 
+@pytest.mark.slow
 def test_identify_states_what_the_slew_terms_cost_a_lift(calibrations, machine):
     paper = calibrations[0]
     kg = paper.slew_lift_error_kg

@@ -415,6 +415,7 @@ def cycles_result(tmp_path_factory):
     return record, weigh_record(machine, model, record)
 
 
+@pytest.mark.slow
 def test_cycles_bag_every_lift_once_and_within_3_percent(cycles_result):
     record, result = cycles_result
     truth = json.loads((BAGS / 'cycles.truth.json').read_text())

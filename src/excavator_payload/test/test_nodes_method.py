@@ -16,6 +16,7 @@ from excavator_payload.nodes.diagnostics import key_values
 
 from test_nodes_pipeline import CYCLES, MACHINE, InProcess
 
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
 @pytest.fixture(scope='module')

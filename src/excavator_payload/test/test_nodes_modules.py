@@ -169,6 +169,7 @@ def _loaded(modules: list[str], package: str) -> list[str]:
     return [m for m in modules if m == package or m.startswith(package + '.')]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name', EXECUTABLES)
 def test_no_bag_plot_or_scipy_library_is_loaded(loaded, name: str) -> None:
     modules, parent = loaded[name]
@@ -181,6 +182,7 @@ def test_no_bag_plot_or_scipy_library_is_loaded(loaded, name: str) -> None:
     assert not found, found
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name', EXECUTABLES)
 def test_no_offline_layer_is_loaded(loaded, name: str) -> None:
     modules, parent = loaded[name]
@@ -193,6 +195,7 @@ def test_no_offline_layer_is_loaded(loaded, name: str) -> None:
     print(f'{name}: {len(ours)} modules of the suite: {", ".join(ours)}')
 
 
+@pytest.mark.slow
 def test_what_is_loaded_and_why(loaded) -> None:
     """Not a check: the third-party packages each node process loads, and what brought each in."""
     stdlib = set(getattr(__import__('sys'), 'stdlib_module_names', ()))

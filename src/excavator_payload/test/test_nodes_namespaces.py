@@ -153,6 +153,7 @@ def offline_a(bags: dict[str, Path], params_yaml: Path) -> list[float]:
     return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
 
 
+@pytest.mark.slow
 def test_each_suite_received_only_what_was_played_into_its_namespace(two_sites: dict) -> None:
     assert two_sites['alive'], two_sites['output']
     for ns in SITES:
@@ -163,6 +164,7 @@ def test_each_suite_received_only_what_was_played_into_its_namespace(two_sites: 
         assert not any(k.startswith('received /excavator') for k in values), values
 
 
+@pytest.mark.slow
 def test_each_suite_weighs_its_own_bag(two_sites: dict, offline_a: list[float]) -> None:
     got = two_sites['got']
     assert len(got['/site_a']['lift']) == len(offline_a) == 1
@@ -175,6 +177,7 @@ def test_each_suite_weighs_its_own_bag(two_sites: dict, offline_a: list[float]) 
     )  # nothing in the root namespace
 
 
+@pytest.mark.slow
 def test_the_reset_service_moves_with_the_namespace(two_sites: dict) -> None:
     assert two_sites['reset'] is not None and two_sites['reset'].success
     got = two_sites['got']
@@ -186,6 +189,7 @@ def test_the_reset_service_moves_with_the_namespace(two_sites: dict) -> None:
     )  # untouched: no new message
 
 
+@pytest.mark.slow
 def test_diagnostics_stay_absolute_with_the_namespace_in_the_status_name(two_sites: dict) -> None:
     names = set(two_sites['statuses'])
     for ns in SITES:

@@ -22,6 +22,8 @@ from excavator_payload.nodes.payload_estimator import PayloadEstimator
 from excavator_payload.nodes.sensor_ingest import SensorIngest
 from excavator_payload.yamlio import write_parameter_file
 
+pytestmark = pytest.mark.dds
+
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'
 

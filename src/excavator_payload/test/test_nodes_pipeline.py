@@ -35,6 +35,8 @@ from excavator_payload.nodes.sensor_ingest import SensorIngest
 from excavator_payload.nodes.torque_computation import TorqueComputation
 from excavator_payload.simulation import load_truth
 
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
+
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'
 BAGS = REPO / 'bags'

@@ -219,6 +219,7 @@ PER_MESSAGE = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('form', list(PER_MESSAGE))
 def test_per_message_clock_weighs_as_offline(
     form: str, one_lift: Path, params_yaml: Path, offline: list[float]
@@ -244,6 +245,7 @@ def test_per_message_clock_weighs_as_offline(
     )
 
 
+@pytest.mark.slow
 def test_plain_play_without_sim_time_weighs_as_offline(
     one_lift: Path, params_yaml: Path, offline: list[float]
 ) -> None:
@@ -269,6 +271,7 @@ def _assert_refused(run: Played, node: str, words: list[str], others_quiet: bool
     return errors[-1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('hz, rate', [(40.0, 1.0), (100.0, 0.5)])
 def test_timer_clock_is_refused_naming_the_fix(
     hz: float, rate: float, short: Path, params_yaml: Path
@@ -280,6 +283,7 @@ def test_timer_clock_is_refused_naming_the_fix(
     assert int(values['samples_refused_timer_clock']) > 0
 
 
+@pytest.mark.slow
 def test_sim_time_without_any_clock_is_refused_naming_the_fix(
     short: Path, params_yaml: Path
 ) -> None:
@@ -290,6 +294,7 @@ def test_sim_time_without_any_clock_is_refused_naming_the_fix(
     _assert_refused(run, 'sensor_ingest', ['nothing publishes /clock'], others_quiet=False)
 
 
+@pytest.mark.slow
 def test_rate_without_sim_time_is_refused_naming_the_fix(short: Path, params_yaml: Path) -> None:
     """`ros2 bag play BAG -r 2` without use_sim_time: the estimator sees 400 Hz."""
     run = play(short, params_yaml, 34, sim_time=False, rate=2.0)

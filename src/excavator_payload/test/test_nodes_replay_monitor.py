@@ -44,6 +44,7 @@ def short_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
                      cut(data.pressures))
 
 
+@pytest.mark.dds
 def test_replay_keeps_stamps_data_and_pace(short_bag: Path) -> None:
     context = Context()
     rclpy.init(args=[], context=context, domain_id=private_domain(131))
@@ -92,6 +93,7 @@ def test_replay_keeps_stamps_data_and_pace(short_bag: Path) -> None:
     (['replay', str(SOURCE), '--rate', '0'], 2, ['--rate']),
     (['monitor', '--duration', '-1'], 2, ['--duration']),
 ])
+@pytest.mark.dds
 def test_user_errors_are_one_line(args: list[str], code: int, words: list[str]) -> None:
     r = subprocess.run([executable('excavator-payload'), *args], capture_output=True, text=True, timeout=60,
                        env=ros_env(private_domain(133)))
@@ -127,6 +129,7 @@ def test_monitor_view() -> None:
     assert '—' in state.status_line(20.0)
 
 
+@pytest.mark.dds
 def test_monitor_command_line_mode() -> None:
     """`monitor --lines --duration` prints the lifts and totals it receives (a late joiner sees the last ones)."""
     domain = private_domain(135)

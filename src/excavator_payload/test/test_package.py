@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 MSGS_REPO = REPO.parent / 'excavator_payload_msgs'
 EXECUTABLES = ('excavator-payload', 'sensor_ingest', 'torque_computation',
@@ -79,6 +81,24 @@ def test_colcon_installs_executables_and_share(colcon_install: Path) -> None:
     assert (share / 'config' / 'machine.yaml').is_file()
     marker = colcon_install / 'share' / 'ament_index' / 'resource_index' / 'packages'
     assert (marker / 'excavator_payload').is_file()
+
+
+def test_the_installed_package_holds_the_product_only(colcon_install: Path) -> None:
+    """No benchmark or test harness is installed, nothing installed imports a test dependency, and
+    the live demo's helpers import from the install space alone."""
+    package = next(colcon_install.glob('lib/python3*/site-packages')) / 'excavator_payload'
+    modules = {p.relative_to(package).as_posix() for p in package.rglob('*.py')}
+    assert {'live/processes.py', 'live/session.py', 'live/demo.py', 'nodes/qos.py'} <= modules
+    harness = {'bench.py', 'nodes/soak.py', 'nodes/live_bench.py', 'nodes/session.py', 'nodes/processes.py',
+               'nodes/demo_live.py'}
+    assert not modules & harness, modules & harness
+    test_deps = ('psutil', 'pytest', 'pandas', 'sympy', 'pinocchio')
+    for rel in sorted(modules):
+        text = (package / rel).read_text()
+        assert not [d for d in test_deps if f'import {d}' in text or f'from {d} ' in text], rel
+    r = subprocess.run([sys.executable, '-c', 'import excavator_payload.live.demo'], env=_installed_env(colcon_install),
+                       cwd=colcon_install, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
 
 
 def test_installed_cli_runs_from_install_space(colcon_install: Path) -> None:

@@ -162,6 +162,7 @@ def check_restore(log: ProductionLog, n_records: int) -> None:
     assert truck.total_kg == pytest.approx(sum(masses), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_kill_9_loses_nothing_acknowledged_and_duplicates_nothing(tmp_path: Path) -> None:
     path = tmp_path / 'production.db'
     rng = random.Random(20260509)

@@ -193,6 +193,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory, utc_env: Path) -> dict[str, R
     return results
 
 
+@pytest.mark.slow
 def test_every_subcommand_documents_itself_with_an_example(runs: dict[str, Run]) -> None:
     assert runs['help'].rc == 0
     for c in SUBCOMMANDS:
@@ -211,6 +212,7 @@ def test_csv_columns_are_documented_in_the_module() -> None:
     assert tuple(documented) == records.CSV_COLUMNS
 
 
+@pytest.mark.slow
 def test_list_shows_trucks_and_lifts(runs: dict[str, Run]) -> None:
     r = runs['list']
     assert r.rc == 0 and r.err == '', r
@@ -228,6 +230,7 @@ def test_list_shows_trucks_and_lifts(runs: dict[str, Run]) -> None:
                              if line.startswith('truck ')] == ['3'], day2
 
 
+@pytest.mark.slow
 def test_export_loads_in_pandas_with_the_documented_columns(runs: dict[str, Run]) -> None:
     r = runs['export']
     assert r.rc == 0 and 'wrote 12 lifts of 3 trucks' in r.err, r
@@ -266,6 +269,7 @@ def summary_figures(text: str) -> dict[str, str]:
     return out
 
 
+@pytest.mark.slow
 def test_summary_figures(runs: dict[str, Run]) -> None:
     whole = summary_figures(runs['summary'].out)
     assert runs['summary'].rc == 0, runs['summary']
@@ -285,6 +289,7 @@ def test_summary_figures(runs: dict[str, Run]) -> None:
     assert runs['summary_empty'].rc == 0 and empty['lifts'] == '0' and empty['mean lift'] == '—'
 
 
+@pytest.mark.slow
 def test_verify(runs: dict[str, Run]) -> None:
     ok = runs['verify']
     assert ok.rc == 0 and ok.out.startswith('OK: ') and len(ok.out.splitlines()) == 1, ok
@@ -297,6 +302,7 @@ def test_verify(runs: dict[str, Run]) -> None:
     assert 'record 11 (lift 2 of truck 2' in bad.err and 'edited' in bad.err
 
 
+@pytest.mark.slow
 def test_salvage_of_a_damaged_log(runs: dict[str, Run]) -> None:
     r = runs['salvage']
     assert r.rc == 0 and 'copied ' in r.out, r
@@ -321,6 +327,7 @@ USER_MISTAKES = {'missing': (1, 'no such production log'),
                  'bad_head': (2, 'not a record hash')}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('case', sorted(USER_MISTAKES))
 def test_user_mistakes_are_one_line(runs: dict[str, Run], case: str) -> None:
     rc, words = USER_MISTAKES[case]
@@ -329,6 +336,7 @@ def test_user_mistakes_are_one_line(runs: dict[str, Run], case: str) -> None:
     assert len(r.err.strip().splitlines()) == 1 and 'Traceback' not in r.err, r
 
 
+@pytest.mark.slow
 def test_reads_while_the_weigher_writes(runs: dict[str, Run]) -> None:
     """Another process reads the writer's last durable lift while the writer holds the log,
     and the writer goes on (the fixture adds a lift after the read)."""

@@ -88,6 +88,7 @@ def test_the_workspace_holds_both_packages() -> None:
     assert {'excavator_payload', 'excavator_payload_msgs'} <= set(_workspace_packages())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('package', ['excavator_payload', 'excavator_payload_msgs'])
 def test_every_run_and_build_key_resolves_on_noble(
     package: str, rosdep_rules: dict, jazzy_packages: set[str]
@@ -98,11 +99,13 @@ def test_every_run_and_build_key_resolves_on_noble(
     assert _unresolved(keys, rosdep_rules, jazzy_packages) == []
 
 
+@pytest.mark.slow
 def test_every_test_key_resolves_on_noble(rosdep_rules: dict, jazzy_packages: set[str]) -> None:
     keys = _keys(_workspace_packages()['excavator_payload'], TEST_TAGS)
     assert keys and _unresolved(keys, rosdep_rules, jazzy_packages) == []
 
 
+@pytest.mark.slow
 def test_rosbags_resolves_to_pip_and_nothing_else_does(rosdep_rules: dict) -> None:
     """rosbags is on PyPI only: its key installs with pip; every other system key is apt's."""
     keys = _keys(_workspace_packages()['excavator_payload'], RUN_TAGS + TEST_TAGS)
@@ -116,6 +119,7 @@ def test_rosbags_resolves_to_pip_and_nothing_else_does(rosdep_rules: dict) -> No
         assert pip[key] == {'pip': {'packages': [package]}}
 
 
+@pytest.mark.slow
 def test_the_check_fails_for_a_key_that_does_not_exist(
     rosdep_rules: dict, jazzy_packages: set[str]
 ) -> None:

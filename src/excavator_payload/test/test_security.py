@@ -247,6 +247,7 @@ def run(request: pytest.FixtureRequest) -> Run:
     return request.getfixturevalue(f'{request.param}_run')
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 def test_every_enclave_of_the_policy_ran(nodes_run: Run, pipeline_run: Run,
                                          policy: Policy) -> None:
@@ -278,6 +279,7 @@ def test_nothing_is_allowed_that_no_node_uses(run: Run, policy: Policy) -> None:
         assert left == set(), enclave
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 def test_namespaced_nodes_are_denied_by_the_root_permissions(namespaced_run: Run,
                                                              policy: Policy) -> None:
@@ -323,6 +325,7 @@ def _resolved(namespace: str, profile: security.Profile,
     return entry.kind, entry.action, full
 
 
+@pytest.mark.slow
 @pytest.mark.dds
 def test_a_policy_file_with_a_topic_removed_fails_the_check(nodes_run: Run,
                                                             tmp_path: Path) -> None:
@@ -559,6 +562,7 @@ def _verify_signed(p7s: Path, ca: Path) -> bytes | None:
     return r.stdout.replace(b'\r\n', b'\n') if r.returncode == 0 else None
 
 
+@pytest.mark.slow
 def test_keystore_layout(keystore: Path, policy: Policy) -> None:
     for name in ('ca.cert.pem', 'identity_ca.cert.pem', 'permissions_ca.cert.pem'):
         assert (keystore / 'public' / name).is_file(), name
@@ -578,6 +582,7 @@ def test_keystore_layout(keystore: Path, policy: Policy) -> None:
                                                           'governance.p7s').resolve()
 
 
+@pytest.mark.slow
 def test_signed_documents_verify_against_the_permissions_ca(keystore: Path, other_keystore: Path,
                                                             policy: Policy) -> None:
     """The governance and every permissions file, as each enclave's folder holds them (what
@@ -596,6 +601,7 @@ def test_signed_documents_verify_against_the_permissions_ca(keystore: Path, othe
             assert _verify_signed(p7s, foreign) is None, p7s
 
 
+@pytest.mark.slow
 def test_a_tampered_permissions_file_fails_verification(keystore: Path, tmp_path: Path) -> None:
     """Allowing oneself a topic in the signed file breaks its signature: the monitor's
     permission to publish /rosout turned into one to publish an IMU."""
@@ -609,6 +615,7 @@ def test_a_tampered_permissions_file_fails_verification(keystore: Path, tmp_path
     assert _verify_signed(forged, ca) is None
 
 
+@pytest.mark.slow
 def test_enclave_certificates_verify_against_the_identity_ca(keystore: Path, other_keystore: Path,
                                                              policy: Policy) -> None:
     ca = keystore / 'public' / 'identity_ca.cert.pem'
@@ -628,6 +635,7 @@ def test_enclave_certificates_verify_against_the_identity_ca(keystore: Path, oth
         assert b'prime256v1' in key.stdout or b'P-256' in key.stdout
 
 
+@pytest.mark.slow
 def test_keystore_permissions_are_the_policys(keystore: Path, policy: Policy) -> None:
     """Each permissions.xml is security.py's for the enclave, the domain and the certificate's
     validity; the governance is for the domain."""
@@ -647,6 +655,7 @@ def _cert_dates(cert: Path) -> tuple[datetime, ...]:
                  for k in ('notBefore', 'notAfter'))
 
 
+@pytest.mark.slow
 def test_rerun_keeps_the_keys_and_regenerates_the_permissions(tmp_path: Path) -> None:
     path = tmp_path / 'ks'
     assert _make_keystore('--domain', '3', '--with-replay', str(path)).returncode == 0
@@ -665,6 +674,7 @@ def test_rerun_keeps_the_keys_and_regenerates_the_permissions(tmp_path: Path) ->
     assert 'replay is in the keystore but was not renewed' in r.stderr
 
 
+@pytest.mark.slow
 def test_a_machine_keystore_has_no_replay_enclave(tmp_path: Path) -> None:
     r = _make_keystore(str(tmp_path / 'ks'))
     assert r.returncode == 0, r.stderr

@@ -195,6 +195,7 @@ def test_cycles_torques_include_contact_and_load(machine):
 
 # --- 3. pressures and stiction --------------------------------------------------------
 
+@pytest.mark.slow
 def test_shipped_bags_pressures_in_range():
     total = 0
     for ref in REFERENCE_SET:
@@ -231,6 +232,7 @@ def _rest_torques(machine, data, record) -> list[tuple[np.ndarray, np.ndarray, n
     return out
 
 
+@pytest.mark.slow
 def test_stiction_same_pose_from_above_and_below(machine, tmp_path):
     static = np.array([f.static for f in true_friction(machine).values()])
     diffs = []
@@ -255,6 +257,7 @@ def _messages(bag: Path) -> list[tuple[str, int, bytes]]:
         return [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
 
 
+@pytest.mark.slow
 def test_same_seed_identical_messages(tmp_path):
     args = ('--scenario', 'cycles', '--payload', '700', '--duration', '25', '--pitch', '1')
     for name, seed in (('a', '4'), ('b', '4'), ('c', '5')):

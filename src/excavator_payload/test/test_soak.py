@@ -33,6 +33,8 @@ def test_a_missed_a_duplicated_and_a_phantom_lift_are_counted() -> None:
     assert got['error_percent']['max_abs'] == pytest.approx(1.0)  # the first report of a lift is its weight
 
 
+@pytest.mark.dds
+@pytest.mark.slow
 def test_a_short_soak_reports_every_lift_once_and_loses_nothing(params_yaml: Path) -> None:
     fig = soak.soak(MACHINE, params_yaml, hours=0.04, rate=10.0, seed=5, warmup_s=30.0,
                     domain=private_domain(163), log=lambda _m: None)

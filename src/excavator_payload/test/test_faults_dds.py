@@ -16,8 +16,9 @@ within 1 s of good input returning; a lift in progress when the fault starts is 
 reported (key/value and a log line), and no weight is published for that bucketful. Run B (the
 three nodes): torque_computation killed mid-lift and restarted. Run C: a pipeline on a machine
 in bar fed a bag in Pa (all absurd), then a bar bag (sqlite3, with extra topics) by `BagReplay`.
-Then the file faults: the offline commands (estimate, identify, replay) and the node start-up on
-damaged, foreign, mis-scaled bags and bad machine or parameter files, all run at once.
+The file faults (the offline commands and the node start-up on damaged, foreign, mis-scaled bags and
+bad machine or parameter files) are test_faults_cli.py; the checks themselves, in process,
+test_faults_units.py.
 
 Times: "sample time" is the bags' log time (the nodes' sim time); the recovery bound of 1 s is
 checked in sample time, except after an overload and a restarted node, where what the nodes must
@@ -25,12 +26,9 @@ work off first is wall-clock bound (checked in wall time).
 """
 from __future__ import annotations
 
-import json
 import math
-import shutil
 import struct
 import subprocess
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -45,23 +43,20 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 
 from excavator_payload import bags
-from excavator_payload.bags import ImuStream, PressureStream, Topics, read_bag, write_bag
+from excavator_payload.bags import Topics
 from excavator_payload.derivatives import SavitzkyGolay
-from excavator_payload.live.processes import NodeProcesses, executable, private_domain, ros_env
+from excavator_payload.live.processes import NodeProcesses, private_domain
 from excavator_payload.live.session import Session
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS, qos
 from excavator_payload.nodes.replay import BagReplay, wait_for_subscribers
 from excavator_payload.samples import IMU_NAMES
+from fault_files import EXCERPT_S, T0
 
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'
-BAGS = REPO / 'bags'
-CYCLES = BAGS / 'cycles'
 RATE = 4.0
 LAG_S = SavitzkyGolay().lag_s
-T0 = 1_700_000_000.0
-"""The shipped bags' time origin: bag-relative times are log time minus this."""
 TOPICS = Topics()
 PRESSURES = TOPICS.pressures
 IMU_TOPIC = {n: TOPICS.imu(n) for n in IMU_NAMES}
@@ -72,6 +67,8 @@ MARGIN_S = 0.1
 PLAUSIBLE_KG = 6000.0
 CLOCK_CDR = struct.Struct('<4siI')
 """rosgraph_msgs/Clock serialized: CDR little-endian header, sec, nanosec."""
+
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
 # --- the stream: the cycles bag as messages, faults injected ------------------------------------
@@ -536,11 +533,6 @@ def _schedule(data: bags.BagData) -> tuple[list[Ev], dict[str, Fault]]:
     return events, faults
 
 
-@pytest.fixture(scope='session')
-def cycles_data() -> bags.BagData:
-    return read_bag(CYCLES)
-
-
 @pytest.fixture(scope='module')
 def run_a(params_yaml: Path, cycles_data: bags.BagData) -> RunA:
     events, faults = _schedule(cycles_data)
@@ -849,93 +841,6 @@ def test_no_mass_while_a_node_is_down_and_back_within_a_second(run_b: RunB) -> N
     assert 0.0 < wall <= RECOVERY_S, wall
 
 
-# --- files: excerpts of the cycles bag in every form, machine files with faults -----------------
-
-EXCERPT_S = 23.0
-"""The first 23 s of the cycles bag hold lift 1 (dumped at 14 s) and its carry-back tare (6 s after the dump)."""
-
-
-def _excerpt(data: bags.BagData, scale: float = 1.0, shift_s: float = 0.0):
-    t0 = T0
-
-    def cut(s):
-        keep = s.t_log < t0 + EXCERPT_S
-        if isinstance(s, PressureStream):
-            return PressureStream(s.t_log[keep] + shift_s, s.data[keep] / scale)
-        return ImuStream(s.t_log[keep] + shift_s, s.t_stamp[keep] + shift_s, s.quat[keep], s.gyro[keep],
-                         s.accel[keep])
-    return {k: cut(v) for k, v in data.imus.items()}, cut(data.pressures)
-
-
-def _edited(dst: Path, old: str, new: str, src: Path = MACHINE) -> Path:
-    text = src.read_text()
-    assert old in text, old
-    dst.write_text(text.replace(old, new))
-    return dst
-
-
-@pytest.fixture(scope='module')
-def files(cycles_data: bags.BagData, params_yaml: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    d = tmp_path_factory.mktemp('fault_files')
-    imus, pressures = _excerpt(cycles_data)
-    string = bags.TYPESTORE.types['std_msgs/msg/String']
-    extra = [('/chatter', 'std_msgs/msg/String', T0 + 30.0 + 0.1 * k, string(data=f'x{k}')) for k in range(100)]
-    out = {
-        'plain': write_bag(d / 'plain', imus, pressures),
-        'sqlite3': write_bag(d / 'sqlite', imus, pressures, storage='sqlite3'),
-        'extra topics': write_bag(d / 'extra', imus, pressures,
-                                  extra=[(t, m, ts - 30.0, msg) for t, m, ts, msg in extra]),
-        'bar': write_bag(d / 'bar', *_excerpt(cycles_data, 1.0e5)),
-        'bar sqlite3 extra topics': write_bag(d / 'bar_sqlite_extra', *_excerpt(cycles_data, 1.0e5, 30.0),
-                                              storage='sqlite3', extra=extra),
-        'foreign': d / 'chatter',
-        'bar machine': _edited(d / 'bar_machine.yaml', 'pressure_scale: 1.0 ', 'pressure_scale: 1.0e5 '),
-        'wrong type': _edited(d / 'wrong_type.yaml', 'boom:   {length: 4.60}', 'boom:   {length: "long"}'),
-        'missing key': _edited(d / 'missing_key.yaml', 'bucket: {length: 1.40, mass_empty: 750.0}',
-                               'bucket: {length: 1.40}'),
-        'other machine': _edited(d / 'other_machine.yaml', 'name: generic-14t', 'name: generic-9t'),
-    }
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    with Writer(out['foreign'], version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        conn = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=bags.TYPESTORE)
-        for t, _, ts, msg in extra:
-            writer.write(conn, int(ts * 1e9), bytes(bags.TYPESTORE.serialize_cdr(msg, 'std_msgs/msg/String')))
-    mcap = next(out['plain'].glob('*.mcap'))
-    chunk = _second_chunk_middle(mcap.read_bytes())
-    index = _a_message_index(mcap.read_bytes())
-    for name, damage in (('truncated', lambda b: b[:len(b) // 2]),
-                         ('corrupt chunk', lambda b: b[:chunk] + bytes(64) + b[chunk + 64:]),
-                         ('corrupt message index', lambda b: b[:index] + bytes(16) + b[index + 16:]),
-                         ('corrupt summary', lambda b: b[:-3000] + bytes(64) + b[-2936:])):
-        dst = d / name.replace(' ', '_')
-        shutil.copytree(out['plain'], dst)
-        (dst / mcap.name).write_bytes(damage(mcap.read_bytes()))
-        out[name] = dst
-    return out
-
-
-def _records(b: bytes, opcode: int) -> list[tuple[int, int]]:
-    """(offset, length) of the MCAP records of one opcode (0x06 chunk, 0x07 message index)."""
-    pos, out = 8, []
-    while pos + 9 <= len(b):
-        op, length = b[pos], struct.unpack_from('<Q', b, pos + 1)[0]
-        if op == opcode:
-            out.append((pos, length))
-        pos += 9 + length
-    return out
-
-
-def _second_chunk_middle(b: bytes) -> int:
-    """The offset of the middle of the second MCAP chunk record (its compressed messages)."""
-    start, length = _records(b, 0x06)[1]
-    return start + length // 2
-
-
-def _a_message_index(b: bytes) -> int:
-    """The offset of the body of a message index record after the first chunk."""
-    start, _ = _records(b, 0x07)[1]
-    return start + 9
-
 
 # --- run C: a machine in bar, fed a bag in Pa, then a bag in bar (sqlite3, extra topics) ---------
 
@@ -951,19 +856,19 @@ class RunC:
 
 
 @pytest.fixture(scope='module')
-def run_c(params_yaml: Path, cycles_data: bags.BagData, files: dict[str, Path]) -> RunC:
+def run_c(params_yaml: Path, cycles_data: bags.BagData, fault_files: dict[str, Path]) -> RunC:
     events = Pass(cycles_data, 0.0, EXCERPT_S).events()
     pace(events, RATE)
     domain = private_domain(147)
     h = Harness(domain)
-    nodes = NodeProcesses(files['bar machine'], params_yaml, domain, pipeline=True, sim_time=True)
+    nodes = NodeProcesses(fault_files['bar machine'], params_yaml, domain, pipeline=True, sim_time=True)
     try:
         nodes.start()
         h.wait_for_nodes(alive=nodes.alive)
         h.play(events)
         time.sleep(1.5)
         switch_ns = time.time_ns()
-        replay = BagReplay(h.node, files['bar sqlite3 extra topics'], RATE)
+        replay = BagReplay(h.node, fault_files['bar sqlite3 extra topics'], RATE)
         assert replay.wait_for_subscribers(10.0)
         sent = dict(replay.play())
         h.settle()
@@ -992,203 +897,3 @@ def test_a_bar_bag_in_sqlite3_with_extra_topics_weighs_as_the_pa_bag(run_c: RunC
     assert lifts == [pytest.approx(offline_lifts[0], abs=0.05)], (lifts, offline_lifts)
     values = _last_values(run_c.h, 'payload_estimator')
     assert values['lifts_dropped'] == '0' and values['errors'] == '0'
-
-
-# --- the offline commands and node start-up: one line, exit 1 for bad data, 2 for a usage mistake ---
-
-def _cases(files: dict[str, Path], params: Path) -> dict[str, tuple[str, list[str], int, list[str]]]:
-    """name: (executable, arguments, exit code, words of the one stderr line)."""
-
-    def est(bag: object, machine: Path = MACHINE, model: Path = params) -> list[str]:
-        return ['estimate', '--machine', str(machine), '--params', str(model), str(bag), '--quiet', '--json']
-
-    def replay(bag: object, *more: str) -> list[str]:
-        return ['replay', str(bag), '--rate', '50', '--wait', '0', '--quiet', *more]
-
-    def node(machine: Path, model: Path = params) -> list[str]:
-        return ['--ros-args', '--params-file', str(machine), '--params-file', str(model)]
-
-    cli = 'excavator-payload'
-    return {
-        'estimate: mcap': (cli, est(files['plain']), 0, []),
-        'estimate: extra topics': (cli, est(files['extra topics']), 0, []),
-        'estimate: sqlite3': (cli, est(files['sqlite3']), 0, []),
-        'estimate: bar bag, bar machine': (cli, est(files['bar'], files['bar machine']), 0, []),
-        'estimate: bar sqlite3 extra topics': (cli, est(files['bar sqlite3 extra topics'], files['bar machine']), 0,
-                                               []),
-        'estimate: bar bag, machine in Pa': (cli, est(files['bar']), 1, ['highest chamber pressure',
-                                                                          'pressure_scale']),
-        'estimate: Pa bag, machine in bar': (cli, est(files['plain'], files['bar machine']), 1,
-                                             ['60 MPa', 'pressure_scale']),
-        'estimate: missing bag': (cli, est('/no/such/bag'), 1, ['no such bag']),
-        'estimate: truncated mcap': (cli, est(files['truncated']), 1, ['cannot read bag']),
-        'estimate: corrupt chunk': (cli, est(files['corrupt chunk']), 1, ['corrupt_chunk']),
-        'estimate: corrupt message index': (cli, est(files['corrupt message index']), 0, []),  # data intact
-        'estimate: corrupt summary': (cli, est(files['corrupt summary']), 1, ['cannot read bag']),
-        'estimate: no contract topics': (cli, est(files['foreign']), 1, ['missing topic']),
-        'estimate: machine with a wrong type': (cli, est(files['plain'], files['wrong type']), 1,
-                                                ['machine.boom.length', 'number']),
-        'estimate: machine with a missing key': (cli, est(files['plain'], files['missing key']), 1,
-                                                 ['machine.bucket.mass_empty', 'missing']),
-        'estimate: parameters of another machine': (cli, est(files['plain'], files['other machine']), 1,
-                                                    ['machine_name', 'generic-9t']),
-        'estimate: usage, no --params': (cli, ['estimate', '--machine', str(MACHINE), str(files['plain'])], 2,
-                                         ['--params']),
-        'identify: corrupt chunk': (cli, ['identify', '--machine', str(MACHINE), '--static', str(files['corrupt chunk']),
-                                          '--dynamic', str(files['plain']), '-o', str(files['plain'].parent / 'p.yaml'),
-                                          '--quiet'], 1, ['corrupt_chunk']),
-        'identify: usage, no -o': (cli, ['identify', '--machine', str(MACHINE), '--static', str(files['plain']),
-                                         '--dynamic', str(files['plain'])], 2, ['-o']),
-        'replay: sqlite3 with extra topics': (cli, replay(files['bar sqlite3 extra topics']), 0, []),
-        'replay: missing bag': (cli, replay('/no/such/bag'), 1, ['no such bag']),
-        'replay: truncated mcap': (cli, replay(files['truncated']), 1, ['cannot read bag']),
-        'replay: corrupt chunk': (cli, replay(files['corrupt chunk']), 1, ['corrupt_chunk']),
-        'replay: corrupt message index': (cli, replay(files['corrupt message index']), 0, []),
-        'replay: corrupt summary': (cli, replay(files['corrupt summary']), 1, ['cannot read bag']),
-        'replay: no contract topics': (cli, replay(files['foreign']), 1, ['missing topic']),
-        'replay: usage, bad --rate': (cli, replay(files['plain'], '--rate', 'fast'), 2, ['--rate']),
-        'node: machine with a wrong type': ('payload_pipeline', node(files['wrong type']), 1,
-                                            ['machine.boom.length', 'number']),
-        'node: machine with a missing key': ('payload_pipeline', node(files['missing key']), 1,
-                                             ['machine.bucket.mass_empty', 'missing']),
-        'node: parameters of another machine': ('payload_pipeline', node(files['other machine']), 1,
-                                                ['payload_model.machine_name', 'generic-9t']),
-        'node: missing parameter file': ('payload_pipeline', node(MACHINE, files['plain'] / 'none.yaml'), 1,
-                                         ['none.yaml']),
-    }
-
-
-@pytest.fixture(scope='module')
-def offline(files: dict[str, Path], params_yaml: Path) -> dict[str, subprocess.CompletedProcess]:
-    """Every case at once (start-up dominates), output through files."""
-    env = ros_env(private_domain(149))
-    procs = {}
-    for name, (exe, argv, _, _) in _cases(files, params_yaml).items():
-        out, err = tempfile.TemporaryFile('w+'), tempfile.TemporaryFile('w+')
-        procs[name] = (subprocess.Popen([executable(exe), *argv], stdout=out, stderr=err, text=True, env=env),
-                       out, err)
-    results = {}
-    for name, (proc, out, err) in procs.items():
-        try:
-            rc = proc.wait(timeout=180)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            rc = proc.wait()
-        out.seek(0)
-        err.seek(0)
-        results[name] = subprocess.CompletedProcess(proc.args, rc, out.read(), err.read())
-        out.close()
-        err.close()
-    return results
-
-
-CASE_NAMES = list(_cases({k: Path(k) for k in ('plain', 'extra topics', 'sqlite3', 'bar', 'bar sqlite3 extra topics',
-                                               'bar machine', 'truncated', 'corrupt chunk', 'corrupt message index',
-                                               'corrupt summary', 'foreign', 'wrong type', 'missing key',
-                                               'other machine')}, Path('p.yaml')))
-
-
-@pytest.mark.parametrize('case', CASE_NAMES)
-def test_files_exit_codes_and_one_line(offline: dict[str, subprocess.CompletedProcess], files: dict[str, Path],
-                                       params_yaml: Path, case: str) -> None:
-    exe, _, code, words = _cases(files, params_yaml)[case]
-    r = offline[case]
-    lines = [line for line in r.stderr.splitlines() if line.strip()]
-    assert r.returncode == code, (r.returncode, r.stderr[-2000:])
-    assert 'Traceback' not in r.stderr
-    if code == 0:
-        assert not lines, r.stderr
-        return
-    assert len(lines) == 1, r.stderr
-    verb = r.args[1] if exe == 'excavator-payload' else ''
-    assert lines[0].startswith(f'{exe} {verb}: error: ' if verb else f'{exe}: error: '), lines[0]
-    for word in words:
-        assert word in lines[0], lines[0]
-
-
-def test_bags_in_any_form_weigh_the_same(offline: dict[str, subprocess.CompletedProcess],
-                                         offline_lifts: list[float]) -> None:
-    """mcap, sqlite3, with extra topics, in bar on a machine in bar, with a damaged message index (rosbags reads
-    the chunks, not that index, and every message is there): the same lift as the full cycles bag."""
-    lifts = {case: [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
-             for case, r in offline.items() if case.startswith('estimate:') and r.returncode == 0}
-    assert len(lifts) == 6
-    for case, masses in lifts.items():
-        assert masses == [pytest.approx(offline_lifts[0], abs=0.05)], (case, masses)
-
-
-# --- the checks themselves, in process -----------------------------------------------------------
-
-def test_guards_name_each_bad_message() -> None:
-    from excavator_payload.nodes.conversions import BadMessage, ImuSample
-    from excavator_payload.nodes.faults import ImuGuard, PressureGuard
-
-    def imu(stamp: float, q=(0.0, 0.0, 0.0, 1.0), g=(0.1, 0.0, 0.0)) -> ImuSample:
-        return ImuSample(stamp, q, g, (0.0, 0.0, 9.8))
-
-    def reason(fn, *args) -> str | None:
-        try:
-            fn(*args)
-        except BadMessage as exc:
-            return exc.reason
-        return None
-
-    guard = ImuGuard(frozen_timeout_s=0.5)
-    assert reason(guard.check, imu(10.0), 10.0) is None
-    assert reason(guard.check, imu(10.0), 10.005) == 'duplicate_stamp'
-    assert reason(guard.check, imu(9.99), 10.01) == 'out_of_order'
-    assert reason(guard.check, imu(10.005, (0.0, 0.0, 0.0, 1.5)), 10.02) == 'non_unit_quaternion'
-    assert reason(guard.check, imu(2.0), 10.03) == 'stamp_jump_back'  # the sensor's clock restarted
-    assert reason(guard.check, imu(2.005), 10.035) is None
-    for k in range(1, 101):  # the same values for 0.5 s: frozen from then on, until they change
-        got = reason(guard.check, imu(2.005 + 0.005 * k), 10.035 + 0.005 * k)
-    assert got == 'frozen'
-    assert reason(guard.check, imu(2.6, g=(0.2, 0.0, 0.0)), 10.7) is None
-
-    p = PressureGuard(scale=1.0e5, frozen_timeout_s=0.5)
-    bar = [100.0, 20.0, 50.0, 30.0, 40.0, 15.0]
-    assert reason(p.check, bar, 1.0) is None
-    assert reason(p.check, bar[:5], 1.005) == 'length'
-    assert reason(p.check, [*bar[:5], float('nan')], 1.005) == 'nonfinite'
-    assert reason(p.check, [*bar[:5], -2.0], 1.005) == 'negative'
-    assert reason(p.check, [*bar[:5], 601.0], 1.005) == 'absurd'
-    assert reason(p.check, [*bar[:5], 16.0], 1.0) == 'duplicate_time'
-    assert p.check([*bar[:5], 17.0], 0.5) == pytest.approx(0.5)  # time went back: reported, not skipped
-
-
-def test_a_late_clock_is_ignored_a_clock_set_back_is_followed() -> None:
-    from excavator_payload.nodes.inputs import ReceiveClock
-    clock = ReceiveClock(sim=True)
-    clock.on_clock(100.0)
-    clock.on_clock(99.995)
-    assert clock.time(0) == 100.0
-    clock.on_clock(12.0)
-    assert clock.time(0) == 12.0
-
-
-def test_health_levels_say_what_is_wrong() -> None:
-    from excavator_payload.nodes.diagnostics import WARN, Extra, Health
-
-    @dataclass
-    class Input:
-        topic: str
-        last_wall: float | None
-        received: int = 1
-        window_count: int = 0
-
-    now = 1000.0
-    extra = Extra()
-    health = Health('n', 'm', 0.5, inputs=[Input('/a', now), Input('/b', now - 2.0)], extra=lambda: extra)
-    assert level_name(health.status(now)) == 'ERROR'  # one input dead, the other alive
-    health.inputs = [Input('/a', now - 2.0), Input('/b', now - 2.0)]
-    assert level_name(health.status(now)) == 'STALE'  # nothing plays
-    extra = Extra(WARN, 'lift_dropped: no input')
-    status = health.status(now)
-    assert level_name(status) == 'ERROR' and 'lift_dropped' in status.message  # and it cost a lift
-    extra = Extra()
-    health.inputs = [Input('/a', now), Input('/b', now)]
-    health.count_bad('b.frozen')
-    health.count_bad('b.frozen')
-    status = health.status(now)
-    assert level_name(status) == 'WARN' and 'b.frozen 2' in status.message
-    assert level_name(health.status(now)) == 'OK'
