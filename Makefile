@@ -17,7 +17,7 @@ MSGS_ENV   := AMENT_PREFIX_PATH=$(abspath $(VENV)) CMAKE_PREFIX_PATH=$(abspath $
 MSGS_CMAKE := -DPython3_EXECUTABLE=$(abspath $(BIN))/python -DCMAKE_BUILD_TYPE=Release \
               -DBUILD_TESTING=OFF -DCMAKE_PROJECT_INCLUDE=$(abspath $(MSGS))/cmake/jazzy_wheels.cmake
 
-.PHONY: all venv check lint typecheck layers test demo bench bags clean
+.PHONY: all venv check lint typecheck layers test test-fast demo bench bags clean
 
 all: test
 
@@ -45,7 +45,7 @@ venv: $(STAMP) $(MSGS_STAMP)
 
 # Lint, types and layers, configured at the root (ruff.toml, mypy.ini, .importlinter). `test`
 # runs `check` first; typecheck and layers join it once they are clean (issue 15).
-check: lint
+check: lint layers
 
 lint: $(STAMP)
 	$(BIN)/ruff check src benchmarks
@@ -59,12 +59,17 @@ layers: $(STAMP)
 test: $(STAMP) $(MSGS_STAMP) check
 	$(BIN)/python -m pytest -q -p no:cacheprovider $(PKG)/test
 
+# The unit subset: no DDS (the `dds` marker), nothing slow (`slow`: colcon builds, CLI runs over
+# the shipped bags, simulations); under a minute on two cores.
+test-fast: $(STAMP) $(MSGS_STAMP)
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m 'not dds and not slow' $(PKG)/test
+
 demo: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/excavator-payload demo --out $(OUT)/demo
 
 bench: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/python benchmarks/generalisation.py --out $(OUT)/bench
-	$(BIN)/python -m excavator_payload.bench --out $(OUT)/bench
+	$(BIN)/python benchmarks/bench.py --out $(OUT)/bench
 
 bags: $(STAMP)
 	$(BIN)/python -m excavator_payload.simulation.reference --machine $(PKG)/config/machine.yaml --out $(PKG)/bags

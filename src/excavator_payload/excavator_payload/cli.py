@@ -17,7 +17,7 @@ VERBS: tuple[tuple[str, str], ...] = (
     ('simulate', 'excavator_payload.simulation.command'),
     ('identify', 'excavator_payload.commands.identify'),
     ('estimate', 'excavator_payload.commands.estimate'),
-    ('replay', 'excavator_payload.nodes.replay'),
+    ('replay', 'excavator_payload.live.replay'),
     ('monitor', 'excavator_payload.nodes.monitor'),
     ('demo', 'excavator_payload.commands.demo'),
     ('records', 'excavator_payload.commands.records'),

@@ -11,11 +11,12 @@ from rclpy.parameter import Parameter
 from rosbags.highlevel import AnyReader
 
 from excavator_payload.bags import TYPESTORE
+from excavator_payload.live.processes import executable, private_domain
 from excavator_payload.nodes.diagnostics import key_values
-from excavator_payload.nodes.processes import executable, private_domain
 
 from test_nodes_pipeline import CYCLES, MACHINE, InProcess
 
+pytestmark = [pytest.mark.dds, pytest.mark.slow]
 
 
 @pytest.fixture(scope='module')

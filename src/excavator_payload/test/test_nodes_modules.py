@@ -25,9 +25,9 @@ from diagnostic_msgs.msg import DiagnosticArray
 
 from bag_cuts import first_seconds
 from excavator_payload.bags import Topics
-from excavator_payload.nodes.common import DIAGNOSTICS_QOS
-from excavator_payload.nodes.processes import node_command, private_domain, ros_env
-from excavator_payload.nodes.session import Session
+from excavator_payload.live.processes import node_command, private_domain, ros_env
+from excavator_payload.live.session import Session
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS
 from rosbag2_player import Rosbag2Player
 
 pytestmark = pytest.mark.dds
@@ -67,14 +67,12 @@ OFFLINE_MODULES = (
     'excavator_payload.cli',
     'excavator_payload.identification',
     'excavator_payload.report',
-    'excavator_payload.bench',
     'excavator_payload.simulation',
     'excavator_payload.production',
     'excavator_payload.records',
     'excavator_payload.security',
-    'excavator_payload.nodes.replay',
-    'excavator_payload.nodes.soak',
-    'excavator_payload.nodes.live_bench',
+    'excavator_payload.live.replay',
+    'excavator_payload.live',
     'excavator_payload.nodes.monitor',
 )
 
@@ -171,6 +169,7 @@ def _loaded(modules: list[str], package: str) -> list[str]:
     return [m for m in modules if m == package or m.startswith(package + '.')]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name', EXECUTABLES)
 def test_no_bag_plot_or_scipy_library_is_loaded(loaded, name: str) -> None:
     modules, parent = loaded[name]
@@ -183,6 +182,7 @@ def test_no_bag_plot_or_scipy_library_is_loaded(loaded, name: str) -> None:
     assert not found, found
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('name', EXECUTABLES)
 def test_no_offline_layer_is_loaded(loaded, name: str) -> None:
     modules, parent = loaded[name]
@@ -195,6 +195,7 @@ def test_no_offline_layer_is_loaded(loaded, name: str) -> None:
     print(f'{name}: {len(ours)} modules of the suite: {", ".join(ours)}')
 
 
+@pytest.mark.slow
 def test_what_is_loaded_and_why(loaded) -> None:
     """Not a check: the third-party packages each node process loads, and what brought each in."""
     stdlib = set(getattr(__import__('sys'), 'stdlib_module_names', ()))

@@ -24,16 +24,11 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from excavator_payload.bags import Topics
-from excavator_payload.nodes.common import (
-    DIAGNOSTICS_QOS,
-    LIFT_QOS,
-    MASS_QOS,
-    TOTAL_QOS,
-    status_name,
-)
+from excavator_payload.live.processes import NodeProcesses, executable, private_domain
+from excavator_payload.live.session import Session
+from excavator_payload.nodes.common import status_name
 from excavator_payload.nodes.diagnostics import key_values
-from excavator_payload.nodes.processes import NodeProcesses, executable, private_domain
-from excavator_payload.nodes.session import Session
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, TOTAL_QOS
 from bag_cuts import first_seconds
 from rosbag2_player import Rosbag2Player
 
@@ -158,6 +153,7 @@ def offline_a(bags: dict[str, Path], params_yaml: Path) -> list[float]:
     return [lift['mass_kg'] for lift in json.loads(r.stdout)['bags'][0]['lifts']]
 
 
+@pytest.mark.slow
 def test_each_suite_received_only_what_was_played_into_its_namespace(two_sites: dict) -> None:
     assert two_sites['alive'], two_sites['output']
     for ns in SITES:
@@ -168,6 +164,7 @@ def test_each_suite_received_only_what_was_played_into_its_namespace(two_sites: 
         assert not any(k.startswith('received /excavator') for k in values), values
 
 
+@pytest.mark.slow
 def test_each_suite_weighs_its_own_bag(two_sites: dict, offline_a: list[float]) -> None:
     got = two_sites['got']
     assert len(got['/site_a']['lift']) == len(offline_a) == 1
@@ -180,6 +177,7 @@ def test_each_suite_weighs_its_own_bag(two_sites: dict, offline_a: list[float]) 
     )  # nothing in the root namespace
 
 
+@pytest.mark.slow
 def test_the_reset_service_moves_with_the_namespace(two_sites: dict) -> None:
     assert two_sites['reset'] is not None and two_sites['reset'].success
     got = two_sites['got']
@@ -191,6 +189,7 @@ def test_the_reset_service_moves_with_the_namespace(two_sites: dict) -> None:
     )  # untouched: no new message
 
 
+@pytest.mark.slow
 def test_diagnostics_stay_absolute_with_the_namespace_in_the_status_name(two_sites: dict) -> None:
     names = set(two_sites['statuses'])
     for ns in SITES:

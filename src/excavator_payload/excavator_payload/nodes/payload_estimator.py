@@ -77,15 +77,7 @@ from excavator_payload.analytical import analytical_load_terms
 from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
-from excavator_payload.nodes.common import (
-    LIFT_QOS,
-    MASS_QOS,
-    RESET_SERVICE,
-    STREAM_QOS,
-    TOTAL_QOS,
-    PayloadNode,
-    run_nodes,
-)
+from excavator_payload.nodes.common import RESET_SERVICE, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (
     JointRows,
     checked_rows,
@@ -105,6 +97,7 @@ from excavator_payload.nodes.params import (
     declare_number,
     declare_topics,
 )
+from excavator_payload.nodes.qos import LIFT_QOS, MASS_QOS, STREAM_QOS, TOTAL_QOS
 from excavator_payload.nodes.timing import SampleTimes
 from excavator_payload.rates import GyroBias
 from excavator_payload_msgs.msg import Lift as LiftReport

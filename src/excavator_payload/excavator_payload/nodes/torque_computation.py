@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import cylinders
-from excavator_payload.nodes.common import SENSOR_QOS, STREAM_QOS, PayloadNode, run_nodes
+from excavator_payload.nodes.common import PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (
     BadMessage,
     JointRows,
@@ -30,6 +30,7 @@ from excavator_payload.nodes.conversions import (
 from excavator_payload.nodes.diagnostics import Extra
 from excavator_payload.nodes.faults import Faults, pressure_reason
 from excavator_payload.nodes.params import declare_topics
+from excavator_payload.nodes.qos import SENSOR_QOS, STREAM_QOS
 
 NAME = 'torque_computation'
 HISTORY = 2000

@@ -17,6 +17,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
 NODE_EXECUTABLES = ('sensor_ingest', 'torque_computation', 'payload_estimator')
 PIPELINE = 'payload_pipeline'
 
@@ -41,10 +43,6 @@ PACKAGE = 'excavator_payload'
 
 def installed_prefix() -> Path | None:
     """The install prefix of excavator_payload in the ament index (a sourced workspace), if any."""
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-    except ImportError:
-        return None
     try:
         return Path(get_package_prefix(PACKAGE))
     except (PackageNotFoundError, OSError, ValueError, KeyError):
@@ -73,8 +71,9 @@ def executable(name: str) -> str:
     return found
 
 
-def node_command(name: str, machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str] | None,
-                 sim_time: bool, extra: Sequence[str] = ()) -> list[str]:
+def node_command(name: str, machine_yaml: str | os.PathLike[str],
+                 params_yaml: str | os.PathLike[str] | None, sim_time: bool,
+                 extra: Sequence[str] = ()) -> list[str]:
     """The command line of one node executable with the machine (and model) parameter files."""
     cmd = [executable(name), '--ros-args', '--params-file', os.fspath(machine_yaml)]
     if params_yaml is not None:
@@ -85,33 +84,37 @@ def node_command(name: str, machine_yaml: str | os.PathLike[str], params_yaml: s
 
 
 class NodeProcesses:
-    """The pipeline (or the three nodes) as child processes; a context manager that always stops them."""
+    """The pipeline (or the three nodes) as child processes; a context manager that always stops
+    them."""
 
-    def __init__(self, machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], domain: int,
-                 pipeline: bool = True, sim_time: bool = True, extra: Sequence[str] = (),
+    def __init__(self, machine_yaml: str | os.PathLike[str],
+                 params_yaml: str | os.PathLike[str], domain: int, pipeline: bool = True,
+                 sim_time: bool = True, extra: Sequence[str] = (),
                  log_dir: str | os.PathLike[str] | None = None) -> None:
         self.names = (PIPELINE,) if pipeline else NODE_EXECUTABLES
-        self.commands = [node_command(n, machine_yaml, params_yaml, sim_time, extra) for n in self.names]
+        self.commands = [node_command(n, machine_yaml, params_yaml, sim_time, extra)
+                         for n in self.names]
         self.env = ros_env(domain)
         self.log_dir = Path(log_dir) if log_dir is not None else None
         self.procs: list[subprocess.Popen] = []
         self._logs: list = []
 
     def start(self) -> NodeProcesses:
-        for name, cmd in zip(self.names, self.commands):
+        for name, cmd in zip(self.names, self.commands, strict=True):
             if self.log_dir is not None:
                 self.log_dir.mkdir(parents=True, exist_ok=True)
                 log = open(self.log_dir / f'{name}.log', 'w+')  # noqa: SIM115 - closed in stop()
             else:
                 log = tempfile.TemporaryFile('w+')  # noqa: SIM115 - closed in stop()
             self._logs.append(log)
-            self.procs.append(subprocess.Popen(cmd, env=self.env, stdout=log, stderr=subprocess.STDOUT))
+            self.procs.append(subprocess.Popen(cmd, env=self.env, stdout=log,
+                                               stderr=subprocess.STDOUT))
         return self
 
     def output(self) -> str:
         """What the children wrote so far (stdout and stderr), one block per child."""
         texts = []
-        for name, log in zip(self.names, self._logs):
+        for name, log in zip(self.names, self._logs, strict=True):
             log.flush()
             log.seek(0)
             texts.append(f'--- {name}\n{log.read()}')
@@ -140,7 +143,8 @@ class NodeProcesses:
         return [p.returncode for p in self.procs]
 
     def finish(self) -> tuple[bool, list[int | None], str]:
-        """Whether every child was still running, their exit codes once stopped, and what they wrote."""
+        """Whether every child was still running, their exit codes once stopped, and what they
+        wrote."""
         alive = self.alive()
         codes = self.stop()
         return alive, codes, self.output()

@@ -10,7 +10,7 @@ a 5° slope). Then the node suite over DDS: latency, CPU, loss, and the soak
 lifts missed or duplicated). Prints one table and writes it to OUT/bench.md
 and bench.json.
 
-    python -m excavator_payload.bench --out out/bench [--seeds 2] [--quick] [--soak-hours 1]
+    python benchmarks/bench.py --out out/bench [--seeds 2] [--quick] [--soak-hours 1]
 """
 from __future__ import annotations
 
@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+import live_bench
+import soak
 from excavator_payload.analytical import identify_analytical
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.estimation import METHODS
@@ -36,7 +38,7 @@ from excavator_payload.report import markdown_table
 from excavator_payload.simulation.simulator import Options, simulate, write
 from excavator_payload.weighing import weigh_record
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = live_bench.PACKAGE
 MACHINES = ('config/machine.yaml', 'config/generic-20t.yaml')
 PAPER = {'static': (9.4, None, 'Table 3: 9.4–14 % MAPE'), 'windowed': (1.24, 4.62, 'Table 7'),
          'moving': (3.13, 9.86, 'Table 8'), 'all': (8.0, 17.39, 'Table 9')}
@@ -52,6 +54,8 @@ def log(msg: str) -> None:
 
 @dataclass
 class MachineResult:
+    """One machine's errors per method and its lift figures."""
+
     name: str
     errors: dict[str, list[float]] = field(default_factory=lambda: {m: [] for m in METHODS})
     lift_errors: list[float] = field(default_factory=list)
@@ -67,7 +71,8 @@ class MachineResult:
 
 def _bag(tmp: Path, machine: Machine, scenario: str, payload: float, seed: int, duration: float,
          pitch: float = 0.0, roll: float = 0.0) -> tuple[Path, dict]:
-    result = simulate(machine, scenario, payload, seed, Options(duration=duration, pitch=pitch * DEG, roll=roll * DEG))
+    result = simulate(machine, scenario, payload, seed,
+                      Options(duration=duration, pitch=pitch * DEG, roll=roll * DEG))
     path = write(result, tmp / f'{machine.name}_{scenario}_{int(payload)}_{seed}', overwrite=True)
     return path, json.loads(path.with_name(path.name + '.truth.json').read_text())
 
@@ -84,7 +89,8 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
     log(f'{machine.name}: simulating identification bags')
     static_bag, _ = _bag(tmp, machine, 'static', 0.0, base + 1, 60.0 if quick else 90.0, 0.6, -0.3)
     dyn_bag, _ = _bag(tmp, machine, 'dynamic', 0.0, base + 2, 45.0 if quick else 60.0, -0.4, 0.5)
-    id_static, id_dynamic = [load_record(machine, static_bag, filt)], [load_record(machine, dyn_bag, filt)]
+    id_static, id_dynamic = ([load_record(machine, static_bag, filt)],
+                             [load_record(machine, dyn_bag, filt)])
     ident = identify(machine, id_static, id_dynamic, filt.window_s, filt.order, log=lambda m: None)
     analytical, _ = identify_analytical(machine, id_static, id_dynamic, log=lambda m: None)
     model = ident.model
@@ -93,7 +99,8 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
     cases: list[tuple[str, float, int, float, float, float]] = []
     for k in range(seeds):
         for j, load in enumerate(loads):
-            cases.append(('dynamic', load, base + 10 + 10 * k + j, 45.0, 0.8 * (j - 1), -0.5 * (k - 0.5)))
+            cases.append(('dynamic', load, base + 10 + 10 * k + j, 45.0, 0.8 * (j - 1),
+                          -0.5 * (k - 0.5)))
         cases.append(('static', loads[1 + k % 2], base + 50 + k, 60.0, 0.5, 0.3))
     cases.append(('cycles', loads[1], base + 70, 95.0, 0.0, 0.0))
     cases.append(('cycles', loads[2], base + 71, 95.0, 5.0, 0.0))
@@ -101,7 +108,8 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
         cases.append(('cycles', loads[1], base + 72, 95.0, -2.0, 3.0))
     for scenario, load, seed, duration, pitch, roll in cases:
         bag, truth = _bag(tmp, machine, scenario, round(load), seed, duration, pitch, roll)
-        result = weigh_record(machine, model, load_record(machine, bag, model.filter), analytical=analytical)
+        result = weigh_record(machine, model, load_record(machine, bag, model.filter),
+                              analytical=analytical)
         second = result.analytical
         slope = f'{pitch:+.1f}/{roll:+.1f}°'
         if scenario == 'cycles':
@@ -116,8 +124,9 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
                 out.lifts_matched += 1
                 err = _pct(lift.mass_kg, match[0]['mass_kg'])
                 out.lift_errors.append(abs(err))
-                out.rows.append((machine.name, f'cycles {seed} ({slope})', round(match[0]['mass_kg'], 1),
-                                 'lift', round(lift.mass_kg, 1), round(err, 2)))
+                out.rows.append((machine.name, f'cycles {seed} ({slope})',
+                                 round(match[0]['mass_kg'], 1), 'lift',
+                                 round(lift.mass_kg, 1), round(err, 2)))
             for lift in second.lifts:
                 match = [t for t in true_lifts if lift.start < t['end'] and lift.end > t['start']]
                 if match:
@@ -129,19 +138,22 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
         if scenario == 'dynamic' and second.estimate_kg is not None:
             out.analytical_errors.append(abs(_pct(second.estimate_kg, true)))
         for m in METHODS:
-            if scenario == 'static' and m != 'static' or scenario == 'dynamic' and m == 'static':
+            if ((scenario == 'static' and m != 'static')
+                or (scenario == 'dynamic' and m == 'static')):
                 continue
             err = _pct(result.methods[m].mass_kg, true)
             if err is not None:
                 out.errors[m].append(abs(err))
                 out.rows.append((machine.name, f'{scenario} {seed} ({slope})', true, m,
                                  round(result.methods[m].mass_kg, 1), round(err, 2)))
-        log(f'{machine.name}: {scenario} {true:.0f} kg seed {seed}: suite {result.estimate_kg:.1f} kg')
+        log(f'{machine.name}: {scenario} {true:.0f} kg seed {seed}: suite '
+            f'{result.estimate_kg:.1f} kg')
     return out
 
 
 def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
-    """estimate throughput (bag seconds per CPU second, pinned to one core) and identify seconds per 5 minutes."""
+    """estimate throughput (bag seconds per CPU second, pinned to one core) and identify seconds
+    per 5 minutes."""
     machine = load_machine(ROOT / MACHINES[0])
     filt = SavitzkyGolay()
     duration = 120.0 if quick else 300.0
@@ -164,66 +176,65 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
             wall = min(wall, time.perf_counter() - t0)
     finally:
         os.sched_setaffinity(0, affinity)
-    return {'estimate_x_realtime': duration / best, 'estimate_cpu_s': best, 'estimate_wall_s': wall, 'bag_s': duration,
+    return {'estimate_x_realtime': duration / best, 'estimate_cpu_s': best,
+            'estimate_wall_s': wall, 'bag_s': duration,
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
 
 
-def live_params(tmp: Path) -> Path:
-    """PARAMS.yaml (both models) identified from the shipped empty-bucket bags, for the DDS figures."""
-    from excavator_payload.yamlio import write_parameter_file
-    machine = load_machine(ROOT / MACHINES[0])
-    filt = SavitzkyGolay()
-    static, dynamic = [load_record(machine, ROOT / 'bags/static_empty', filt)], \
-        [load_record(machine, ROOT / 'bags/dynamic_empty', filt)]
-    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
-    analytical, _ = identify_analytical(machine, static, dynamic, log=lambda m: None)
-    params = tmp / 'live_params.yaml'
-    write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
-    return params
-
-
 def bench_live(params: Path, quick: bool) -> dict:
-    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (nodes/live_bench.py)."""
-    from excavator_payload.nodes import live_bench
+    """The node suite over real DDS: latency, CPU at 1×, loss at 5× (benchmarks/live_bench.py)."""
     machine_path = ROOT / MACHINES[0]
     seconds = 15.0 if quick else 30.0
     log('live: latency (payload_pipeline, 1x)')
     lat = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty', duration_s=seconds)
     log('live: CPU at 1x (pipeline, then three nodes)')
-    cpu_pipeline = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=True, duration_s=seconds)
-    cpu_nodes = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=False, duration_s=seconds)
+    cpu_pipeline = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=True,
+                                  duration_s=seconds)
+    cpu_nodes = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=False,
+                               duration_s=seconds)
     log('live: loss at 5x')
     lost = live_bench.loss(machine_path, params, ROOT / 'bags/cycles', rate=5.0)
-    return {'latency': lat, 'cpu_pipeline': cpu_pipeline, 'cpu_three_nodes': cpu_nodes, 'loss_5x': lost}
+    return {'latency': lat, 'cpu_pipeline': cpu_pipeline, 'cpu_three_nodes': cpu_nodes,
+            'loss_5x': lost}
 
 
 def bench_soak(params: Path, hours: float) -> dict:
-    """Simulated hours of cycles at 10× through payload_pipeline (nodes/soak.py)."""
-    from excavator_payload.nodes import soak
+    """Simulated hours of cycles at 10× through payload_pipeline (benchmarks/soak.py)."""
     log(f'soak: {hours:g} h of cycles at {SOAK_RATE:g}x through payload_pipeline')
     fig = soak.soak(ROOT / MACHINES[0], params, hours=hours, rate=SOAK_RATE, log=log)
     log(soak.summary(fig))
     return fig
 
 
+def fmt(v: float | None) -> float | str:
+    """A figure rounded to 2 decimals, or — when there is none."""
+    return '—' if v is None else round(float(v), 2)
+
+
 def _soak_rows(fig: dict) -> list[tuple]:
     lifts, rss, err = fig['lifts'], fig['rss_mib'], fig['lifts']['error_percent']
-    fmt = (lambda v: '—' if v is None else round(float(v), 2))
-    return [('simulated cycles replayed [h] at [× real time]', f"{fig['hours']:g} h at {fig['rate']:g}×", '1 h at 10×'),
+    return [('simulated cycles replayed [h] at [× real time]',
+             f"{fig['hours']:g} h at {fig['rate']:g}×", '1 h at 10×'),
             (f"payload_pipeline RSS growth after {rss['warmup_s']:g} s of bag [MiB]",
              f"{rss['growth']:+.2f} ({rss['after_warmup']:.1f} → {rss['end']:.1f})", '< 10'),
-            ('lifts true / reported / matched', f"{lifts['true']} / {lifts['reported']} / {lifts['matched']}", '—'),
-            ('lifts missed / duplicated / phantom', f"{lifts['missed']} / {lifts['duplicates']} / {lifts['phantoms']}",
-             '0 / 0 / 0'),
-            ('lift weight error, mean / max abs. [%]', f"{fmt(err['mean_abs'])} / {fmt(err['max_abs'])}", '< 3 mean'),
+            ('lifts true / reported / matched',
+             f"{lifts['true']} / {lifts['reported']} / {lifts['matched']}", '—'),
+            ('lifts missed / duplicated / phantom',
+             f"{lifts['missed']} / {lifts['duplicates']} / {lifts['phantoms']}", '0 / 0 / 0'),
+            ('lift weight error, mean / max abs. [%]',
+             f"{fmt(err['mean_abs'])} / {fmt(err['max_abs'])}", '< 3 mean'),
             ('truck total − sum of lifts published [kg]',
-             fmt(None if fig['truck_total_kg'] is None else fig['truck_total_kg'] - fig['sum_of_lifts_kg']), '0'),
-            ('sensor messages sent / lost', f"{sum(m['sent'] for m in fig['messages'].values())} / "
+             fmt(None if fig['truck_total_kg'] is None
+                 else fig['truck_total_kg'] - fig['sum_of_lifts_kg']), '0'),
+            ('sensor messages sent / lost',
+             f"{sum(m['sent'] for m in fig['messages'].values())} / "
              f"{fig['messages_lost']}", '— / 0'),
-            ('payload_pipeline CPU [% of one core]', fmt(fig['cpu_percent_of_one_core']['payload_pipeline']), '—'),
+            ('payload_pipeline CPU [% of one core]',
+             fmt(fig['cpu_percent_of_one_core']['payload_pipeline']), '—'),
             ('publisher: overall rate [× real time] / most behind the pace [s]',
              f"{fig['effective_rate']:.2f} / {fig['publisher_behind_max_s']:.3f}", '10 / —'),
-            ('node errors, tracebacks, alive', f"{sum(int(e or 0) for e in fig['errors'].values())}, "
+            ('node errors, tracebacks, alive',
+             f"{sum(int(e or 0) for e in fig['errors'].values())}, "
              f"{fig['tracebacks']}, {fig['alive']}", '0, 0, True')]
 
 
@@ -233,11 +244,12 @@ def _stat(values: list[float], f: Callable) -> float:
 
 def _live_rows(live: dict) -> list[tuple]:
     lat, lost = live['latency'], live['loss_5x']
-    fmt = (lambda v: '—' if v is None else round(float(v), 2))
     return [('latency pressure → mass, mean [ms]', fmt(lat.get('mean_ms')), '< 5'),
             ('latency pressure → mass, p99 [ms]', fmt(lat.get('p99_ms')), '< 20'),
-            ('payload_pipeline CPU at 1× [% of one core]', fmt(live['cpu_pipeline'].get('total_percent')), '< 50'),
-            ('three nodes CPU at 1× [% of one core, sum]', fmt(live['cpu_three_nodes'].get('total_percent')), '—'),
+            ('payload_pipeline CPU at 1× [% of one core]',
+             fmt(live['cpu_pipeline'].get('total_percent')), '< 50'),
+            ('three nodes CPU at 1× [% of one core, sum]',
+             fmt(live['cpu_three_nodes'].get('total_percent')), '—'),
             ('messages lost at 5× replay', lost.get('lost_total'), '0')]
 
 
@@ -251,49 +263,59 @@ def summarize(results: list[MachineResult], speed: dict[str, float], live: dict 
             mean, mx = _stat(r.errors[m], np.mean), _stat(r.errors[m], np.max)
             paper = PAPER[m]
             fig[m] = {'mean_abs_pct': mean, 'max_abs_pct': mx, 'bags': len(r.errors[m])}
-            rows.append((r.name, m, len(r.errors[m]), round(mean, 2), round(mx, 2), paper[2] + f' ({paper[0]} % mean)'))
+            rows.append((r.name, m, len(r.errors[m]), round(mean, 2), round(mx, 2),
+                         paper[2] + f' ({paper[0]} % mean)'))
         mean, mx = _stat(r.lift_errors, np.mean), _stat(r.lift_errors, np.max)
-        fig['lifts'] = {'mean_abs_pct': mean, 'max_abs_pct': mx, 'true': r.lifts_true, 'found': r.lifts_found,
-                        'matched': r.lifts_matched, 'phantom': r.phantoms,
+        fig['lifts'] = {'mean_abs_pct': mean, 'max_abs_pct': mx, 'true': r.lifts_true,
+                        'found': r.lifts_found, 'matched': r.lifts_matched, 'phantom': r.phantoms,
                         'missed': r.lifts_true - r.lifts_matched}
         rows.append((r.name, 'lifts (cycles)', r.lifts_matched, round(mean, 2), round(mx, 2),
                      f'{r.lifts_matched}/{r.lifts_true} detected, {r.phantoms} phantom'))
         a_mean, a_max = _stat(r.analytical_errors, np.mean), _stat(r.analytical_errors, np.max)
-        rows.append((r.name, 'analytical (dynamic)', len(r.analytical_errors), round(a_mean, 2), round(a_max, 2),
-                     'second seed: ~2.5 % one run'))
-        l_mean, l_max = _stat(r.analytical_lift_errors, np.mean), _stat(r.analytical_lift_errors, np.max)
-        rows.append((r.name, 'analytical lifts', r.analytical_lifts_matched, round(l_mean, 2), round(l_max, 2),
+        rows.append((r.name, 'analytical (dynamic)', len(r.analytical_errors), round(a_mean, 2),
+                     round(a_max, 2), 'second seed: ~2.5 % one run'))
+        l_mean, l_max = (_stat(r.analytical_lift_errors, np.mean),
+                         _stat(r.analytical_lift_errors, np.max))
+        rows.append((r.name, 'analytical lifts', r.analytical_lifts_matched, round(l_mean, 2),
+                     round(l_max, 2),
                      f'{r.analytical_lifts_matched}/{r.lifts_true} detected; target < 5 % mean'))
-        fig['analytical'] = {'mean_abs_pct': a_mean, 'max_abs_pct': a_max, 'lift_mean_abs_pct': l_mean,
-                             'lift_max_abs_pct': l_max, 'lifts_matched': r.analytical_lifts_matched}
+        fig['analytical'] = {'mean_abs_pct': a_mean, 'max_abs_pct': a_max,
+                             'lift_mean_abs_pct': l_mean, 'lift_max_abs_pct': l_max,
+                             'lifts_matched': r.analytical_lifts_matched}
         figures['machines'][r.name] = fig
     text = ['# excavator_payload benchmark', '',
-            'Freshly simulated bags (own seeds, not the shipped ones); errors are |estimate − truth| / truth.', '',
+            'Freshly simulated bags (own seeds, not the shipped ones); errors are |estimate − '
+            'truth| / truth.', '',
             '## Accuracy per method', '',
-            markdown_table(('machine', 'method', 'bags', 'mean abs. error [%]', 'max abs. error [%]', 'paper'), rows), '',
+            markdown_table(('machine', 'method', 'bags', 'mean abs. error [%]',
+                            'max abs. error [%]', 'paper'), rows), '',
             '## Speed (one core)', '',
             markdown_table(('figure', 'value', 'target'),
-                           [('estimate throughput [× real time]', round(speed['estimate_x_realtime'], 1), '≥ 200'),
-                            ('identify [s per 5 min of 200 Hz data]', round(speed['identify_s_per_5min'], 2), '< 10')]),
+                           [('estimate throughput [× real time]',
+                             round(speed['estimate_x_realtime'], 1), '≥ 200'),
+                            ('identify [s per 5 min of 200 Hz data]',
+                             round(speed['identify_s_per_5min'], 2), '< 10')]),
             '', '## Live, over DDS', '',
-            markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live else '(not run: --no-live)',
-            '', '## Soak, over DDS', '',
-            markdown_table(('figure', 'value', 'target'), _soak_rows(soak)) if soak else '(not run: --no-live or --soak-hours 0)',
-            '', '## Every bag', '',
+            markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live
+            else '(not run: --no-live)', '', '## Soak, over DDS', '',
+            markdown_table(('figure', 'value', 'target'), _soak_rows(soak)) if soak
+            else '(not run: --no-live or --soak-hours 0)', '', '## Every bag', '',
             markdown_table(('machine', 'bag', 'true [kg]', 'method', 'estimate [kg]', 'error [%]'),
                            [row for r in results for row in r.rows]), '']
     return '\n'.join(text), figures
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='python -m excavator_payload.bench', description=__doc__,
+    parser = argparse.ArgumentParser(prog='python benchmarks/bench.py', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--out', default='out/bench')
     parser.add_argument('--seeds', type=int, default=2, help='seeds per loaded-bag condition')
     parser.add_argument('--quick', action='store_true', help='shorter bags, fewer cases')
-    parser.add_argument('--no-live', action='store_true', help='skip the DDS figures (and the soak)')
+    parser.add_argument('--no-live', action='store_true',
+                        help='skip the DDS figures (and the soak)')
     parser.add_argument('--soak-hours', type=float, default=None, metavar='H',
-                        help=f'simulated hours of the soak at {SOAK_RATE:g}x (default 1, 0.1 with --quick; 0 skips it)')
+                        help=f'simulated hours of the soak at {SOAK_RATE:g}x (default 1, 0.1 with '
+                             f'--quick; 0 skips it)')
     args = parser.parse_args(argv)
     soak_hours = args.soak_hours if args.soak_hours is not None else (0.1 if args.quick else 1.0)
     out = Path(args.out)
@@ -303,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
         results = [bench_machine(m, args.seeds, Path(tmp), args.quick) for m in MACHINES]
         log('speed')
         speed = bench_speed(Path(tmp), args.quick)
-        params = None if args.no_live else live_params(Path(tmp))
+        params = None if args.no_live else live_bench.live_params(Path(tmp))
         live = None if params is None else bench_live(params, args.quick)
         soak = None if params is None or soak_hours <= 0 else bench_soak(params, soak_hours)
     text, figures = summarize(results, speed, live, soak)

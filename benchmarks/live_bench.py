@@ -20,6 +20,8 @@ a dict of figures (the bench prints them):
   use_sim_time; per topic what the replay sent against what the nodes
   received (their /diagnostics key/values), and per internal hop what one
   node published against what the next received.
+
+`live_params` identifies the model these runs (and the soak) start the nodes with.
 """
 from __future__ import annotations
 
@@ -29,40 +31,74 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import psutil
+from std_msgs.msg import Float64, Float64MultiArray
 
+from excavator_payload.analytical import identify_analytical
+from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.identification import identify
+from excavator_payload.live.processes import (
+    NODE_EXECUTABLES,
+    PIPELINE,
+    NodeProcesses,
+    executable,
+    private_domain,
+    ros_env,
+)
+from excavator_payload.live.replay import BagReplay
+from excavator_payload.live.session import Session
+from excavator_payload.machine import load_machine
 from excavator_payload.nodes.diagnostics import key_values
 from excavator_payload.nodes.params import INPUT_TOPICS, OUR_TOPICS, absolute
-from excavator_payload.nodes.processes import NODE_EXECUTABLES, PIPELINE, NodeProcesses, private_domain
-from excavator_payload.nodes.session import Session
+from excavator_payload.nodes.qos import MASS_QOS, SENSOR_QOS
+from excavator_payload.records import load_record
+from excavator_payload.yamlio import write_parameter_file
 
+PACKAGE = Path(__file__).resolve().parents[1] / 'src' / 'excavator_payload'
+"""The package's source tree: its shipped machine files and bags."""
+MACHINE = PACKAGE / 'config' / 'machine.yaml'
+BAGS = PACKAGE / 'bags'
 START_TIMEOUT_S = 30.0
 WARMUP_S = 3.0
 
 
+def live_params(tmp: Path, machine_yaml: Path = MACHINE) -> Path:
+    """PARAMS.yaml (both models) identified from the shipped empty-bucket bags, for the DDS
+    figures."""
+    machine = load_machine(machine_yaml)
+    filt = SavitzkyGolay()
+    static, dynamic = [load_record(machine, BAGS / 'static_empty', filt)], \
+        [load_record(machine, BAGS / 'dynamic_empty', filt)]
+    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
+    analytical, _ = identify_analytical(machine, static, dynamic, log=lambda m: None)
+    params = tmp / 'live_params.yaml'
+    write_parameter_file(params, ident.model.to_parameters() | analytical.to_parameters())
+    return params
+
+
 def _replay(session: Session, bag: str | os.PathLike[str], rate: float, clock: bool,
             on_sent: Callable[[str, int], None] | None = None, nodes: NodeProcesses | None = None):
-    from excavator_payload.nodes.replay import BagReplay
     replay = BagReplay(session.nodes[1], bag, rate, clock=clock)
-    if not replay.wait_for_subscribers(START_TIMEOUT_S) or (nodes is not None and not nodes.alive()):
-        raise RuntimeError('the nodes did not come up' + ('' if nodes is None else f':\n{nodes.output()}'))
+    if (not replay.wait_for_subscribers(START_TIMEOUT_S)
+        or (nodes is not None and not nodes.alive())):
+        raise RuntimeError('the nodes did not come up'
+                           + ('' if nodes is None else f':\n{nodes.output()}'))
     return replay
 
 
-def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
-            duration_s: float | None = 30.0, domain: int | None = None, sim_time: bool = True) -> dict[str, Any]:
-    """Pressure message → next mass message, with payload_pipeline and the replay as child processes.
+def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
+            bag: str | os.PathLike[str], duration_s: float | None = 30.0,
+            domain: int | None = None, sim_time: bool = True) -> dict[str, Any]:
+    """Pressure message → next mass message, with payload_pipeline and the replay as child
+    processes.
 
     Both ends are DDS reception times in this process (the rmw's received_timestamp,
     taken by its receive thread), of the pressure messages and of the mass messages.
     """
-    from std_msgs.msg import Float64, Float64MultiArray
-
-    from excavator_payload.nodes.common import MASS_QOS, SENSOR_QOS
-    from excavator_payload.nodes.processes import executable, ros_env
-
     domain = private_domain(21) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     pressures: list[int] = []
@@ -71,7 +107,8 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     def stamp(into: list[int]) -> Callable:
         return lambda _msg, info: into.append(int(info['received_timestamp']) or time.time_ns())
 
-    session.node.create_subscription(Float64MultiArray, INPUT_TOPICS['topics.pressures'], stamp(pressures),
+    session.node.create_subscription(Float64MultiArray, INPUT_TOPICS['topics.pressures'],
+                                     stamp(pressures),
                                          SENSOR_QOS, raw=True)
     session.node.create_subscription(Float64, OUR_TOPICS['topics.mass'], stamp(masses), MASS_QOS)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=sim_time)
@@ -81,12 +118,15 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
         nodes.start()
         session.start()
         clock = [] if sim_time else ['--no-clock']
-        replay = subprocess.Popen([executable('excavator-payload'), 'replay', os.fspath(bag), *clock,
-                                   '--wait', str(START_TIMEOUT_S), '--quiet'], env=ros_env(domain),
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + START_TIMEOUT_S + (duration_s if duration_s is not None else 1e9)
+        replay = subprocess.Popen([executable('excavator-payload'), 'replay', os.fspath(bag),
+                                   *clock, '--wait', str(START_TIMEOUT_S), '--quiet'],
+                                  env=ros_env(domain), stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.PIPE, text=True)
+        deadline = (time.monotonic() + START_TIMEOUT_S
+                    + (duration_s if duration_s is not None else 1e9))
         want = None if duration_s is None else int(duration_s * 200)
-        while replay.poll() is None and time.monotonic() < deadline and (want is None or len(pressures) < want):
+        while (replay.poll() is None and time.monotonic() < deadline
+               and (want is None or len(pressures) < want)):
             time.sleep(0.1)
         time.sleep(0.5)
     finally:
@@ -99,7 +139,8 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
                 replay.wait()
         nodes.close()
         session.close()
-    figures = _latency_figures(np.array(sorted(pressures), dtype=np.int64), np.array(sorted(masses), dtype=np.int64))
+    figures = _latency_figures(np.array(sorted(pressures), dtype=np.int64),
+                               np.array(sorted(masses), dtype=np.int64))
     return figures | {'load_average': (load0 + os.getloadavg()[0]) / 2, 'cores': os.cpu_count(),
                       'sim_time': sim_time}
 
@@ -113,7 +154,8 @@ def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
     and those pressure messages wait for the next valid one).
     """
     if received.size == 0 or sent.size == 0:
-        return {'samples': 0, 'pressure_messages': int(sent.size), 'mass_messages': int(received.size)}
+        return {'samples': 0, 'pressure_messages': int(sent.size),
+                'mass_messages': int(received.size)}
     sent = sent[max(int(np.searchsorted(sent, received[0])) - 1, 0):]
     nxt = np.searchsorted(received, sent, side='right')
     has = nxt < received.size
@@ -127,11 +169,10 @@ def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
             'max_ms': float(np.max(lat)) if lat.size else None}
 
 
-def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
-        pipeline: bool = True, duration_s: float = 30.0, domain: int | None = None) -> dict[str, Any]:
+def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
+        bag: str | os.PathLike[str], pipeline: bool = True, duration_s: float = 30.0,
+        domain: int | None = None) -> dict[str, Any]:
     """CPU use (% of one core) of the pipeline or the three nodes while the bag plays at 1×."""
-    import psutil
-
     domain = private_domain(31 if pipeline else 41) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=False)
@@ -152,7 +193,7 @@ def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str
         replay.stop.set()
         player.join(timeout=5.0)
         per = {name: 100.0 * ((b.user + b.system) - (a.user + a.system)) / elapsed
-               for name, a, b in zip(nodes.names, before, after)}
+               for name, a, b in zip(nodes.names, before, after, strict=True)}
         figures.update(seconds=elapsed, cpu_percent=per, total_percent=sum(per.values()),
                        load_average=(load0 + os.getloadavg()[0]) / 2, cores=os.cpu_count())
     finally:
@@ -161,8 +202,9 @@ def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str
     return figures
 
 
-def loss(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str], bag: str | os.PathLike[str],
-         rate: float = 5.0, pipeline: bool = True, domain: int | None = None) -> dict[str, Any]:
+def loss(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
+         bag: str | os.PathLike[str], rate: float = 5.0, pipeline: bool = True,
+         domain: int | None = None) -> dict[str, Any]:
     """Messages sent by the replay at `rate` vs received by the nodes (their /diagnostics)."""
     domain = private_domain(51) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
@@ -182,7 +224,8 @@ def loss(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     return _loss_figures(sent, latest, rate, played_s)
 
 
-def _loss_figures(sent: dict[str, int], latest: dict, rate: float, played_s: float) -> dict[str, Any]:
+def _loss_figures(sent: dict[str, int], latest: dict, rate: float,
+                  played_s: float) -> dict[str, Any]:
     kv = {name.rsplit('/', 1)[-1]: key_values(s) for name, s in latest.items()}
     ingest = kv.get('sensor_ingest', {})
     inputs = {}
@@ -203,8 +246,9 @@ def _loss_figures(sent: dict[str, int], latest: dict, rate: float, played_s: flo
     lost += sent.get(pressures, 0) - torque_pressures
     return {'rate': rate, 'replay_s': played_s, 'inputs': inputs, 'hops': hops,
             'torque_pressures_received': torque_pressures, 'lost_total': lost,
-            'bad': {name: {k: v for k, v in values.items() if k.startswith('bad ')} for name, values in kv.items()},
+            'bad': {name: {k: v for k, v in values.items() if k.startswith('bad ')}
+                    for name, values in kv.items()},
             'lifts': int(kv.get('payload_estimator', {}).get('lifts', 0))}
 
 
-__all__ = ['cpu', 'latency', 'loss', 'NODE_EXECUTABLES']
+__all__ = ['NODE_EXECUTABLES', 'cpu', 'latency', 'loss']
