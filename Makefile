@@ -61,7 +61,7 @@ test: $(STAMP) $(MSGS_STAMP) check
 
 # The unit subset: no DDS (the `dds` marker), nothing slow (`slow`: colcon builds, CLI runs over
 # the shipped bags, simulations); under a minute on two cores.
-test-fast: $(STAMP) $(MSGS_STAMP)
+test-fast: $(STAMP) $(MSGS_STAMP) check
 	$(BIN)/python -m pytest -q -p no:cacheprovider -m 'not dds and not slow' $(PKG)/test
 
 demo: $(STAMP) $(MSGS_STAMP)
