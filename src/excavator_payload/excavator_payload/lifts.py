@@ -392,6 +392,8 @@ class LiftDetector:
     _armed_until: float = field(default=-math.inf, repr=False)
     _contact_at: float = field(default=-math.inf, repr=False)
     _topped_up: bool = field(default=False, repr=False)
+    _rearmed: bool = field(default=False, repr=False)
+    """Armed again by a lift too short to weigh while the bucket still read loaded (see _step_lift)."""
     _gross: Weighing | None = field(default=None, repr=False)
     _gross_flags: tuple[str, ...] = field(default=(), repr=False)
     _dumped_at: float = field(default=0.0, repr=False)
@@ -408,6 +410,7 @@ class LiftDetector:
         self._pending.clear()
         self._above_since = None
         self._armed_until = -math.inf
+        self._rearmed = False
         self._contact_at = -math.inf
         self._gross = None
         self._tare.clear()
@@ -463,6 +466,7 @@ class LiftDetector:
         return done
 
     def _on_contact(self, block: Block) -> None:
+        self._rearmed = False
         if self.phase == 'loaded':
             self._clear_lift()
             self._topped_up = True
@@ -483,6 +487,8 @@ class LiftDetector:
         if not (armed and heavy):
             self._above_since = None
             self._pending.clear()
+            if self._rearmed:
+                self._armed_until, armed, self._rearmed = -math.inf, False, False
             if self.phase == 'digging' and not armed:
                 self.phase = 'empty'
                 self._topped_up = False
@@ -513,10 +519,16 @@ class LiftDetector:
         flags = ('top_up',) if self._topped_up else ()
         self._clear_lift()
         self._above_since = None
-        self._armed_until = -math.inf
         if gross is None:
-            self.phase = 'empty'
+            # too short to weigh: if the bucket still reads loaded, the reading settling after a
+            # dig (its tip force fading) passed for a lift and its dump, and the dig keeps it armed
+            loaded = self.mass_kg is not None and self.mass_kg > cfg.on_kg
+            self._rearmed = loaded and block.t1 <= self._armed_until
+            if not self._rearmed:
+                self._armed_until = -math.inf
+            self.phase = 'digging' if self._rearmed else 'empty'
             return None
+        self._armed_until = -math.inf
         if not cfg.tare:
             self.phase = 'empty'
             return lift_from(gross, None, cfg, self.uncertainty, flags)

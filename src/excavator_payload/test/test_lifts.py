@@ -125,6 +125,16 @@ def test_a_biased_empty_return_swing_invents_nothing():
     assert run(stream([free(1.0, 0.0)] + [free(3.0, 250.0), free(3.0, 0.0)] * 6))[0] == []
 
 
+def test_a_tip_force_fading_after_the_dig_does_not_lose_the_lift():
+    """After the rows agree again the fading tip force still reads thousands of kg for a second
+    (seen at the start of a simulated 20 t cycle): it passes for a lift that is dumped at once,
+    too short to weigh. The dig keeps the detector armed: the carry that follows is the lift."""
+    fade = [free(0.2, m) for m in (6000.0, 5500.0, 4500.0, 3000.0, 1500.0)]
+    pieces = [free(1.0, 0.0), dig(), *fade, free(5.0, 750.0), free(2.0, 0.0)]
+    lifts, det, _ = run(stream(pieces))
+    assert [round(lift.mass_kg) for lift in lifts] == [750] and det.phase == 'empty'
+
+
 def test_a_dig_without_a_load_arms_only_for_a_while():
     cfg = NO_TARE
     pieces = [free(1.0, 0.0), dig(), free(cfg.arm_s + 2.0, 0.0), free(4.0, 300.0), free(2.0, 0.0)]
