@@ -263,7 +263,7 @@ def analytical_from_parameters(params: Mapping[str, Any],
     get = section.get
 
     def number(key: str, positive: bool = False, nonnegative: bool = False) -> float:
-        value = get(key, float)
+        value = float(get(key, float))
         if not np.isfinite(value):
             raise ModelError(f'{source}: {ROOT}.{key}: must be finite')
         if positive and value <= 0.0:
@@ -359,7 +359,8 @@ def no_load_torques(machine: Machine, params: AnalyticalParameters, sig: ArmSign
     clean = _finite(sig)
     geom = geometry(machine)
     tau = decoupled_torques(clean.motion, geom, params.pi(geom))
-    return tau + decouple(clean.dtheta * params.damping)
+    total: Array = tau + decouple(clean.dtheta * params.damping)
+    return total
 
 
 def analytical_load_terms(machine: Machine, params: AnalyticalParameters,
@@ -400,7 +401,8 @@ class _Samples:
 def _joint_regressor(motion: Motion, geom: ArmGeometry) -> Array:
     """(N,3,P) regressor in joint rows [τ2, τ3, τ4]: the equilibrium of everything outboard of each
     joint."""
-    return np.einsum('ij,njp->nip', _TO_JOINT, regressor(motion, geom))
+    rows: Array = np.einsum('ij,njp->nip', _TO_JOINT, regressor(motion, geom))
+    return rows
 
 
 def _stack(parts: list[_Samples]) -> _Samples:

@@ -10,6 +10,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from excavator_payload.errors import UserError
 
@@ -27,7 +28,7 @@ VERBS: tuple[tuple[str, str], ...] = (
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage mistakes in one line and exits 2."""
 
-    def error(self, message: str) -> None:
+    def error(self, message: str) -> NoReturn:
         sys.stderr.write(f'{self.prog}: error: {message}\n')
         raise SystemExit(2)
 

@@ -58,10 +58,10 @@ def pin_geometry(machine: Machine, name: str) -> PinGeometry:
 def _pins(base: tuple[float, float], pivot: tuple[float, float], rod_end: tuple[float, float],
           on_rocker: bool) -> PinGeometry:
     """PinGeometry of plain pins, built once (it is asked for at every sample), read-only."""
-    arrays = [np.array(v, dtype=float) for v in (base, pivot, rod_end)]
-    for a in arrays:
+    p, c, r = (np.array(v, dtype=np.float64) for v in (base, pivot, rod_end))
+    for a in (p, c, r):
         a.flags.writeable = False
-    return PinGeometry(*arrays, on_rocker)
+    return PinGeometry(p, c, r, on_rocker)
 
 
 def _theta(theta: ArrayLike) -> FloatArray:
@@ -87,7 +87,8 @@ def _driving_angles(machine: Machine, theta: FloatArray,
 def cylinder_length(geometry: PinGeometry, angle: ArrayLike) -> FloatArray:
     """ℓ = |c + R(angle)·r - p| of one cylinder at the angle of its rod end's link."""
     q = geometry.pivot + rotate(angle, geometry.rod_end)
-    return np.hypot(q[..., 0] - geometry.base[0], q[..., 1] - geometry.base[1])
+    length: FloatArray = np.hypot(q[..., 0] - geometry.base[0], q[..., 1] - geometry.base[1])
+    return length
 
 
 def cylinder_lengths(machine: Machine, theta: ArrayLike,

@@ -88,7 +88,7 @@ class StreamingSavitzkyGolay:
 
     filt: SavitzkyGolay
     derivs: tuple[int, ...] = (0, 1)
-    _buf: deque = field(default_factory=deque, init=False, repr=False)
+    _buf: deque[np.ndarray] = field(default_factory=deque, init=False, repr=False)
     _last_t: float | None = field(default=None, init=False, repr=False)
     _taps: np.ndarray = field(init=False, repr=False)
 
@@ -108,7 +108,8 @@ class StreamingSavitzkyGolay:
         self._buf.append(np.asarray(x, dtype=float))
         if len(self._buf) < self.filt.length:
             return None
-        return self._taps @ np.stack(self._buf)
+        estimate: np.ndarray = self._taps @ np.stack(self._buf)
+        return estimate
 
 
 def savgol_taps(length: int, order: int, deriv: int, delta: float) -> np.ndarray:

@@ -38,9 +38,11 @@ from the right), SI throughout.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 PARAM_NAMES: tuple[str, ...] = (
     'pi_d1', 'pi_d2', 'pi_d3',
@@ -102,7 +104,7 @@ class ArmGeometry:
             object.__setattr__(self, name, value)
 
 
-def _as_samples(x: np.ndarray | float, name: str, n: int | None, width: int | None) -> np.ndarray:
+def _as_samples(x: ArrayLike, name: str, n: int | None, width: int | None) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if width is None:
         if arr.ndim == 0 and n is not None:
@@ -119,7 +121,7 @@ def _as_samples(x: np.ndarray | float, name: str, n: int | None, width: int | No
     return arr
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, init=False)
 class Motion:
     """Arm state for N samples (eq. 14–15 inputs).
 
@@ -138,29 +140,31 @@ class Motion:
     g_plane: np.ndarray
     omega_s: np.ndarray
 
-    def __post_init__(self) -> None:
-        eps = _as_samples(self.eps, 'eps', None, 3)
-        n = eps.shape[0]
+    def __init__(self, eps: ArrayLike, deps: ArrayLike, ddeps: ArrayLike, phi: ArrayLike,
+                 g_plane: ArrayLike, omega_s: ArrayLike) -> None:
+        """The inputs as arrays or scalars, normalised (and checked) to the shapes above."""
+        samples = _as_samples(eps, 'eps', None, 3)
+        n = samples.shape[0]
         values = {
-            'eps': eps,
-            'deps': _as_samples(self.deps, 'deps', n, 3),
-            'ddeps': _as_samples(self.ddeps, 'ddeps', n, 3),
-            'phi': _as_samples(self.phi, 'phi', n, None),
-            'g_plane': _as_samples(self.g_plane, 'g_plane', n, None),
-            'omega_s': _as_samples(self.omega_s, 'omega_s', n, None),
+            'eps': samples,
+            'deps': _as_samples(deps, 'deps', n, 3),
+            'ddeps': _as_samples(ddeps, 'ddeps', n, 3),
+            'phi': _as_samples(phi, 'phi', n, None),
+            'g_plane': _as_samples(g_plane, 'g_plane', n, None),
+            'omega_s': _as_samples(omega_s, 'omega_s', n, None),
         }
         for name, value in values.items():
             object.__setattr__(self, name, value)
 
     def __len__(self) -> int:
-        return self.eps.shape[0]
+        return int(self.eps.shape[0])
 
     @staticmethod
-    def static(eps: np.ndarray, phi: np.ndarray | float, g_plane: np.ndarray | float) -> Motion:
+    def static(eps: ArrayLike, phi: ArrayLike, g_plane: ArrayLike) -> Motion:
         """A resting arm (eq. 4–6): zero rates, accelerations and slew rate."""
-        eps = _as_samples(eps, 'eps', None, 3)
-        zeros = np.zeros_like(eps)
-        return Motion(eps, zeros, zeros, phi, g_plane, np.zeros(eps.shape[0]))
+        samples = _as_samples(eps, 'eps', None, 3)
+        zeros = np.zeros_like(samples)
+        return Motion(samples, zeros, zeros, phi, g_plane, np.zeros(samples.shape[0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -322,7 +326,8 @@ def _terms(eps: np.ndarray, deps: np.ndarray, ddeps: np.ndarray, phi: np.ndarray
     return terms
 
 
-def _blocks(motion: Motion, geom: ArmGeometry):
+def _blocks(motion: Motion,
+            geom: ArmGeometry) -> Iterator[tuple[slice, dict[tuple[int, int], np.ndarray]]]:
     """Yield (slice, terms) over blocks of samples."""
     n = len(motion)
     for a in range(0, n, _CHUNK):
@@ -346,7 +351,8 @@ def regressor(motion: Motion, geom: ArmGeometry) -> np.ndarray:
 
 def _weighted(motion: Motion, geom: ArmGeometry, weights: np.ndarray) -> np.ndarray:
     """Y·w (N,3) without forming Y."""
-    return weighted_sums(motion, geom, np.asarray(weights, dtype=float)[None, :])[0]
+    sums: np.ndarray = weighted_sums(motion, geom, np.asarray(weights, dtype=float)[None, :])[0]
+    return sums
 
 
 def weighted_sums(motion: Motion, geom: ArmGeometry, weights: np.ndarray) -> np.ndarray:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -121,9 +122,9 @@ class LoadTerms:
 
     def take(self, index: slice | np.ndarray) -> LoadTerms:
         """The terms of the given samples."""
-        return LoadTerms(**{f.name: None if getattr(self, f.name) is None
-                            else getattr(self, f.name)[index]
-                            for f in fields(self)})
+        values: dict[str, Any] = {f.name: None if getattr(self, f.name) is None
+                                  else getattr(self, f.name)[index] for f in fields(self)}
+        return LoadTerms(**values)
 
     @staticmethod
     def join(parts: Sequence[LoadTerms]) -> LoadTerms:
@@ -132,7 +133,8 @@ class LoadTerms:
         def stack(name: str) -> np.ndarray | None:
             values = [getattr(p, name) for p in parts]
             return None if any(v is None for v in values) else np.concatenate(values)
-        return LoadTerms(**{f.name: stack(f.name) for f in fields(LoadTerms)})
+        joined: dict[str, Any] = {f.name: stack(f.name) for f in fields(LoadTerms)}
+        return LoadTerms(**joined)
 
 
 def no_load_torques(machine: Machine, model: PayloadModel, sig: ArmSignals,
@@ -149,8 +151,9 @@ def _friction(model: PayloadModel, clean: ArmSignals, directions: np.ndarray | N
     tau = tau + friction_regressor(clean.jac, clean.ldot, model.friction_shape) @ model.friction
     if directions is None:
         directions = motion_directions(clean.ldot, model.friction_shape.v_stribeck)
-    return tau + rest_friction_regressor(clean.jac, clean.ldot, directions,
-                                         model.friction_shape.v_eps) @ model.rest_friction
+    held = rest_friction_regressor(clean.jac, clean.ldot, directions, model.friction_shape.v_eps)
+    total: np.ndarray = tau + held @ model.rest_friction
+    return total
 
 
 def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
@@ -191,7 +194,9 @@ def extrapolation_variance(model: PayloadModel, jac: np.ndarray, ldot: np.ndarra
     viscous = model.friction.reshape(3, -1)[:, TERMS.index('viscous')]
     excess = np.maximum(np.abs(np.nan_to_num(ldot)) - model.speed_range, 0.0)
     force = EXTRAPOLATION * np.abs(viscous) * excess
-    return ((np.nan_to_num(jac) * force)[:, None, :] * DECOUPLING[None, :, :]) ** 2 @ np.ones(3)
+    lever = (np.nan_to_num(jac) * force)[:, None, :] * DECOUPLING[None, :, :]
+    var: np.ndarray = lever**2 @ np.ones(3)
+    return var
 
 
 def load_point_derivatives(point: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
@@ -225,7 +230,7 @@ class MethodResult:
     mass_kg: float | None
     samples: int
 
-    def as_json(self) -> dict:
+    def as_json(self) -> dict[str, Any]:
         return {'mass_kg': None if self.mass_kg is None else round(float(self.mass_kg), 3),
                 'samples': self.samples}
 
@@ -243,13 +248,14 @@ def weigh_methods(sig: ArmSignals, terms: LoadTerms) -> dict[str, MethodResult]:
     """The paper's four scenarios over one record."""
     moving = segmentation.moving_mask(sig.motion.deps, terms.valid)
     poses = segmentation.rest_poses(sig.t, sig.motion.deps, terms.valid)
-    per_pose = [lsq_mass(terms, _interval_mask(len(sig), p)) for p in poses]
-    per_pose = [r.mass_kg for r in per_pose if r.mass_kg is not None]
+    pose_masses = [r.mass_kg for r in (lsq_mass(terms, _interval_mask(len(sig), p)) for p in poses)
+                   if r.mass_kg is not None]
     windows = segmentation.moving_windows(sig.t, moving)
     per_window = [lsq_mass(terms, _interval_mask(len(sig), w)) for w in windows]
     used = [r for r in per_window if r.mass_kg is not None]
     return {
-        'static': MethodResult(float(np.mean(per_pose)) if per_pose else None, len(per_pose)),
+        'static': MethodResult(float(np.mean(pose_masses)) if pose_masses else None,
+                               len(pose_masses)),
         'windowed': MethodResult(float(np.mean([r.mass_kg for r in used])) if used else None,
                                  int(sum(r.samples for r in used))),
         'moving': lsq_mass(terms, moving),

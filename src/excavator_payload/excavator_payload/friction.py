@@ -37,7 +37,8 @@ class FrictionShape:
 
     def resting(self, ldot: np.ndarray) -> np.ndarray:
         """h(ℓ̇) = exp(−(ℓ̇/v_eps)²): 1 at rest, 0 sliding."""
-        return np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_eps) ** 2)
+        h: np.ndarray = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_eps) ** 2)
+        return h
 
 
 BROAD = 5.0

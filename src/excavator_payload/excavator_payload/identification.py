@@ -172,7 +172,9 @@ def static_mape(fit: Fit, poses: Poses, index: np.ndarray) -> np.ndarray:
     """Mean absolute percentage error of predicted τ4, τ34, τ23 on the given poses (Table 2)."""
     pred = static_regressor(poses.eps[index], poses.g_plane[index]) @ fit.values
     meas = poses.tau_dec[index]
-    return 100.0 * np.mean(np.abs(pred - meas) / np.maximum(np.abs(meas), 1e-9), axis=0)
+    mape: np.ndarray = 100.0 * np.mean(np.abs(pred - meas) / np.maximum(np.abs(meas), 1e-9),
+                                       axis=0)
+    return mape
 
 
 # --- dynamic samples --------------------------------------------------------------------------
@@ -370,7 +372,8 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
     _, inverse = np.unique(clusters, return_inverse=True)
     sums = np.zeros((inverse.max() + 1, a.shape[-1]))
     np.add.at(sums, inverse, score)
-    return cov @ (sums.T @ sums + prior.information()) @ cov
+    robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
+    return robust
 
 
 def speed_range(data: DynamicData) -> np.ndarray:
@@ -536,6 +539,7 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
         log(f'friction shape: sliding above {shape.v_eps * 1e3:g} mm/s, Stribeck speed '
             f'{shape.v_stribeck * 1e3:g} mm/s')
     full, noise = fit_full(machine, everything, shape, static_fit.values, filt.rate_hz, warn)
+    assert full.covariance is not None, 'fit_full gives the posterior covariance'
     p = len(PARAM_NAMES)
     q = p + len(FRICTION_NAMES)
     pi_s1, pi_s2 = full.value('pi_s1'), full.value('pi_s2')

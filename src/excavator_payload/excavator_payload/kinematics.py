@@ -55,9 +55,9 @@ def _pair(x: FloatArray, z: FloatArray) -> FloatArray:
 def cross2(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """The 2-D cross product a x b = a_x b_z - a_z b_x (positive when b is counter-clockwise of
     a)."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    u = np.asarray(a, dtype=np.float64)
+    v = np.asarray(b, dtype=np.float64)
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
 def _perp(u: FloatArray) -> FloatArray:
@@ -145,7 +145,8 @@ def slew_rate(gyro_cabin: ArrayLike, mount_angle: float) -> FloatArray:
     """Rate about the cabin's z (slew) axis, ω_s = ω_x sin m + ω_z cos m, m the cabin IMU's mount
     angle."""
     g = np.asarray(gyro_cabin, dtype=float)
-    return g[..., 0] * np.sin(mount_angle) + g[..., 2] * np.cos(mount_angle)
+    rate: FloatArray = g[..., 0] * np.sin(mount_angle) + g[..., 2] * np.cos(mount_angle)
+    return rate
 
 
 # --- the four-bar P-M-L-J4 (contract section 3) -------------------------------------

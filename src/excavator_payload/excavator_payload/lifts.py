@@ -63,6 +63,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -156,7 +157,7 @@ class Lift:
     partial: bool = False
     flags: tuple[str, ...] = ()
 
-    def as_json(self) -> dict:
+    def as_json(self) -> dict[str, Any]:
         return {'start': round(self.start, 3), 'end': round(self.end, 3),
                 'mass_kg': round(self.mass_kg, 2), 'sigma_kg': round(self.sigma_kg, 2),
                 'gross_kg': round(self.gross_kg, 2), 'tare_kg': round(self.tare_kg, 2),
@@ -227,7 +228,8 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     qy, qs = q * y23, q[:, None] * sk
 
     def total(x: Array) -> Array:
-        return per_block(x).sum(axis=1)
+        sums: Array = per_block(x).sum(axis=1)
+        return sums
 
     a, b = total(qy * d23), total(qy * y23)
     u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
@@ -246,7 +248,7 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     resting = np.zeros((n, 3)) if terms.resting is None else np.where(mask, terms.resting[:n], 1.0)
     slid = per_block(resting).min(axis=1) < SLIDING
     tt = t[:n].reshape(nb, BLOCK)
-    allok = valid.reshape(nb, BLOCK).all(axis=1)
+    allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
     return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k],
                   float(a[k]), float(b[k]), u[k], v[k], gram[k], float(r0[k]), rk[k],
                   float(w0[k]), w1[k], w2[k], None if gy is None else gy[k],
@@ -323,7 +325,7 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
         np.add.at(big_u, j, blk.u)
         np.add.at(big_v, j, blk.v)
         np.add.at(gram, (np.repeat(j, N_EFFECTS), np.tile(j, N_EFFECTS)), blk.gram.reshape(-1))
-    z = np.linalg.solve(np.eye(k) + gram, big_u) if k else np.zeros(0)
+    z: np.ndarray = np.linalg.solve(np.eye(k) + gram, big_u) if k else np.zeros(0)
     den = b - float(big_u @ z)
     if den <= 0.0 or b <= 0.0:
         return None
@@ -331,9 +333,11 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     random_var = _noise_var(body, ids, z, den, unc.correlation_s)
     random_var += float(np.sum(((big_u - gram @ z) / den) ** 2))
     sensitivity = None
-    if all(blk.gy is not None for blk in body):
-        gy = np.sum([blk.gy for blk in body], axis=0)
-        gz = sum(z[j] @ blk.gs for blk, j in zip(body, ids, strict=True)) if k else 0.0
+    gys = [blk.gy for blk in body if blk.gy is not None]
+    gss = [(blk.gs, j) for blk, j in zip(body, ids, strict=True) if blk.gs is not None]
+    if len(gys) == len(gss) == len(body):
+        gy: Array = np.sum(gys, axis=0)
+        gz = sum((z[j] @ gs for gs, j in gss), np.zeros_like(gy))
         sensitivity = (gy - gz) / den
     hy = np.sum([blk.hy for blk in body], axis=0)
     hz = sum(z[j] @ blk.hs for blk, j in zip(body, ids, strict=True)) if k else 0.0
@@ -384,18 +388,18 @@ class LiftDetector:
     mass_kg: float | None = None
     sigma_kg: float | None = None
     contact: bool = False
-    _short: deque = field(default_factory=deque, repr=False)
-    _lift: list = field(default_factory=list, repr=False)
+    _short: deque[Block] = field(default_factory=deque, repr=False)
+    _lift: list[Block] = field(default_factory=list, repr=False)
     _lift_sums: Array = field(default_factory=lambda: np.zeros(2), repr=False)
     _above_since: float | None = field(default=None, repr=False)
-    _pending: list = field(default_factory=list, repr=False)
+    _pending: list[Block] = field(default_factory=list, repr=False)
     _armed_until: float = field(default=-math.inf, repr=False)
     _contact_at: float = field(default=-math.inf, repr=False)
     _topped_up: bool = field(default=False, repr=False)
     _gross: Weighing | None = field(default=None, repr=False)
     _gross_flags: tuple[str, ...] = field(default=(), repr=False)
     _dumped_at: float = field(default=0.0, repr=False)
-    _tare: list = field(default_factory=list, repr=False)
+    _tare: list[Block] = field(default_factory=list, repr=False)
 
     def reset(self) -> None:
         """Forget everything (a fault or a gap): a lift in progress is dropped."""
@@ -441,9 +445,10 @@ class LiftDetector:
         self._short.append(block)
         while len(self._short) > max(cfg.blocks_for(cfg.short_s), 1):
             self._short.popleft()
-        yd = sum(b.yd for b in self._short)
-        yy = sum(b.yy for b in self._short)
-        sd = sum(b.sd for b in self._short)
+        zero = np.zeros_like(block.yd)
+        yd = sum((b.yd for b in self._short), zero)
+        yy = sum((b.yy for b in self._short), zero)
+        sd = sum((b.sd for b in self._short), zero)
         m34 = yd[0] / yy[0] if yy[0] > 0 else np.nan
         m23 = yd[1] / yy[1] if yy[1] > 0 else np.nan
         s34 = sd[0] / yy[0] if yy[0] > 0 else 0.0

@@ -56,21 +56,18 @@ class PayloadModel:
     alpha4: float
     friction_shape: FrictionShape = FrictionShape()
     filter: SavitzkyGolay = SavitzkyGolay()
-    covariance: np.ndarray | None = None
-    noise: NoiseModel | None = None
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((len(ALL_NAMES),) * 2))
+    noise: NoiseModel = field(default_factory=lambda: NoiseModel.constant(np.full(3, 300.0)))
     speed_range: np.ndarray = field(default_factory=lambda: np.full(3, 10.0))
     quality: Mapping[str, Any] = field(default_factory=dict)
     provenance: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(ALL_NAMES)
-        cov = (np.zeros((n, n)) if self.covariance is None
-               else np.asarray(self.covariance, dtype=float))
+        cov = np.asarray(self.covariance, dtype=float)
         if cov.shape != (n, n):
             raise ValueError(f'covariance: expected {n}x{n}, got {cov.shape}')
         object.__setattr__(self, 'covariance', 0.5 * (cov + cov.T))
-        if self.noise is None:
-            object.__setattr__(self, 'noise', NoiseModel.constant(np.full(3, 300.0)))
 
     @property
     def theta(self) -> np.ndarray:
@@ -153,7 +150,7 @@ class Section:
             raise self.error(key, f'wrong type {type(node).__name__}')
         return node
 
-    def mapping(self, key: str) -> dict:
+    def mapping(self, key: str) -> dict[str, Any]:
         """An optional free-form mapping (quality, provenance)."""
         node = self.node.get(key, {}) or {}
         if not isinstance(node, Mapping):

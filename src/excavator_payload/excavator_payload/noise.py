@@ -84,7 +84,8 @@ class NoiseModel:
 
     def resting(self, ldot: Array) -> Array:
         """h (N,3) per cylinder."""
-        return np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_hold) ** 2)
+        h: Array = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_hold) ** 2)
+        return h
 
     def parts(self, jac: Array, ldot: Array) -> tuple[Array, Array]:
         """The independent variance d (N,3) per row and the random effects' amplitudes s (N,3 rows,
@@ -102,7 +103,8 @@ class NoiseModel:
     def variance(self, jac: Array, ldot: Array) -> Array:
         """The total σ_r² (N,3) of the rows [τ4, τ34, τ23]."""
         d, s = self.parts(jac, ldot)
-        return d + np.sum(s * s, axis=2)
+        total: Array = d + np.sum(s * s, axis=2)
+        return total
 
     @staticmethod
     def constant(rms: Array, correlation_s: Array | None = None) -> NoiseModel:

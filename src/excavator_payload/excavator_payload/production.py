@@ -48,7 +48,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 from urllib.parse import quote
 
 from excavator_payload import __version__
@@ -235,7 +235,7 @@ def chain_hash(prev_hash: str, values: dict[str, object]) -> str:
     return hashlib.sha256(f'{prev_hash}\n{text}'.encode()).hexdigest()
 
 
-def _canonical(row: sqlite3.Row | dict) -> dict[str, object]:
+def _canonical(row: sqlite3.Row | dict[str, object]) -> dict[str, object]:
     """The hashed columns of a row, each as its declared type (ValueError for a foreign value)."""
     out: dict[str, object] = {}
     for name in _NAMES:
@@ -244,7 +244,7 @@ def _canonical(row: sqlite3.Row | dict) -> dict[str, object]:
         if value is None:
             out[name] = None
         elif kind == 'REAL':
-            if isinstance(value, (str, bytes)):
+            if not isinstance(value, (int, float)):
                 raise ValueError(f'{name} is not a number')
             out[name] = float(value)
         elif kind == 'INTEGER':
@@ -448,7 +448,7 @@ class ProductionReader:
 
 
 def _trucks_from_rows(rows: Iterable[sqlite3.Row]) -> list[TruckRecord]:
-    trucks: dict[int, dict] = {}
+    trucks: dict[int, dict[str, Any]] = {}
     for row in rows:
         n = int(row['truck'])
         t = trucks.setdefault(n, {'opened_at': None, 'closed_at': None, 'target_kg': 0.0,
@@ -482,6 +482,9 @@ class ProductionLog(ProductionReader):
     progress; `restore()` gives the truck in progress; `add_lift`, `set_target`
     and `close_truck` return only once their records are on disk.
     """
+
+    _seq: int  # the last record's sequence number (0: none yet)
+    _head: str  # the last record's hash (GENESIS: none yet)
 
     def __init__(self, path: str | Path, *, machine: str, params_sha256: str,
                  target_kg: float = 0.0, version: str = __version__,
@@ -690,7 +693,8 @@ class ProductionLog(ProductionReader):
                          f'({", ".join("?" * (len(_NAMES) + 2))})',
                          (seq, *(canonical[n] for n in _NAMES), digest))
         self._seq, self._head = seq, digest
-        return self._db.execute(f'{_SELECT} WHERE seq = ?', (seq,)).fetchone()
+        stored: sqlite3.Row = self._db.execute(f'{_SELECT} WHERE seq = ?', (seq,)).fetchone()
+        return stored
 
 
 def _with_lift(truck: TruckRecord, lift: LiftRecord) -> TruckRecord:

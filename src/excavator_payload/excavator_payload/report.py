@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -23,7 +24,8 @@ PAPER_TABLE5 = dict(zip(TAU23_NAMES,
 PAPER_TABLE6 = (4.20, 5.24, 5.67, 3.85)
 
 
-def _pyplot():
+def _pyplot() -> ModuleType:
+    """matplotlib.pyplot on the Agg backend (no display), imported when a plot is drawn."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt

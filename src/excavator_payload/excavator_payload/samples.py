@@ -170,7 +170,7 @@ def pair_latest(imus: Mapping[str, ImuLike], pressures: PressureLike) -> Samples
             v = np.asarray(values, dtype=np.float64).reshape(-1, width)
             if v.shape[0] == 0:
                 return np.full((n, width), np.nan)
-            out = v[safe]
+            out: FloatArray = v[safe]
             out[~have] = np.nan
             return out
 
@@ -201,7 +201,8 @@ def pressures_in_range(data: ArrayLike, scale: float) -> BoolArray:
     """(N,) whether each row of raw pressures (N, 6), times `scale` in Pa, lies within
     [PRESSURE_MIN_PA, PRESSURE_MAX_PA]."""
     pa = np.asarray(data, dtype=np.float64).reshape(-1, PRESSURE_COUNT) * scale
-    return np.all((pa >= PRESSURE_MIN_PA) & (pa <= PRESSURE_MAX_PA), axis=1)
+    ok: BoolArray = np.all((pa >= PRESSURE_MIN_PA) & (pa <= PRESSURE_MAX_PA), axis=1)
+    return ok
 
 
 class LatestPairer:
@@ -264,6 +265,6 @@ class LatestPairer:
 def _floats(values: ArrayLike, n: int) -> tuple[float, ...]:
     """n floats from a tuple of them (as the nodes decode messages) or any array-like of n
     values."""
-    if type(values) is tuple and len(values) == n:
+    if isinstance(values, tuple) and len(values) == n:
         return values
     return tuple(np.asarray(values, dtype=np.float64).reshape(n).tolist())

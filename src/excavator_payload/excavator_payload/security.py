@@ -23,6 +23,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
+from typing import NoReturn
 
 from excavator_payload.errors import UserError
 
@@ -203,7 +204,7 @@ def _profile(element: ET.Element, where: str) -> Profile:
         if extra:
             raise PolicyError(f'{where}: <{child.tag}> has attribute {sorted(extra)[0]!r}; '
                               f'expected {" or ".join(actions)}')
-        given = [(a, child.get(a)) for a in actions if child.get(a) is not None]
+        given = [(a, q) for a in actions if (q := child.get(a)) is not None]
         if not given:
             raise PolicyError(f'{where}: <{child.tag}> allows nothing (no {" or ".join(actions)})')
         for action, qualifier in given:
@@ -517,7 +518,7 @@ tools/make_keystore runs these and signs their output.
 class _Parser(argparse.ArgumentParser):
     """argparse that reports usage mistakes in one line and exits 2."""
 
-    def error(self, message: str) -> None:
+    def error(self, message: str) -> NoReturn:
         sys.stderr.write(f'{self.prog}: error: {message}\n')
         raise SystemExit(2)
 

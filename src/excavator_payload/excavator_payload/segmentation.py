@@ -40,7 +40,8 @@ def runs(mask: np.ndarray) -> list[Interval]:
 
 def link_speed(deps: np.ndarray) -> np.ndarray:
     """Largest in-plane link rate |ε̇| of the three links (N,)."""
-    return np.max(np.abs(deps), axis=1)
+    speed: np.ndarray = np.max(np.abs(deps), axis=1)
+    return speed
 
 
 def moving_mask(deps: np.ndarray, valid: np.ndarray, threshold: float = MOVING_RATE) -> np.ndarray:

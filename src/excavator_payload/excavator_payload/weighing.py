@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from excavator_payload.analytical import AnalyticalParameters, analytical_load_terms
 from excavator_payload.estimation import (
@@ -16,6 +17,7 @@ from excavator_payload.lifts import Lift, LiftConfig, Uncertainty, detect_lifts,
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
 from excavator_payload.records import Record
+from excavator_payload.signals import ArmSignals
 
 
 @dataclass(frozen=True)
@@ -28,16 +30,16 @@ class WeighResult:
     lifts: list[Lift]
     analytical: WeighResult | None = None
 
-    def as_json(self, bag: str) -> dict:
-        out = {'bag': bag,
-               'estimate_kg': _round(self.estimate_kg),
-               'methods': {k: v.as_json() for k, v in self.methods.items()},
-               'lifts': [lift.as_json() for lift in self.lifts]}
+    def as_json(self, bag: str) -> dict[str, Any]:
+        methods: dict[str, Any] = {k: v.as_json() for k, v in self.methods.items()}
+        out: dict[str, Any] = {'bag': bag, 'estimate_kg': _round(self.estimate_kg),
+                               'methods': methods,
+                               'lifts': [lift.as_json() for lift in self.lifts]}
         if self.analytical is not None:
             a = self.analytical
-            out['methods']['analytical'] = {'mass_kg': _round(a.estimate_kg),
-                                            'samples': max((m.samples for m in a.methods.values()),
-                                                           default=0)}
+            methods['analytical'] = {'mass_kg': _round(a.estimate_kg),
+                                     'samples': max((m.samples for m in a.methods.values()),
+                                                    default=0)}
             out['analytical'] = {'estimate_kg': _round(a.estimate_kg),
                                  'methods': {k: v.as_json() for k, v in a.methods.items()},
                                  'lifts': [lift.as_json() for lift in a.lifts]}
@@ -48,7 +50,7 @@ def _round(x: float | None) -> float | None:
     return None if x is None else round(float(x), 3)
 
 
-def weigh_terms(sig, terms: LoadTerms, lift_config: LiftConfig,
+def weigh_terms(sig: ArmSignals, terms: LoadTerms, lift_config: LiftConfig,
                 uncertainty: Uncertainty = Uncertainty()) -> WeighResult:
     """The four methods and the lifts over one record's load terms, whichever model made them.
 

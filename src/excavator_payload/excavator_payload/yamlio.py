@@ -30,7 +30,8 @@ class ParameterFileError(ValueError):
 def _yaml() -> YAML:
     y = YAML(typ='safe', pure=True)
     y.default_flow_style = False
-    y.sort_base_mapping_type_on_output = False
+    # set on the representer: YAML's own attribute is typed None in ruamel (None = sort)
+    y.representer.sort_base_mapping_type_on_output = False
     return y
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 
 def truth_path(bag: str | Path) -> Path:
@@ -36,6 +37,10 @@ def truth_path(bag: str | Path) -> Path:
     return bag.with_name(bag.name.rstrip('/') + '.truth.json')
 
 
-def load_truth(bag: str | Path) -> dict:
+def load_truth(bag: str | Path) -> dict[str, Any]:
     """The ground truth of a simulated bag (see the package docstring)."""
-    return json.loads(truth_path(bag).read_text())
+    path = truth_path(bag)
+    truth = json.loads(path.read_text())
+    if not isinstance(truth, dict):
+        raise ValueError(f'{path}: ground truth is not a JSON object')
+    return truth

@@ -25,7 +25,7 @@ The ground truth goes to BAG.truth.json beside the bag directory.
 """
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         'simulate',
         help='write a bag of a simulated machine (contract section 2) and its ground truth',

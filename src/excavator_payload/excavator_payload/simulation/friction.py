@@ -62,4 +62,5 @@ class CylinderFriction:
         rest_index = np.searchsorted(rest_start, np.arange(v.size), side='right') - 1
         held = held_sign * np.where(rest_index >= 0, fraction[np.maximum(rest_index, 0)], 0.0)
         fade = 1.0 - np.abs(np.tanh(v / self.smoothing_velocity))
-        return self.sliding(v) + fade * held * self.static
+        force: Array = self.sliding(v) + fade * held * self.static
+        return force

@@ -29,8 +29,9 @@ its dead points.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,6 +47,14 @@ SCENARIOS = ('static', 'dynamic', 'cycles', 'swing')
 DEFAULT_DURATION = {'static': 120.0, 'dynamic': 60.0, 'cycles': 110.0, 'swing': 40.0}
 DEG = np.pi / 180.0
 OPERATORS = ('steady', 'topup', 'swing_lift', 'mixed')
+
+_T = TypeVar('_T')
+
+
+def _three(items: Iterable[_T]) -> tuple[_T, _T, _T]:
+    """Exactly three items (one per joint) as a tuple; ValueError for any other count."""
+    a, b, c = items
+    return a, b, c
 
 
 @dataclass(frozen=True)
@@ -116,7 +125,7 @@ class Script:
     def joint_motion(self, t: Array) -> tuple[Array, Array, Array]:
         """θ, θ̇, θ̈ (N,3) at times t."""
         parts = [p(t) for p in self.joints]
-        return tuple(np.stack([p[k] for p in parts], axis=1) for k in range(3))
+        return _three(np.stack([p[k] for p in parts], axis=1) for k in range(3))
 
 
 def working_range(machine: Machine, margin: float = 4.0 * DEG,
@@ -187,7 +196,7 @@ def static_script(machine: Machine, payload: float, duration: float, rng: np.ran
     for p in pens:
         p.hold(first)
     slew.hold(first)
-    rests.append(Rest(0.0, first, tuple(float(p.value) for p in pens), (0, 0, 0)))
+    rests.append(Rest(0.0, first, _three(float(p.value) for p in pens), (0, 0, 0)))
     step_max = 12.0 * DEG
     n_base = max(1, int(np.ceil((duration - first) / 15.0)))
     strata = np.stack([rng.permutation(n_base) for _ in range(3)], axis=1)
@@ -219,12 +228,12 @@ def static_script(machine: Machine, payload: float, duration: float, rng: np.ran
             for p in pens:
                 p.hold(rest)
             slew.hold(rest)
-            rests.append(Rest(start, start + rest, tuple(float(q) for q in target),
-                              tuple(int(s) for s in np.sign(target - current))))
+            rests.append(Rest(start, start + rest, _three(float(q) for q in target),
+                              _three(int(s) for s in np.sign(target - current))))
         if done:
             break
     _finish(pens + [slew], duration)
-    return Script('static', duration, tuple(p.profile() for p in pens), slew.profile(),
+    return Script('static', duration, _three(p.profile() for p in pens), slew.profile(),
                   _constant(payload), _constant(0.0), rests, [])
 
 
@@ -292,8 +301,8 @@ def dynamic_script(machine: Machine, payload: float, duration: float, rng: np.ra
                    0.5, (1.0, 4.0), 20.0 * DEG, 30.0 * DEG)
     if not style.slew:
         slew = _constant(0.0)
-    rests = [Rest(0.0, t0, tuple(float(s) for s in start), (0, 0, 0))]
-    return Script('dynamic', duration, tuple(joints), slew, _constant(payload),
+    rests = [Rest(0.0, t0, _three(float(s) for s in start), (0, 0, 0))]
+    return Script('dynamic', duration, _three(joints), slew, _constant(payload),
                   _constant(0.0), rests, [])
 
 
@@ -330,7 +339,7 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
     for pen in pens + [slew, mass, force]:
         pen.hold(lead)
     lifts: list[Lift] = []
-    rests = [Rest(0.0, lead, tuple(float(p.value) for p in pens), (0, 0, 0))]
+    rests = [Rest(0.0, lead, _three(float(p.value) for p in pens), (0, 0, 0))]
 
     def joints_to(target: Array, seconds: float) -> float:
         """Move all joints together, slower than asked where a joint would pass its peak rate."""
@@ -410,8 +419,8 @@ def cycles_script(machine: Machine, payload: float, duration: float, rng: np.ran
         hold_all(pens + [slew, mass, force], max(pens[0].end, slew.end))
     t_end = pens[0].end
     _finish(pens + [slew, mass, force], duration)
-    rests.append(Rest(t_end, duration, tuple(float(p.value) for p in pens), (0, 0, 0)))
-    return Script('cycles', duration, tuple(p.profile() for p in pens), slew.profile(),
+    rests.append(Rest(t_end, duration, _three(float(p.value) for p in pens), (0, 0, 0)))
+    return Script('cycles', duration, _three(p.profile() for p in pens), slew.profile(),
                   mass.profile(), force.profile(), rests, lifts)
 
 
@@ -429,14 +438,15 @@ def swing_script(machine: Machine, payload: float, duration: float, rng: np.rand
     centre = _REACH_TUCKED + style.reach * (_REACH_STRETCHED - _REACH_TUCKED)
 
     def pose() -> Array:
-        return lo + np.clip(centre + rng.uniform(-0.06, 0.06, 3), 0.0, 1.0) * span
+        q: Array = lo + np.clip(centre + rng.uniform(-0.06, 0.06, 3), 0.0, 1.0) * span
+        return q
 
     pens = [KnotBuilder(float(q)) for q in pose()]
     slew = KnotBuilder(0.0)
     lead = rng.uniform(1.5, 2.5)
     for pen in pens + [slew]:
         pen.hold(lead)
-    rests = [Rest(0.0, lead, tuple(float(p.value) for p in pens), (0, 0, 0))]
+    rests = [Rest(0.0, lead, _three(float(p.value) for p in pens), (0, 0, 0))]
     side = float(rng.choice([-1.0, 1.0]))
     while True:
         target = side * rng.uniform(60.0, 100.0) * DEG
@@ -460,7 +470,7 @@ def swing_script(machine: Machine, payload: float, duration: float, rng: np.rand
             pen.hold_until(slew.end)
         side = -side
     _finish(pens + [slew], duration)
-    return Script('swing', duration, tuple(p.profile() for p in pens), slew.profile(),
+    return Script('swing', duration, _three(p.profile() for p in pens), slew.profile(),
                   _constant(payload), _constant(0.0), rests, [])
 
 

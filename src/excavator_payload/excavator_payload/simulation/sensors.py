@@ -25,10 +25,12 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 Array = NDArray[np.float64]
+PointTerm = tuple[complex, Array, Array, Array]
+"""One term c·e^{iα} of a point of the arm plane: c, and α with its rate and acceleration (N,)."""
 
 RATE_HZ = 200.0
 QUAT_LSB = 2.0**-21
@@ -57,7 +59,7 @@ class SensorNoise:
                            self.accel * scale, self.accel_bias * scale, self.pressure * scale,
                            self.jitter * scale, self.latency)
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, object]:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(self).items()}
 
 
@@ -93,7 +95,7 @@ def sample_clock(duration: float, noise: SensorNoise, rng: np.random.Generator,
     return Clock(np.round(sample * 1e9) / 1e9, np.round(log * 1e9) / 1e9)
 
 
-def _axis_rotation(axis: int, angle) -> Rotation:
+def _axis_rotation(axis: int, angle: ArrayLike) -> Rotation:
     """Rotations about a coordinate axis by angle(s) [rad]."""
     a = np.asarray(angle, float)
     vec = np.zeros(a.shape + (3,))
@@ -156,7 +158,7 @@ def specific_force(angle: Array, accel_cabin: Array, up_cabin: Array, gravity: f
     return quantise(f, ACCEL_LSB)
 
 
-def point_acceleration(terms: list[tuple[complex, Array, Array, Array]], slew_offset: float,
+def point_acceleration(terms: list[PointTerm], slew_offset: float,
                        slew_rate: Array, slew_accel: Array) -> Array:
     """Acceleration (N,3) in cabin axes of a point z = Σ c·e^{iα} of the arm plane (x + iz).
 

@@ -19,10 +19,11 @@ import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 from excavator_payload import bags
 from excavator_payload.cylinders import (
@@ -41,8 +42,9 @@ from excavator_payload.dynamics import (
 )
 from excavator_payload.kinematics import drocker_dbucket, rocker_angle_from_bucket
 from excavator_payload.simulation import scenarios, sensors, truth
+from excavator_payload.simulation.friction import CylinderFriction
 from excavator_payload.simulation.scenarios import Script
-from excavator_payload.simulation.sensors import SensorNoise
+from excavator_payload.simulation.sensors import PointTerm, SensorNoise
 
 if TYPE_CHECKING:
     from excavator_payload.machine import Machine
@@ -78,7 +80,7 @@ class Options:
     load_offset: float | None = None
     arm_seed: int | None = None
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out['back_pressure'] = list(self.back_pressure)
         return out
@@ -124,9 +126,9 @@ class Result:
     imus: dict[str, bags.ImuStream]
     pressures: bags.PressureStream
     truth: Truth
-    record: dict = field(repr=False)
+    record: dict[str, Any] = field(repr=False)
 
-    def absolute(self, t: Array | float) -> Array:
+    def absolute(self, t: ArrayLike) -> Array:
         """Relative simulation time [s] to bag log time [s]."""
         return _abs(t)
 
@@ -160,7 +162,8 @@ def _tip_force(machine: Machine, script: Script, t: Array, q: Array,
     force = np.stack([f.real, f.imag], axis=1)
 
     def torque(lever: np.ndarray) -> Array:
-        return -(lever.real * force[:, 1] - lever.imag * force[:, 0])
+        tau: Array = -(lever.real * force[:, 1] - lever.imag * force[:, 0])
+        return tau
 
     tip, j4, j3 = pins[:, 3], pins[:, 2], pins[:, 1]
     tau_dec = np.stack([torque(tip - j4), torque(j4 - j3), torque(j3 - pins[:, 0])], axis=1)
@@ -187,8 +190,9 @@ def _dig_scale(machine: Machine, f_other: Array, f_contact: Array, back: Array) 
     return float(np.clip(np.min(room), 0.0, 1.0)) if room.size else 1.0
 
 
-def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, friction: dict,
-                    options: Options, t: Array, tilt, rngs: dict) -> Truth:
+def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm,
+                    friction: dict[str, CylinderFriction], options: Options, t: Array,
+                    tilt: Rotation, rngs: dict[str, np.random.Generator]) -> Truth:
     theta, dtheta, ddtheta = script.joint_motion(t)
     slew, slew_rate, _ = script.slew(t)
     phi, roll, _ = sensors.cabin_attitude(tilt, slew)
@@ -221,7 +225,7 @@ def _pressure_truth(machine: Machine, script: Script, arm: truth.TrueArm, fricti
 
 
 def _link_terms(machine: Machine, name: str, theta: Array, dtheta: Array, ddtheta: Array,
-                position: tuple[float, float]) -> tuple[list, Array, Array]:
+                position: tuple[float, float]) -> tuple[list[PointTerm], Array, Array]:
     """Point terms (for the accelerometer) and the IMU's cabin-relative angle and rate."""
     q, dq, ddq = _cumulative(theta), _cumulative(dtheta), _cumulative(ddtheta)
     r = complex(position[0], position[1])
@@ -237,6 +241,8 @@ def _link_terms(machine: Machine, name: str, theta: Array, dtheta: Array, ddthet
         return [boom_pin, (r, q[:, 1], dq[:, 1], ddq[:, 1])], q[:, 1], dq[:, 1]
     if machine.imus['bucket'].link == 'rocker':
         link = machine.linkage
+        if link is None:
+            raise ValueError('the bucket IMU is on the rocker but the machine has no linkage')
         th_r = rocker_angle_from_bucket(link, machine.a3, theta[:, 2])
         ratio = drocker_dbucket(link, machine.a3, theta[:, 2])
         h = 1e-5
@@ -259,7 +265,7 @@ class _ImuTruth:
 
 
 def _imu_stream(machine: Machine, name: str, script: Script, options: Options,
-                noise: SensorNoise, tilt, duration: float,
+                noise: SensorNoise, tilt: Rotation, duration: float,
                 rng: np.random.Generator) -> tuple[bags.ImuStream, _ImuTruth]:
     yaw = float(rng.uniform(-np.pi, np.pi))
     lo, hi = noise.gyro_bias
@@ -283,7 +289,7 @@ def _imu_stream(machine: Machine, name: str, script: Script, options: Options,
     return stream, _ImuTruth(yaw, gyro_bias, accel_bias)
 
 
-def _abs(t: Array) -> Array:
+def _abs(t: ArrayLike) -> Array:
     return bags.ns_to_s(T0_NS + np.round(np.asarray(t) * 1e9).astype(np.int64))
 
 
@@ -317,8 +323,9 @@ def simulate(machine: Machine, scenario: str, payload: float, seed: int,
 
 
 def _record(machine: Machine, scenario: str, payload: float, seed: int,
-            options: Options, script: Script, arm: truth.TrueArm, friction: dict,
-            noise: SensorNoise, imu_truth: dict, real: Truth) -> dict:
+            options: Options, script: Script, arm: truth.TrueArm,
+            friction: dict[str, CylinderFriction], noise: SensorNoise,
+            imu_truth: dict[str, _ImuTruth], real: Truth) -> dict[str, Any]:
     """The ground-truth file's content (see the package docstring)."""
     t10 = np.arange(0.0, script.duration + 1e-9, 0.1)
     boom, stick, bucket = arm.boom, arm.stick, arm.bucket

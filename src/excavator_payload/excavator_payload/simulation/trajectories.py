@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
@@ -36,14 +36,17 @@ class Profile:
     a: Array
 
     @staticmethod
-    def from_knots(t, q, v=None, a=None) -> Profile:
-        t = np.asarray(t, float)
-        q = np.asarray(q, float)
-        v = np.zeros_like(q) if v is None else np.asarray(v, float)
-        a = np.zeros_like(q) if a is None else np.asarray(a, float)
-        if t.ndim != 1 or t.size < 1 or np.any(np.diff(t) <= 0):
+    def from_knots(t: ArrayLike, q: ArrayLike, v: ArrayLike | None = None,
+                   a: ArrayLike | None = None) -> Profile:
+        """The profile through knot times t, values q and rates v, accelerations a (zero if
+        not given)."""
+        times = np.asarray(t, float)
+        values = np.asarray(q, float)
+        rates = np.zeros_like(values) if v is None else np.asarray(v, float)
+        accels = np.zeros_like(values) if a is None else np.asarray(a, float)
+        if times.ndim != 1 or times.size < 1 or np.any(np.diff(times) <= 0):
             raise ValueError('profile knot times must be strictly increasing')
-        return Profile(t, q, v, a)
+        return Profile(times, values, rates, accels)
 
     def __call__(self, time: Array) -> tuple[Array, Array, Array]:
         """Value, first and second derivative at the given times."""

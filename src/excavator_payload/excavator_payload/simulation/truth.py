@@ -148,5 +148,5 @@ def true_arm(machine: Machine, rng: np.random.Generator, load_offset: float | No
     return TrueArm(boom, stick, bucket, (float(point[0]), float(point[1])), geometry(machine))
 
 
-def link_dict(link: LinkInertia) -> dict:
+def link_dict(link: LinkInertia) -> dict[str, object]:
     return {'mass': link.mass, 'com': list(link.com), 'inertia': np.asarray(link.inertia).tolist()}
