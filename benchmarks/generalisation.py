@@ -28,6 +28,7 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -142,12 +143,14 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
                   Style(reach=reach))[0] for k, reach in enumerate((0.2, 0.85))]
     static, dynamic = [load_record(machine, st, filt)], [load_record(machine, dy, filt)]
     swings = [load_record(machine, p, filt) for p in sw]
-    quiet = {'log': lambda m: None}
+    def quiet(message: str) -> None:
+        """identify's progress lines, not wanted here."""
+
     models = {CALIBRATIONS[0]: identify(machine, static, dynamic, filt.window_s, filt.order,
-                                        **quiet).model,
+                                        log=quiet).model,
               CALIBRATIONS[1]: identify(machine, static, dynamic + swings, filt.window_s,
-                                        filt.order, **quiet).model}
-    analytical, _ = identify_analytical(machine, static, dynamic, **quiet)
+                                        filt.order, log=quiet).model}
+    analytical, _ = identify_analytical(machine, static, dynamic, log=quiet)
     cells: dict[str, dict[str, Cell]] = {c: {} for c in CALIBRATIONS}
     for rate in RATES:
         for terrain, pitch, roll, carry in TERRAINS:
@@ -162,8 +165,9 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
                 cell = match(weigh_record(machine, model, record).lifts, truth['lifts'])
                 cells[calibration][f'{rate:g} deg/s, {terrain}'] = cell
                 log(f'{machine.name} {calibration}: {rate:g} deg/s {terrain}: {cell.figures()}')
-    constant = {'windowed': [], 'analytical_figures': 0, 'bags': 0, 'lifts_cut': 0,
-                'analytical_lifts_cut': 0}
+    windowed_errors: list[float] = []
+    constant: dict[str, Any] = {'windowed': windowed_errors, 'analytical_figures': 0, 'bags': 0,
+                                'lifts_cut': 0, 'analytical_lifts_cut': 0}
     for k, (scenario, fraction) in enumerate((('dynamic', 0.5), ('dynamic', 1.0),
                                               ('static', 1.0))):
         load = round(fraction * case.payload)
@@ -180,7 +184,7 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
         constant['analytical_figures'] += int(result.analytical.estimate_kg is not None)
         windowed = result.methods['windowed'].mass_kg
         if scenario == 'dynamic' and windowed is not None:
-            constant['windowed'].append(abs(100.0 * (windowed - load) / load))
+            windowed_errors.append(abs(100.0 * (windowed - load) / load))
     slew = {c: m.quality.get('slew_lift_error_kg', {}) for c, m in models.items()}
     provenance = {c: {k: v for k, v in m.quality.get('provenance', {}).items()
                       if k.startswith('pi_w')}
@@ -190,7 +194,8 @@ def bench_case(case: Case, tmp: Path, quick: bool, seed0: int) -> dict:
 
 
 def summarize(results: list[dict]) -> tuple[str, dict]:
-    rows, figures = [], {'machines': {}, 'totals': {}}
+    rows: list[tuple[object, ...]] = []
+    figures: dict[str, Any] = {'machines': {}, 'totals': {}}
     totals = {c: Cell() for c in CALIBRATIONS}
     for res in results:
         fig: dict = {'cells': {}, 'constant': res['constant'],

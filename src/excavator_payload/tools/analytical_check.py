@@ -25,7 +25,7 @@ from excavator_payload.analytical import analytical_load_terms, identify_analyti
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.estimation import load_terms, weigh_methods
 from excavator_payload.identification import identify
-from excavator_payload.lifts import detect_lifts
+from excavator_payload.lifts import LiftConfig, Uncertainty, detect_lifts, model_uncertainty
 from excavator_payload.machine import load_machine
 from excavator_payload.records import load_record
 from excavator_payload.simulation import load_truth
@@ -78,6 +78,7 @@ def run(out: Path, friction_scale: float) -> dict:
     ls = identify(machine, [static], [dynamic], filt.window_s, filt.order, log=quiet).model
     an, warnings = identify_analytical(machine, [static], [dynamic], log=quiet)
     truth = load_truth(out / 'dynamic_empty')
+    lift_config = LiftConfig.for_machine(machine.bucket_mass_empty)
     report: dict = {'friction_scale': friction_scale, 'analytical_warnings': warnings,
                     'analytical': an.to_parameters()['analytical_model'],
                     'truth_parameters': truth['parameters'], 'cycles': [], 'loaded': []}
@@ -87,12 +88,13 @@ def run(out: Path, friction_scale: float) -> dict:
         sig = rec.signals
         tl = load_truth(path)['lifts']
         row = {'bag': spec[0], 'pitch_deg': spec[5], 'roll_deg': spec[6]}
-        for method, terms in (('least_squares', load_terms(machine, ls, sig)),
-                              ('analytical', analytical_load_terms(machine, an, sig))):
-            # per-sample weights, where the method has them
-            weight = getattr(terms, 'weight', None)
-            extra = {} if weight is None else {'weight': weight}
-            lifts = detect_lifts(sig.t, terms.dtau, terms.y, terms.valid, **extra)
+        # each method's lifts as weighing.weigh_record detects them: the machine's lift
+        # configuration, each model's own uncertainty
+        for method, terms, unc in (
+                ('least_squares', load_terms(machine, ls, sig), model_uncertainty(ls)),
+                ('analytical', analytical_load_terms(machine, an, sig),
+                 Uncertainty(None, an.noise_correlation_s))):
+            lifts = detect_lifts(sig.t, terms, lift_config, unc)
             errs = lift_errors(lifts, tl)
             found = [e['error_pct'] for e in errs if e['error_pct'] is not None]
             row[method] = {'lifts': errs, 'detected': len(lifts),
@@ -118,7 +120,7 @@ def markdown(report: dict) -> str:
 
     def cell(e: dict) -> str:
         return '—' if e['est_kg'] is None else f"{e['est_kg']:.1f} ({e['error_pct']:+.2f})"
-    every = {'least_squares': [], 'analytical': []}
+    every: dict[str, list[float]] = {'least_squares': [], 'analytical': []}
     for row in report['cycles']:
         for i, (a, b) in enumerate(zip(row['least_squares']['lifts'],
                                        row['analytical']['lifts'], strict=False)):

@@ -126,7 +126,7 @@ def plot_cycles(path: Path, machine, model, record, result, truth: dict) -> None
     ax.plot(tt, truth['payload']['mass_kg'], 'k--', lw=1, label='true load')
     for k, lift in enumerate(result.lifts):
         ax.hlines(lift.mass_kg, lift.start - t0, lift.end - t0, colors='C3', lw=3,
-                  label='weighed lift' if k == 0 else None)
+                  label='weighed lift' if k == 0 else '_nolegend_')
     ax.set_ylim(-300, 1.6 * max([1.0] + [lift['mass_kg'] for lift in truth['lifts']]))
     ax.set_xlabel('time [s]')
     ax.set_ylabel('load [kg]')
@@ -157,12 +157,15 @@ def run(args: argparse.Namespace) -> int:
 
     methods = METHODS + ('analytical',)
     cycles_lifts: list = []
-    rows, lift_rows, errors = [], [], {m: [] for m in methods}
+    rows: list[list[object]] = []
+    lift_rows: list[tuple[object, ...]] = []
+    errors: dict[str, list[float]] = {m: [] for m in methods}
     for name in WEIGH:
         bag = bags / name
         record = load_record(machine, bag, ident.model.filter)
         result = weigh_record(machine, ident.model, record, analytical=analytical)
         second = result.analytical
+        assert second is not None, 'weigh_record was given the analytical parameters'
         truth = _truth(bag)
         if truth['lifts']:
             for k, (lift, true) in enumerate(zip(result.lifts, truth['lifts'], strict=False), 1):
@@ -187,7 +190,8 @@ def run(args: argparse.Namespace) -> int:
             if est is not None:
                 errors[m].append(abs(_pct(est, true)))
         rows.append(row)
-        progress(f'{name}: true {true:.0f} kg, suite {result.estimate_kg:.1f} kg')
+        suite = '—' if result.estimate_kg is None else f'{result.estimate_kg:.1f}'
+        progress(f'{name}: true {true:.0f} kg, suite {suite} kg')
 
     header = ['bag', 'true [kg]'] + [h for m in methods for h in (f'{m} [kg]', 'err [%]')]
     summary = [(m, round(float(np.mean(errors[m])), 2) if errors[m] else float('nan'),

@@ -16,7 +16,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import TextIO
+from typing import Any, TextIO
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException
@@ -141,19 +141,25 @@ class MonitorState:
 class MonitorNode(Node):
     """Feeds a MonitorState from the suite's outputs."""
 
-    def __init__(self, state: MonitorState | None = None, **kwargs: object) -> None:
+    def __init__(self, state: MonitorState | None = None, **kwargs: Any) -> None:
+        """kwargs go to rclpy's Node (context, namespace, ...)."""
         super().__init__('excavator_payload_monitor', **kwargs)
         self.state = state if state is not None else MonitorState(namespace=self.get_namespace())
         self.create_subscription(Float64, OUR_TOPICS['topics.mass'], self._mass, MASS_QOS)
-        self.create_subscription(Float64, OUR_TOPICS['topics.lift'],
-                                 lambda m: self.state.on_lift(m.data), LIFT_QOS)
-        self.create_subscription(Float64, OUR_TOPICS['topics.truck_total'],
-                                 lambda m: self.state.on_total(m.data), TOTAL_QOS)
+        self.create_subscription(Float64, OUR_TOPICS['topics.lift'], self._lift, LIFT_QOS)
+        self.create_subscription(Float64, OUR_TOPICS['topics.truck_total'], self._total,
+                                 TOTAL_QOS)
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.state.on_diagnostics,
                                  DIAGNOSTICS_QOS)
 
     def _mass(self, msg: Float64) -> None:
         self.state.on_mass(msg.data, time.monotonic())
+
+    def _lift(self, msg: Float64) -> None:
+        self.state.on_lift(msg.data)
+
+    def _total(self, msg: Float64) -> None:
+        self.state.on_total(msg.data)
 
 
 class View:
@@ -222,6 +228,7 @@ def run(args: argparse.Namespace) -> int:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.utilities import try_shutdown
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise UserError('--duration must be a positive number of seconds', 2)
@@ -239,5 +246,5 @@ def run(args: argparse.Namespace) -> int:
     finally:
         executor.shutdown(timeout_sec=0.1)
         node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        try_shutdown(context=context)
     return 0

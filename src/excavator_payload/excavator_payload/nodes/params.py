@@ -303,9 +303,10 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float,
     as people write numbers; rclpy alone would refuse it as the wrong type.
     """
     overrides = getattr(node, '_parameter_overrides', None)  # the files' and -p values: _overrides
-    given = overrides.get(name) if isinstance(overrides, dict) else None
-    if given is not None and given.type_ == Parameter.Type.INTEGER:
-        overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
+    if isinstance(overrides, dict):
+        given = overrides.get(name)
+        if given is not None and given.type_ == Parameter.Type.INTEGER:
+            overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
     desc = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_DOUBLE,
                                description=description,
                                floating_point_range=[FloatingPointRange(from_value=lo,

@@ -327,8 +327,8 @@ class PayloadEstimator(PayloadNode):
         if len(self._stamps) == self._stamps.maxlen:
             mean_dt = (self._stamps[-1] - self._stamps[0]) / (len(self._stamps) - 1)
             if abs(mean_dt * rate - 1.0) > RATE_TOLERANCE:
-                off = f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz'
-                self._invalid(off, 'sample_rate', note=valid_in)
+                why = f'sample rate {1.0 / mean_dt:.0f} Hz, the model expects {rate:g} Hz'
+                self._invalid(why, 'sample_rate', note=valid_in)
                 if valid_in:
                     now, off = time.monotonic(), self._rate_off
                     since = off[0] if off is not None and now - off[1] <= RATE_ERROR_S else now
@@ -390,7 +390,7 @@ class PayloadEstimator(PayloadNode):
             directions = estimation.motion_directions(ldot, self.model.friction_shape.v_stribeck,
                                                       self.directions)
             self.directions = directions[-1].copy()
-            if self.method == 'analytical':
+            if self.method == 'analytical' and self.analytical is not None:
                 terms = analytical_load_terms(self.machine, self.analytical, sig)
             else:
                 terms = estimation.load_terms(self.machine, self.model, sig, directions)
