@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -23,7 +24,7 @@ PAPER_TABLE5 = dict(zip(TAU23_NAMES,
 PAPER_TABLE6 = (4.20, 5.24, 5.67, 3.85)
 
 
-def pyplot():
+def pyplot() -> ModuleType:
     """matplotlib's pyplot on the Agg backend (no screen needed)."""
     # matplotlib (0.8 s) only when a plot is drawn: every verb's module is imported by the CLI
     import matplotlib
