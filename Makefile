@@ -43,9 +43,9 @@ $(MSGS_STAMP): $(STAMP) $(MSGS)/package.xml $(MSGS)/CMakeLists.txt $(MSGS)/cmake
 
 venv: $(STAMP) $(MSGS_STAMP)
 
-# Lint, types and layers, configured at the root (ruff.toml, mypy.ini, .importlinter). `test`
-# runs `check` first; typecheck and layers join it once they are clean (issue 15).
-check: lint layers
+# Lint, layers and types, configured at the root (ruff.toml, .importlinter, mypy.ini). `test`
+# and `test-fast` run `check` first.
+check: lint layers typecheck
 
 lint: $(STAMP)
 	$(BIN)/ruff check src benchmarks

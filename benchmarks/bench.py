@@ -23,6 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import overload
 
 import numpy as np
 
@@ -77,7 +78,12 @@ def _bag(tmp: Path, machine: Machine, scenario: str, payload: float, seed: int, 
     return path, json.loads(path.with_name(path.name + '.truth.json').read_text())
 
 
+@overload
+def _pct(est: float, true: float) -> float: ...
+@overload
+def _pct(est: float | None, true: float) -> float | None: ...
 def _pct(est: float | None, true: float) -> float | None:
+    """The percentage error of an estimate, None for no estimate."""
     return None if est is None else 100.0 * (est - true) / true
 
 
@@ -111,6 +117,7 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
         result = weigh_record(machine, model, load_record(machine, bag, model.filter),
                               analytical=analytical)
         second = result.analytical
+        assert second is not None, 'weigh_record weighs with the analytical model when given it'
         slope = f'{pitch:+.1f}/{roll:+.1f}°'
         if scenario == 'cycles':
             true_lifts = truth['lifts']
@@ -141,11 +148,12 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
             if ((scenario == 'static' and m != 'static')
                 or (scenario == 'dynamic' and m == 'static')):
                 continue
-            err = _pct(result.methods[m].mass_kg, true)
-            if err is not None:
+            mass = result.methods[m].mass_kg
+            if mass is not None:
+                err = _pct(mass, true)
                 out.errors[m].append(abs(err))
                 out.rows.append((machine.name, f'{scenario} {seed} ({slope})', true, m,
-                                 round(result.methods[m].mass_kg, 1), round(err, 2)))
+                                 round(mass, 1), round(err, 2)))
         log(f'{machine.name}: {scenario} {true:.0f} kg seed {seed}: suite '
             f'{result.estimate_kg:.1f} kg')
     return out

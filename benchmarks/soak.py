@@ -82,10 +82,16 @@ class _Session(Session):
         self.clock = self.node.create_publisher(Clock, '/clock', CLOCK_PUBLISH_QOS)
         self.lifts: list[float] = []
         self.totals: list[float] = []
-        self.node.create_subscription(Float64, OUR_TOPICS['topics.lift'],
-                                      lambda m: self.lifts.append(m.data), LIFT_QOS)
-        self.node.create_subscription(Float64, OUR_TOPICS['topics.truck_total'],
-                                      lambda m: self.totals.append(m.data), TOTAL_QOS)
+
+        def on_lift(msg: Float64) -> None:
+            self.lifts.append(msg.data)
+
+        def on_total(msg: Float64) -> None:
+            self.totals.append(msg.data)
+
+        self.node.create_subscription(Float64, OUR_TOPICS['topics.lift'], on_lift, LIFT_QOS)
+        self.node.create_subscription(Float64, OUR_TOPICS['topics.truck_total'], on_total,
+                                      TOTAL_QOS)
         self.listen_diagnostics()
         self.start()
 
@@ -156,8 +162,9 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     truth = result.record['lifts']
     sim_s = time.monotonic() - started
     log(f'{len(truth)} true lifts; simulated in {sim_s:.0f} s')
-    t_first = int(min(s_to_ns(s.t_log[:1])[0] for s in [*result.imus.values(), result.pressures]))
-    t_last = int(max(s_to_ns(s.t_log[-1:])[0] for s in [*result.imus.values(), result.pressures]))
+    logs = [s.t_log for s in result.imus.values()] + [result.pressures.t_log]
+    t_first = int(min(s_to_ns(t[:1])[0] for t in logs))
+    t_last = int(max(s_to_ns(t[-1:])[0] for t in logs))
     domain = private_domain(161) if domain is None else domain
     session = _Session(domain)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True)

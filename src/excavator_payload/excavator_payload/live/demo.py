@@ -55,7 +55,12 @@ def run_live_demo(machine_yaml: str | os.PathLike[str], params_yaml: str | os.Pa
             raise RuntimeError(f'the nodes did not come up:\n{nodes.output()}')
         view = View(out, lines=True, interval=max(1.0, 2.0 / rate))
         done = threading.Event()
-        thread = threading.Thread(target=lambda: (replay.play(), done.set()), daemon=True)
+
+        def play() -> None:
+            replay.play()
+            done.set()
+
+        thread = threading.Thread(target=play, daemon=True)
         thread.start()
         while not done.is_set():
             executor.spin_once(timeout_sec=0.05)

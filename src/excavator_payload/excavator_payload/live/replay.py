@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import threading
 import time
@@ -28,6 +29,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.utilities import try_shutdown
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray
@@ -105,8 +108,8 @@ class Pacer:
 class BagReplay:
     """Publishes one bag through `node`; `play()` blocks until the end or `stop` is set."""
 
-    def __init__(self, node: Node, bag: str | Path, rate: float = 1.0, clock: bool = True,
-                 topics: object | None = None) -> None:
+    def __init__(self, node: Node, bag: str | os.PathLike[str], rate: float = 1.0,
+                 clock: bool = True, topics: Topics | None = None) -> None:
         if not (math.isfinite(rate) and rate > 0):
             raise UserError(f'--rate must be a positive number, got {rate}', 2)
         self.node = node
@@ -117,7 +120,7 @@ class BagReplay:
         self.topics = topics if topics is not None else Topics()
         self.sent: Counter[str] = Counter()
         self.stop = threading.Event()
-        self.publishers: dict[str, object] = {}
+        self.publishers: dict[str, Publisher] = {}
         for _, topic, msgtype in self.topics.streams():
             msg_type = MSG_TYPES[msgtype]
             self.publishers[topic] = node.create_publisher(msg_type, relative(topic), PUBLISH_QOS)
@@ -296,5 +299,5 @@ def run(args: argparse.Namespace) -> int:
         return 130
     finally:
         node.destroy_node()
-        rclpy.try_shutdown(context=context)
+        try_shutdown(context=context)
     return 0

@@ -10,17 +10,20 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any
+from typing import Any, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.utilities import try_shutdown
 
 from excavator_payload.nodes.common import DIAGNOSTICS_TOPIC
 from excavator_payload.nodes.diagnostics import key_values, statuses
 from excavator_payload.nodes.qos import DIAGNOSTICS_QOS
+
+N = TypeVar('N', bound=Node)
 
 
 class Session:
@@ -51,7 +54,7 @@ class Session:
         self._thread.start()
         return self
 
-    def add(self, node: Node) -> Node:
+    def add(self, node: N) -> N:
         """Spin `node` (created on `self.context`) with the others, and destroy it on `close()`."""
         self.nodes.append(node)
         self.executor.add_node(node)
@@ -85,4 +88,4 @@ class Session:
         self.executor.shutdown(timeout_sec=0.1)
         for node in self.nodes:
             node.destroy_node()
-        rclpy.try_shutdown(context=self.context)
+        try_shutdown(context=self.context)

@@ -19,13 +19,15 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.clock import Clock, ClockType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.subscription import Subscription
+from rclpy.utilities import try_shutdown
 
 from excavator_payload.errors import UserError, one_line
 from excavator_payload.machine import Machine
@@ -281,7 +283,7 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
         executor.shutdown(timeout_sec=0.1)
         for node in nodes:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try_shutdown()
     return 0
 
 

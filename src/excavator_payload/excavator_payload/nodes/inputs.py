@@ -41,6 +41,7 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription
 from rosgraph_msgs.msg import Clock
 
 from excavator_payload.nodes.conversions import BadMessage, decode_clock
@@ -230,7 +231,9 @@ class InputMux:
 
         group = None if wakes else self._polled
         entry.subscription = self.node.create_subscription(
-            msg_type, entry.topic, callback, qos, raw=raw, callback_group=group,
+            msg_type, entry.topic,
+            callback,  # type: ignore[arg-type]  # rclpy's hint: (msg); Jazzy takes (msg, info) too
+            qos, raw=raw, callback_group=group,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         entry.topic = entry.subscription.topic_name
 
@@ -310,14 +313,14 @@ def _stamp(info: Any, key: str) -> int:
     return int(ns) if ns else time.time_ns()
 
 
-def drain(subscription: Any) -> list[tuple[Any, Any]]:
+def drain(subscription: Subscription) -> list[tuple[Any, Any]]:
     """Take every message waiting on a subscription, with its message info, without the executor.
 
     rclpy has no public `take`; this is what its executor does for one message
     (`rclpy_private.take`). Messages the executor is about to hand out are taken here
     instead; it then finds nothing and skips the callback.
     """
-    out = []
+    out: list[tuple[Any, Any]] = []
     with subscription.handle:
         while True:
             taken = take(subscription)
