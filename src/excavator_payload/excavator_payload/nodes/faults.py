@@ -16,6 +16,10 @@ jumps and replays in a loop. What the nodes check, per message:
 - frozen sensors: a stream repeating exactly the same values for
   `frozen_timeout_s` of receive time is 'frozen' from then on, until a value
   changes (real sensors always carry noise in their last bits);
+- a stuck pressure channel: one of the six repeating exactly its value for
+  `frozen_timeout_s` while another channel changed in that time (a transducer
+  fails alone; at rest with every channel quantised to the same values nothing
+  is stuck) is 'stuck_<channel>' (e.g. 'stuck_boom_cap') until it changes;
 - receive times (pressures): an equal one is 'duplicate_time' (skipped); an
   earlier one (sim time jumping back: a bag looped) is a fault event, not a
   bad message: the nodes drop what they hold of the old timeline.
@@ -110,6 +114,39 @@ class ImuGuard:
             raise BadMessage('frozen')
 
 
+PRESSURE_CHANNELS = ('boom_cap', 'boom_rod', 'stick_cap', 'stick_rod', 'bucket_cap', 'bucket_rod')
+"""The six values of a pressure message, in the contract's order (CONTRACT.md, section 2)."""
+
+
+@dataclass
+class StuckChannels:
+    """Which channels of a multi-channel stream have held exactly their value for `timeout_s`
+    while another one changed (0: never)."""
+
+    timeout_s: float
+    _last: tuple[float, ...] | None = None
+    _since: list[float] = field(default_factory=list)
+
+    def stuck(self, values: Sequence[float], t: float) -> list[int]:
+        """Feed one message (values, receive time t); the indices of the stuck channels."""
+        now = tuple(values)
+        if self._last is None or len(now) != len(self._last) or t < min(self._since):
+            self._last, self._since = now, [t] * len(now)
+            return []
+        for k, (v, was) in enumerate(zip(now, self._last, strict=True)):
+            if v != was:
+                self._since[k] = t
+        self._last = now
+        if self.timeout_s <= 0:
+            return []
+        latest = max(self._since)
+        return [k for k, since in enumerate(self._since)
+                if t - since >= self.timeout_s and latest > since]
+
+    def reset(self) -> None:
+        self._last, self._since = None, []
+
+
 @dataclass
 class PressureGuard:
     """Checks of the pressure stream (see the module docstring); `check` raises BadMessage and
@@ -119,9 +156,13 @@ class PressureGuard:
     frozen_timeout_s: float
     last_t: float | None = None
     frozen: Frozen = field(init=False)
+    stuck: StuckChannels = field(init=False)
+    stuck_now: tuple[str, ...] = ()
+    """The channels found stuck by the latest message checked this far."""
 
     def __post_init__(self) -> None:
         self.frozen = Frozen(self.frozen_timeout_s)
+        self.stuck = StuckChannels(self.frozen_timeout_s)
 
     def check(self, values: Sequence[float], t: float) -> float:
         reason = pressure_reason(values, self.scale)
@@ -134,9 +175,13 @@ class PressureGuard:
             if t < self.last_t:
                 back = self.last_t - t
                 self.frozen.reset()
+                self.stuck.reset()
         self.last_t = t
         if self.frozen.frozen(tuple(values), t):
             raise BadMessage('frozen')
+        self.stuck_now = tuple(PRESSURE_CHANNELS[k] for k in self.stuck.stuck(values, t))
+        if self.stuck_now:
+            raise BadMessage('stuck_' + self.stuck_now[0])
         return back
 
 

@@ -81,6 +81,7 @@ class SensorIngest(PayloadNode):
         self._pressures_seen = 0
         self._imu_at: dict[str, int] = {}
         self._clock_logged: str | None = None
+        self._stuck_logged: tuple[str, ...] = ()
 
     def connect(self) -> None:
         for name in IMU_NAMES:
@@ -163,6 +164,16 @@ class SensorIngest(PayloadNode):
         self._clock_logged = problem
         if problem is not None:
             return Extra(ERROR, problem, extra.values)
+        stuck = self.pressure_guard.stuck_now
+        if stuck:
+            message = (f'pressure channel {", ".join(stuck)} stuck (the same value for '
+                       f'{self.pressure_guard.frozen_timeout_s:g} s while the others change): '
+                       'its samples are not weighed')
+            if stuck != self._stuck_logged:
+                self.get_logger().error(message)
+            self._stuck_logged = stuck
+            return Extra(ERROR, message, extra.values)
+        self._stuck_logged = ()
         return extra
 
     def _clock_values(self) -> list[tuple[str, str]]:
