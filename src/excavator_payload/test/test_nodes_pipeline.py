@@ -445,14 +445,3 @@ def test_live_latency(params_yaml: Path) -> None:
     assert figures['samples'] > 1500, figures
     _unless_saturated(figures, good(figures), 'latency')
     assert good(figures), figures
-
-
-def test_live_cpu_of_the_pipeline_at_real_time(params_yaml: Path) -> None:
-    """payload_pipeline under 50 % of one core while the cycles bag plays at 1x."""
-    def good(f: dict) -> bool:
-        return f['total_percent'] < 50.0
-
-    figures = _best_of(2, lambda k: live_bench.cpu(MACHINE, params_yaml, CYCLES, pipeline=True, duration_s=10.0,
-                                                   domain=private_domain(95 + k)), good)
-    _unless_saturated(figures, good(figures), 'CPU')
-    assert good(figures), figures

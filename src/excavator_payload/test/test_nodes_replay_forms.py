@@ -266,8 +266,9 @@ def _assert_refused(run: Played, node: str, words: list[str], others_quiet: bool
     for other in NODES:
         if other != node:
             assert not [m for m in run.errors(other) if CLOCK_FIX in m], (other, run.errors(other))
-            if others_quiet:
-                assert 'ERROR' not in run.levels(other), (other, run.errors(other))
+            if others_quiet:  # but for the inputs going silent when the bag has ended
+                assert not [m for m in run.errors(other) if not m.startswith('no input for')], (
+                    other, run.errors(other))
     return errors[-1]
 
 
