@@ -121,7 +121,7 @@ PRESSURE_CHANNELS = ('boom_cap', 'boom_rod', 'stick_cap', 'stick_rod', 'bucket_c
 @dataclass
 class StuckChannels:
     """Which channels of a multi-channel stream have held exactly their value for `timeout_s`
-    while another one changed (0: never)."""
+    while another one changed, and whether all of them have (the stream frozen) (0: never)."""
 
     timeout_s: float
     _last: tuple[float, ...] | None = None
@@ -143,6 +143,10 @@ class StuckChannels:
         return [k for k, since in enumerate(self._since)
                 if t - since >= self.timeout_s and latest > since]
 
+    def all_held(self, t: float) -> bool:
+        """Every channel has held its value for `timeout_s` up to t (call after `stuck`)."""
+        return self.timeout_s > 0 and bool(self._since) and t - max(self._since) >= self.timeout_s
+
     def reset(self) -> None:
         self._last, self._since = None, []
 
@@ -155,13 +159,12 @@ class PressureGuard:
     scale: float
     frozen_timeout_s: float
     last_t: float | None = None
-    frozen: Frozen = field(init=False)
     stuck: StuckChannels = field(init=False)
+    """Per channel and for the whole message: how long the values have held."""
     stuck_now: tuple[str, ...] = ()
     """The channels found stuck by the latest message checked this far."""
 
     def __post_init__(self) -> None:
-        self.frozen = Frozen(self.frozen_timeout_s)
         self.stuck = StuckChannels(self.frozen_timeout_s)
 
     def check(self, values: Sequence[float], t: float) -> float:
@@ -174,12 +177,13 @@ class PressureGuard:
                 raise BadMessage('duplicate_time')
             if t < self.last_t:
                 back = self.last_t - t
-                self.frozen.reset()
                 self.stuck.reset()
         self.last_t = t
-        if self.frozen.frozen(tuple(values), t):
+        stuck = self.stuck.stuck(values, t)
+        if self.stuck.all_held(t):
+            self.stuck_now = ()
             raise BadMessage('frozen')
-        self.stuck_now = tuple(PRESSURE_CHANNELS[k] for k in self.stuck.stuck(values, t))
+        self.stuck_now = tuple(PRESSURE_CHANNELS[k] for k in stuck)
         if self.stuck_now:
             raise BadMessage('stuck_' + self.stuck_now[0])
         return back
