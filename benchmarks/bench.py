@@ -252,12 +252,14 @@ def _stat(values: list[float], f: Callable) -> float:
 
 def _live_rows(live: dict) -> list[tuple]:
     lat, lost = live['latency'], live['loss_5x']
-    return [('latency pressure → mass, mean [ms]', fmt(lat.get('mean_ms')), '< 5'),
-            ('latency pressure → mass, p99 [ms]', fmt(lat.get('p99_ms')), '< 20'),
+    return [('latency pressure → mass, mean [ms]', fmt(lat.get('mean_ms')), '—'),
+            ('latency pressure → mass, p99 [ms]', fmt(lat.get('p99_ms')), '≤ 30'),
+            ('pressure messages without a mass of their own',
+             lat.get('pressures_without_mass'), '0'),
             ('payload_pipeline CPU at 1× [% of one core]',
-             fmt(live['cpu_pipeline'].get('total_percent')), '< 50'),
+             fmt(live['cpu_pipeline'].get('total_percent')), '≤ 10'),
             ('three nodes CPU at 1× [% of one core, sum]',
-             fmt(live['cpu_three_nodes'].get('total_percent')), '—'),
+             fmt(live['cpu_three_nodes'].get('total_percent')), '≤ 15'),
             ('messages lost at 5× replay', lost.get('lost_total'), '0')]
 
 

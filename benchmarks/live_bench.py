@@ -128,21 +128,29 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
         while (replay.poll() is None and time.monotonic() < deadline
                and (want is None or len(pressures) < want)):
             time.sleep(0.1)
-        time.sleep(0.5)
+        _stop(replay)
+        time.sleep(0.5)  # the nodes work off what the replay sent last
     finally:
-        if replay is not None and replay.poll() is None:
-            replay.send_signal(signal.SIGINT)
-            try:
-                replay.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                replay.kill()
-                replay.wait()
+        if replay is not None:
+            _stop(replay)
         nodes.close()
         session.close()
     figures = _latency_figures(np.array(sorted(pressures), dtype=np.int64),
                                np.array(sorted(masses), dtype=np.int64))
     return figures | {'load_average': (load0 + os.getloadavg()[0]) / 2, 'cores': os.cpu_count(),
                       'sim_time': sim_time}
+
+
+def _stop(replay: subprocess.Popen) -> None:
+    """Interrupt the replay as Ctrl-C would, kill it if it does not end."""
+    if replay.poll() is not None:
+        return
+    replay.send_signal(signal.SIGINT)
+    try:
+        replay.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        replay.kill()
+        replay.wait()
 
 
 def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:

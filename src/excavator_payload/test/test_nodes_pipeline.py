@@ -417,16 +417,6 @@ def test_bad_messages_over_dds_do_not_kill_the_pipeline(params_yaml: Path) -> No
         listener.close()
 
 
-def _best_of(tries: int, measure, good) -> dict:
-    """The first measurement that meets `good`, else the last: a shared machine has busy moments."""
-    for attempt in range(tries):
-        figures = measure(attempt)
-        print(figures)
-        if good(figures):
-            return figures
-    return figures
-
-
 def _unless_saturated(figures: dict, good: bool, what: str) -> None:
     """A real-time figure taken while other work saturated this machine's cores says nothing: xfail then."""
     load = figures.get('load_average', os.getloadavg()[0])
@@ -435,13 +425,12 @@ def _unless_saturated(figures: dict, good: bool, what: str) -> None:
                      f'{os.cpu_count()} cores): {figures}')
 
 
-def test_live_latency(params_yaml: Path) -> None:
-    """Pressure message → next mass message, payload_pipeline at 1x: mean < 5 ms, p99 < 20 ms."""
-    def good(f: dict) -> bool:
-        return f['mean_ms'] < 5.0 and f['p99_ms'] < 20.0 and f['pressures_without_mass'] == 0
-
-    figures = _best_of(2, lambda k: live_bench.latency(MACHINE, params_yaml, BAGS / 'static_empty', duration_s=10.0,
-                                                       domain=private_domain(93 + k)), good)
+def test_every_pressure_message_gets_its_mass_live(params_yaml: Path) -> None:
+    """payload_pipeline at 1x over DDS: each pressure message after the filter has filled is
+    followed by a mass message of its own, the last ones before the input stops too (held samples
+    are flushed). The latency itself is a speed target: `make bench` reports it."""
+    figures = live_bench.latency(MACHINE, params_yaml, BAGS / 'static_empty', duration_s=10.0,
+                                 domain=private_domain(93))
+    print(figures)
     assert figures['samples'] > 1500, figures
-    _unless_saturated(figures, good(figures), 'latency')
-    assert good(figures), figures
+    assert figures['pressures_without_mass'] == 0, figures

@@ -10,8 +10,10 @@ Filtered samples are processed `PROCESS_S` (20 ms) of samples at a time: one
 numpy pass per few samples instead of one per message (at 1x the torque
 messages come one by one), each sample's mass published in it; the lift
 detector steps over whole blocks of `lifts.BLOCK` samples (50 ms). Measured
-with the cycles bag at 1x, the pipeline's latency pressure → mass: 24 ms mean,
-49 ms p99 processing 50 ms at a time; 6 ms mean, 19 ms p99 at 20 ms.
+at 1x, the pipeline's latency pressure → mass: 24 ms mean, 49 ms p99
+processing 50 ms at a time; 10 ms mean, 21 ms p99 at 20 ms (`make bench`).
+When the input pauses, the samples held for an unfinished block are
+processed `FLUSH_S` later, so the last samples before a pause get their mass.
 
 Per joint-torque message: `conversions.raw_channels_from_joint_rows` rebuilds
 the raw channels of `signals.raw_channels`; `derivatives.StreamingSavitzkyGolay`
@@ -68,6 +70,8 @@ from typing import Any
 import numpy as np
 from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock
+from rclpy.clock_type import ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -110,6 +114,9 @@ LIFT_TIMEOUT_S = 5.0
 for it."""
 PROCESS_S = 0.02
 """Filtered samples are processed this much sample time at a time (see the module docstring)."""
+FLUSH_S = 0.1
+"""Filtered samples still held for their block when the input pauses are processed at the latest
+this long (steady clock) after the last input, so the stream's last samples get their mass too."""
 MAX_MASS_DELAY_S = 0.5
 """A sample this much (beyond the filter lag) older than the newest input, as when a backlog is
 worked off at once (a node restarted, a busy moment), updates the estimate but is not published as
@@ -234,6 +241,11 @@ class PayloadEstimator(PayloadNode):
         self.status_pub = self.publisher(TruckStatus, self.topics['truck_status'], TOTAL_QOS)
         self.state_pub = self.publisher(PayloadState, self.topics['state'], MASS_QOS)
         self.reset_srv = self.create_service(Trigger, RESET_SERVICE, self._on_reset)
+        self._inputs_seen = 0
+        self._inputs_at_flush = 0
+        self._flush_timer = self.create_timer(
+            FLUSH_S, lambda: self.health.guarded('processing', self._flush_idle),
+            clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._publish_total()
 
     def live_parameters(self):
@@ -272,6 +284,7 @@ class PayloadEstimator(PayloadNode):
         if not self._pending:
             return
         pending, self._pending = self._pending, []
+        self._inputs_seen += 1
         raw = raw_channels_from_joint_rows(self.machine.gravity,
                                            np.array([p.position for p in pending]),
                                            np.array([p.velocity for p in pending]),
@@ -291,6 +304,15 @@ class PayloadEstimator(PayloadNode):
             self._process(times, outputs)
             times.clear()
             outputs.clear()
+
+    def _flush_idle(self) -> None:
+        """Process the samples held for an unfinished block if no input came since the last
+        tick."""
+        if self._inputs_seen == self._inputs_at_flush and self._ready_t:
+            self._process(self._ready_t, self._ready_x)
+            self._ready_t.clear()
+            self._ready_x.clear()
+        self._inputs_at_flush = self._inputs_seen
 
     def _checked(self, t: float, x: np.ndarray, times: list, outputs: list) -> np.ndarray | None:
         """The sample's raw channels, NaN if its timing is off; None to skip it (a duplicate
