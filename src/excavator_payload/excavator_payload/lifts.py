@@ -41,6 +41,20 @@ Phases (PayloadState's): `empty`, `digging`, `loaded`, `dumping`.
   (the lift is reported gross, `no_tare`: a tare cut short by a fault is no
   measurement of the carry-back).
 
+A lift a fault hits (invalid samples: a stuck or silent sensor, NaN, a gap,
+a stamp jump; `interrupt`), one rule: its valid samples up to `fault_guard_s`
+before the fault (a stuck channel is seen only `frozen_timeout_s` after it
+stuck) are weighed; if they span `min_lift_s` after the guards and their 1σ
+is at most `partial_sigma_fraction` (1 %) of the mass, the lift is flagged
+`partial` (its 1σ is that of the fewer samples) and waits for its dump and
+tare as any lift; otherwise it is dropped, its reason in `drops`. Either way
+what the bucket carries after the fault is never weighed again: no lift
+starts until the bucket has read empty and a dig follows. A fault during the
+dig, before a lift has started, keeps the dig's arming (for as long again as
+the fault lasted): the lift that follows is weighed from its own valid samples
+and flagged `partial`. A fault while the tare is weighed ends the tare, not the
+lift (`no_tare`). A fault on an empty bucket changes nothing.
+
 Every kg threshold scales with the machine: `LiftConfig.for_machine` takes
 them as fractions of the empty bucket's mass (a 750 kg bucket gives 120 kg
 on, 500 kg contact, 25 kg settle).
@@ -101,6 +115,8 @@ class LiftConfig:
     tare_max_s: float = 6.0
     tare_sigmas: float = 0.0
     load_offset_sigma_m: float = 0.08
+    fault_guard_s: float = 0.6
+    partial_sigma_fraction: float = 0.01
     block_s: float = BLOCK / 200.0
 
     @staticmethod
@@ -351,7 +367,7 @@ def _systematic_var(sensitivity: Array | None, unc: Uncertainty) -> float:
 
 
 def lift_from(gross: Weighing, tare: Weighing | None, config: LiftConfig, unc: Uncertainty,
-              flags: tuple[str, ...] = ()) -> Lift:
+              flags: tuple[str, ...] = (), partial: bool = False) -> Lift:
     """The lift's net mass and 1σ from its gross weighing and, if any, its tare (module
     docstring)."""
     sens = gross.sensitivity
@@ -374,7 +390,7 @@ def lift_from(gross: Weighing, tare: Weighing | None, config: LiftConfig, unc: U
     return Lift(start=gross.start, end=gross.end,
                 mass_kg=gross.mass_kg - (tare_kg if tared else 0.0), gross_kg=gross.mass_kg,
                 tare_kg=tare_kg, sigma_kg=math.hypot(sigma_r, systematic), sigma_random_kg=sigma_r,
-                sigma_systematic_kg=systematic, tared=tared, flags=flags)
+                sigma_systematic_kg=systematic, tared=tared, partial=partial, flags=flags)
 
 
 @dataclass
@@ -401,6 +417,17 @@ class LiftDetector:
     (see _step_lift)."""
     _gross: Weighing | None = field(default=None, repr=False)
     _gross_flags: tuple[str, ...] = field(default=(), repr=False)
+    _gross_partial: bool = field(default=False, repr=False)
+    _partial: bool = field(default=False, repr=False)
+    """A fault hit the dig or the start of the lift to come: it is flagged partial."""
+    _remnant: bool = field(default=False, repr=False)
+    """The lift was weighed at a fault; the bucket carries it on until its dump (then the tare)."""
+    _carrying: bool = field(default=False, repr=False)
+    """The bucket carries what is left of a lift a fault hit: no lift starts until it reads
+    empty."""
+    _fault_at: float | None = field(default=None, repr=False)
+    drops: list[str] = field(default_factory=list, repr=False)
+    """Why each lift hit by a fault was not weighed, since `take_drops` last emptied it."""
     _dumped_at: float = field(default=0.0, repr=False)
     _tare: list[Block] = field(default_factory=list, repr=False)
 
@@ -419,12 +446,22 @@ class LiftDetector:
         self._contact_at = -math.inf
         self._gross = None
         self._tare.clear()
+        self._partial = False
+        self._remnant = False
+        self._carrying = False
+        self._fault_at = None
 
     @property
     def in_lift(self) -> bool:
-        """A lift is in progress: loaded, or digging again into a bucket that was (a top-up, or a
-        fault the rows read as contact)."""
-        return self.phase == 'loaded' or (self.phase == 'digging' and self._topped_up)
+        """A lift is in progress, not yet weighed: loaded, or digging again into a bucket that was
+        (a top-up, or a fault the rows read as contact)."""
+        return ((self.phase == 'loaded' and not self._remnant)
+                or (self.phase == 'digging' and self._topped_up))
+
+    def take_drops(self) -> list[str]:
+        """The reasons of the lifts dropped since the last call."""
+        drops, self.drops = self.drops, []
+        return drops
 
     @property
     def state(self) -> str:
@@ -443,9 +480,11 @@ class LiftDetector:
     def step(self, block: Block) -> Lift | None:
         cfg = self.config
         if not block.valid:
-            done = self._finish(None) if self.awaiting_tare else None
-            self.reset()
-            return done
+            return self._on_fault(block.t0)
+        if self._fault_at is not None:
+            if self.phase == 'digging':
+                self._armed_until += block.t0 - self._fault_at
+            self._fault_at = None
         self._short.append(block)
         while len(self._short) > max(cfg.blocks_for(cfg.short_s), 1):
             self._short.popleft()
@@ -461,9 +500,14 @@ class LiftDetector:
         self.contact = bool(np.isfinite(m34) and np.isfinite(m23) and abs(m23 - m34) > allowed)
         self.mass_kg = None if self.contact or not np.isfinite(m23) else float(m23)
         self.sigma_kg = None if self.mass_kg is None else float(s23)
+        if self._carrying and self.mass_kg is not None and self.mass_kg < cfg.on_kg:
+            self._carrying = False
+        if self._remnant:
+            return self._step_remnant(block)
         done = self._step_tare(block) if self._gross is not None else None
         if self.contact:
-            self._on_contact(block)
+            if not self._carrying:
+                self._on_contact(block)
             return done
         if self.phase == 'loaded':
             return self._step_lift(block) or done
@@ -471,8 +515,80 @@ class LiftDetector:
             self._step_armed(block)
         return done
 
+    def _on_fault(self, t: float) -> Lift | None:
+        """Invalid input from `t`: the one rule for a lift a fault hits (module docstring)."""
+        if self._fault_at is not None:
+            return None
+        done = None
+        if self.awaiting_tare:
+            done = self._finish(None)
+        elif self.in_lift:
+            done = self.interrupt(t, reason=f'a fault at {t:.2f} s')
+            self._fault_at = t
+            return done
+        if self.phase == 'digging':
+            self._short.clear()
+            self._pending.clear()
+            self._above_since = None
+            self.mass_kg = self.sigma_kg = None
+            self.contact = False
+            self._partial = True
+        else:
+            carrying = self._carrying
+            self.reset()
+            self._carrying = carrying
+        self._fault_at = t
+        return done
+
+    def interrupt(self, t: float, reason: str = 'the input ended') -> Lift | None:
+        """The lift in progress, interrupted at `t` (a fault, the input ending): weighed from its
+        valid samples up to `fault_guard_s` before `t` and flagged partial if they meet the stated
+        uncertainty (`partial_sigma_fraction` of its mass, `min_lift_s` long), else dropped (its
+        reason in `drops`). Weighed, it waits for the bucket's dump and its tare as any lift
+        (`finish_tare` ends that wait when the input ends); what the bucket carries after `t` is
+        never weighed again: no lift starts until it has read empty and a dig follows."""
+        cfg = self.config
+        flags = ('top_up',) if self._topped_up else ()
+        kept = [b for b in self._lift if b.t1 <= t - cfg.fault_guard_s]
+        gross = self._close(kept, trim_end=False) if self.in_lift else None
+        was = self.in_lift
+        self.reset()
+        if not was:
+            return None
+        self._carrying = True
+        if gross is None:
+            self.drops.append(f'{reason}: too few valid samples before it to weigh the lift')
+            return None
+        lift = lift_from(gross, None, replace(cfg, tare=False), self.uncertainty, flags, True)
+        limit = cfg.partial_sigma_fraction * abs(lift.gross_kg)
+        if lift.sigma_kg > limit:
+            self.drops.append(f'{reason}: the lift weighed from its samples before it would be '
+                              f'{lift.gross_kg:.0f} ± {lift.sigma_kg:.0f} kg, over the '
+                              f'{limit:.0f} kg 1σ a partial lift may have')
+            return None
+        if not cfg.tare:
+            return lift
+        self.phase, self._remnant = 'loaded', True
+        self._gross, self._gross_flags, self._gross_partial = gross, flags, True
+        return None
+
+    def _step_remnant(self, block: Block) -> Lift | None:
+        """After a lift weighed at a fault: its dump starts the tare; contact ends the wait (no
+        tare)."""
+        assert self._gross is not None
+        if self.contact:
+            self._remnant, self.phase = False, 'empty'
+            return self._finish(None)
+        dump = self.config.dump_fraction * self._gross.mass_kg
+        if self.mass_kg is not None and self.mass_kg < dump:
+            self._remnant, self.phase = False, 'dumping'
+            self._dumped_at = block.t1
+            self._tare.clear()
+        return None
+
     def _on_contact(self, block: Block) -> None:
         self._rearmed = False
+        self._partial = False
         if self.phase == 'loaded':
             self._clear_lift()
             self._topped_up = True
@@ -504,9 +620,9 @@ class LiftDetector:
             self._pending.clear()
         self._pending.append(block)
         if block.t1 - self._above_since >= cfg.confirm_s:
-            topped = self._topped_up
+            topped, partial = self._topped_up, self._partial
             self._clear_lift()
-            self._topped_up = topped
+            self._topped_up, self._partial = topped, partial
             self.phase = 'loaded'
             self._lift = list(self._pending)
             self._lift_sums = np.array([sum(b.yd[1] for b in self._lift),
@@ -521,8 +637,9 @@ class LiftDetector:
         current = yd / yy if yy > 0 else 0.0
         if self.mass_kg is not None and self.mass_kg >= cfg.dump_fraction * current:
             return None
-        gross = self._close()
+        gross = self._close(self._lift)
         flags = ('top_up',) if self._topped_up else ()
+        partial = self._partial
         self._clear_lift()
         self._above_since = None
         if gross is None:
@@ -537,9 +654,9 @@ class LiftDetector:
         self._armed_until = -math.inf
         if not cfg.tare:
             self.phase = 'empty'
-            return lift_from(gross, None, cfg, self.uncertainty, flags)
+            return lift_from(gross, None, cfg, self.uncertainty, flags, partial)
         self.phase = 'dumping'
-        self._gross, self._gross_flags = gross, flags
+        self._gross, self._gross_flags, self._gross_partial = gross, flags, partial
         self._dumped_at = block.t1
         self._tare.clear()
         return None
@@ -571,19 +688,22 @@ class LiftDetector:
 
     def _finish(self, tare: Weighing | None) -> Lift:
         assert self._gross is not None
-        lift = lift_from(self._gross, tare, self.config, self.uncertainty, self._gross_flags)
+        lift = lift_from(self._gross, tare, self.config, self.uncertainty, self._gross_flags,
+                         self._gross_partial)
         self._gross = None
+        self._remnant = False
         self._tare.clear()
-        if self.phase == 'dumping':
+        if self.phase in ('dumping', 'loaded'):
             self.phase = 'empty'
         return lift
 
-    def _close(self) -> Weighing | None:
-        """Weigh the finished lift, leaving out the dump and the unsettled end of the dig."""
+    def _close(self, lift: list[Block], trim_end: bool = True) -> Weighing | None:
+        """Weigh the lift's blocks, leaving out the unsettled end of the dig and, `trim_end`, the
+        dump."""
         cfg = self.config
         n_short = max(cfg.blocks_for(cfg.short_s), 1)
-        body = self._lift[cfg.blocks_for(cfg.start_guard_s):max(len(self._lift) - n_short
-                                                                 - cfg.blocks_for(cfg.guard_s), 0)]
+        end = len(lift) - (n_short + cfg.blocks_for(cfg.guard_s) if trim_end else 0)
+        body = lift[cfg.blocks_for(cfg.start_guard_s):max(end, 0)]
         body = [b for b in body if b.t0 >= self._contact_at + cfg.contact_guard_s]
         if len(body) < n_short:
             return None

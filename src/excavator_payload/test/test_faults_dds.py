@@ -12,8 +12,9 @@ again from its start: a bag played in a loop) with a message fault in each slot 
 schedule `FAULTS` (times in s from the start of the pass). Asserted per fault: the node stays
 up; the bad messages are counted per reason; /diagnostics goes WARN or ERROR naming the reason;
 no mass is published for samples inside the fault (after its detection delay); the mass is back
-within 1 s of good input returning; a lift in progress when the fault starts is dropped and
-reported (key/value and a log line), and no weight is published for that bucketful. Run B (the
+within 1 s of good input returning; a lift in progress when the fault starts is taken by the
+lift rule: published once flagged partial, or dropped and reported (key/value and a log line), and
+what the bucket carries after the fault is never weighed as a lift. Run B (the
 three nodes): torque_computation killed mid-lift and restarted. Run C: a pipeline on a machine
 in bar fed a bag in Pa (all absurd), then a bar bag (sqlite3, with extra topics) by `BagReplay`.
 The file faults (the offline commands and the node start-up on damaged, foreign, mis-scaled bags and
@@ -50,6 +51,7 @@ from excavator_payload.live.session import Session
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS, qos
 from excavator_payload.live.replay import BagReplay, wait_for_subscribers
+from excavator_payload_msgs.msg import Lift as LiftReport
 from excavator_payload.samples import IMU_NAMES
 from fault_files import EXCERPT_S, T0
 
@@ -237,6 +239,7 @@ class Harness(Session):
         self.torques: list[tuple[int, float]] = []
         self.masses: list[Got] = []
         self.lifts: list[Got] = []
+        self.reports: list[Got] = []
         self.totals: list[Got] = []
         self.diagnostics: list[Got] = []
         n = self.node
@@ -244,6 +247,9 @@ class Harness(Session):
         n.create_subscription(Float64, '/excavator/payload/mass', lambda m, i: self._got(self.masses, m.data, i),
                               deep)  # MASS_QOS, deeper: the estimator publishes a batch's masses at once
         n.create_subscription(Float64, '/excavator/payload/lift', lambda m, i: self._got(self.lifts, m.data, i),
+                              LIFT_QOS)
+        n.create_subscription(LiftReport, '/excavator/payload/lift_report',
+                              lambda m, i: self._got(self.reports, (m.mass_kg, m.partial, m.sigma_kg), i),
                               LIFT_QOS)
         n.create_subscription(Float64, '/excavator/payload/truck_total',
                               lambda m, i: self._got(self.totals, m.data, i), TOTAL_QOS)
@@ -305,8 +311,8 @@ class Harness(Session):
 @dataclass
 class Fault:
     """A fault in pass `pass_` over [a, b) s (bag-relative). detect_s: how long after `a` its samples are
-    known bad; `node` says so on /diagnostics with `reason` in the message; drops: a lift is in progress
-    when it starts; bad: messages it makes the ingest skip, per reason (exact, or at least for the reasons in `at_least`)."""
+    known bad; `node` says so on /diagnostics with `reason` in the message; hits: (pass, index within it) of
+    the lift in progress when it starts; bad: messages it makes the ingest skip, per reason (exact, or at least for the reasons in `at_least`)."""
 
     name: str
     pass_: int
@@ -315,7 +321,7 @@ class Fault:
     node: str
     reason: str
     detect_s: float = 0.06
-    drops: bool = False
+    hits: tuple[int, int] | None = None
     masses_continue: bool = False
     recovery: bool = True
     bad: dict[str, int] = field(default_factory=dict)
@@ -418,14 +424,14 @@ FAULTS: list[tuple[Fault, Callable[[Pass, Fault], None] | str]] = [
     (Fault('zero quaternion', 0, 18.5, 19.0, 'sensor_ingest', 'boom.zero_quaternion'), _zero_quaternion),
     (Fault('non-unit quaternion', 0, 21.0, 21.5, 'sensor_ingest', 'stick.non_unit_quaternion'),
      _non_unit_quaternion),
-    (Fault('frozen IMU in a lift', 0, 30.0, 31.5, 'sensor_ingest', 'bucket.frozen', detect_s=0.56, drops=True),
+    (Fault('frozen IMU in a lift', 0, 30.0, 31.5, 'sensor_ingest', 'bucket.frozen', detect_s=0.56, hits=(0, 1)),
      _frozen_imu),
     (Fault('pressures of the wrong length', 0, 36.5, 37.0, 'sensor_ingest', 'pressures.length', detect_s=0.0),
      _wrong_length),
     (Fault('negative pressures', 0, 39.0, 39.5, 'sensor_ingest', 'pressures.negative', detect_s=0.0), _negative),
     (Fault('absurd pressures > 60 MPa', 0, 41.5, 42.0, 'sensor_ingest', 'pressures.absurd', detect_s=0.0), _absurd),
-    (Fault('IMU silent in a lift', 0, 49.5, 52.5, 'sensor_ingest', 'stick', drops=True), 'silent stick'),
-    (Fault('pressures silent in a lift', 0, 68.0, 76.0, 'sensor_ingest', PRESSURES, detect_s=0.0, drops=True),
+    (Fault('IMU silent in a lift', 0, 49.5, 52.5, 'sensor_ingest', 'stick', hits=(0, 2)), 'silent stick'),
+    (Fault('pressures silent in a lift', 0, 68.0, 76.0, 'sensor_ingest', PRESSURES, detect_s=0.0, hits=(0, 3)),
      'silent pressures'),
     (Fault('10x flood', 0, 79.0, 80.0, 'payload_estimator', 'sample_rate', detect_s=0.08), 'flood'),
     (Fault('duplicated messages', 0, 82.0, 83.0, 'sensor_ingest', 'duplicate', masses_continue=True,
@@ -438,9 +444,9 @@ FAULTS: list[tuple[Fault, Callable[[Pass, Fault], None] | str]] = [
     (Fault('10x flood, as fast as it goes', 1, 21.0, 22.0, 'payload_estimator', 'sample_rate', detect_s=0.08,
            masses_continue=None), 'flood'),
     (Fault('pressures NaN in a lift', 1, 31.0, 31.3, 'sensor_ingest', 'pressures.nonfinite', detect_s=0.0,
-           drops=True), _nan_inf_pressures),
+           hits=(1, 1)), _nan_inf_pressures),
     (Fault('bag played in a loop: time jumps back in a lift', 2, 0.0, 0.0, 'payload_estimator', 'time jumped back',
-           drops=True), 'loop'),
+           hits=(1, 2)), 'loop'),
 ]
 NAMES = [f.name for f, _ in FAULTS]
 FAST_FLOOD = '10x flood, as fast as it goes'
@@ -462,6 +468,8 @@ class Recorded:
     stalls: int
     sent_ns: np.ndarray
     torques: list[tuple[int, float]]
+    reports: list[Got] = field(default_factory=list)
+    """Lift reports: (mass_kg, partial, sigma_kg)."""
 
     @staticmethod
     def of(h: Harness) -> 'Recorded':
@@ -470,14 +478,14 @@ class Recorded:
         stamp = np.array([t for _, t in torques])
         epoch = np.concatenate([[0], np.cumsum(np.diff(stamp) < -1.0)]) if len(stamp) else np.zeros(0, dtype=int)
         sent = getattr(h, 'sent_ns', np.zeros(0, dtype=np.int64))
-        for got in (*h.masses, *h.lifts, *h.totals, *h.diagnostics):
+        for got in (*h.masses, *h.lifts, *h.totals, *h.diagnostics, *h.reports):
             k = int(np.searchsorted(src, got.src, side='right')) - 1
             if k >= 0:
                 got.p, got.epoch = float(stamp[k]), int(epoch[k])
             if len(sent) and sent[-1]:
                 got.seq = int(np.searchsorted(sent, got.src, side='right')) - 1
         return Recorded(list(h.masses), list(h.lifts), list(h.totals), list(h.diagnostics), h.stalls, sent,
-                        torques)
+                        torques, list(h.reports))
 
 
 @dataclass
@@ -715,31 +723,69 @@ def test_masses_through_a_flood_are_the_clean_ones(run_a: RunA) -> None:
     assert not diffs or max(diffs) < 50.0, max(diffs)
 
 
-@pytest.mark.parametrize('name', [f.name for f, _ in FAULTS if f.drops])
-def test_a_lift_in_progress_is_dropped_and_reported(run_a: RunA, name: str) -> None:
+PASS_LIFTS = (4, 3, 4)
+"""Lifts of the cycles bag in each pass (the second is cut at 50 s, in its third lift)."""
+PARTIAL_RTOL = 0.02
+"""A partial lift is published only with a 1σ of at most 1 % of its mass: within 2σ of the clean one."""
+
+
+def _rule_outcomes(run_a: RunA, offline_lifts: list[float]) -> list[tuple[str, int, float | None]]:
+    """Match the Lift reports, in order, to the passes' lifts: per lift (its fault or '', its index in
+    its pass, the published mass or None). A lift no fault hit must be published, not partial; one a
+    fault hit published partial, or not at all."""
+    hit = {f.hits: f.name for f in run_a.faults.values() if f.hits is not None}
+    reports = list(run_a.h.reports)
+    out = []
+    for pass_, n in enumerate(PASS_LIFTS):
+        for k in range(n):
+            name = hit.get((pass_, k), '')
+            mass, partial, _sigma = reports[0].value if reports else (None, False, None)
+            if name and not (partial and mass == pytest.approx(offline_lifts[k], rel=PARTIAL_RTOL)):
+                out.append((name, k, None))  # dropped (the next report is another lift's)
+                continue
+            assert reports, (pass_, k, name)
+            reports.pop(0)
+            assert partial == bool(name), (pass_, k, name, mass, partial)
+            out.append((name, k, mass))
+    assert not reports, f'published beyond the passes\' lifts: {reports}'
+    return out
+
+
+@pytest.mark.parametrize('name', [f.name for f, _ in FAULTS if f.hits is not None])
+def test_a_lift_a_fault_hits_is_published_partial_or_dropped_and_reported(run_a: RunA, name: str,
+                                                                           offline_lifts: list[float]) -> None:
+    """The lift rule (lifts.LiftDetector.interrupt): weighed from its valid samples before the fault and
+    flagged partial, or dropped with a key/value and a log line; its remnant is never weighed."""
     f = run_a.faults[name]
-    end = max(f.seq_b, f.seq_a) + REPORT_EVENTS
-    assert _warned(run_a.h, 'payload_estimator', f.seq_a, end, 'lift_dropped'), name
-    assert not [g for g in run_a.h.lifts if f.seq_a <= g.seq < end], 'a lift was published for it'
+    outcome = next(o for o in _rule_outcomes(run_a, offline_lifts) if o[0] == name)
+    dropped = _warned(run_a.h, 'payload_estimator', f.seq_a, max(f.seq_b, f.seq_a) + REPORT_EVENTS,
+                      'lift_dropped')
+    if outcome[2] is None:
+        assert dropped, name
+    else:
+        assert not dropped, name
+        assert outcome[2] == pytest.approx(offline_lifts[outcome[1]], rel=PARTIAL_RTOL), outcome
 
 
-def test_lifts_hit_by_a_fault_are_not_weighed_the_others_are(run_a: RunA, offline_lifts: list[float]) -> None:
-    """Of the 4 + 3 + 4 lifts of the three passes, the 5 hit by a fault are dropped (a key/value, one
-    log line each), the others weighed as offline: no weight is guessed for a dropped bucketful."""
+def test_lifts_hit_by_a_fault_follow_the_rule_the_others_weigh_as_offline(run_a: RunA,
+                                                                          offline_lifts: list[float]) -> None:
+    """Of the 4 + 3 + 4 lifts of the three passes, the 5 hit by a fault are published partial or dropped
+    (a key/value, one log line each), the others weighed as offline: no remnant weighed as a lift."""
+    outcomes = _rule_outcomes(run_a, offline_lifts)
+    print('lift rule:', outcomes)
+    clean = [(k, m) for name, k, m in outcomes if not name]
+    np.testing.assert_allclose(clean[0][1], offline_lifts[clean[0][0]], rtol=0.01)  # sporadic bad messages
+    np.testing.assert_allclose([m for _, m in clean[1:]], [offline_lifts[k] for k, _ in clean[1:]], rtol=0.005)
     lifts = [g.value for g in run_a.h.lifts]
-    expected = [offline_lifts[0], offline_lifts[0], *offline_lifts]
-    assert len(lifts) == len(expected), (lifts, expected)
-    np.testing.assert_allclose(lifts[0], expected[0], rtol=0.01)
-    np.testing.assert_allclose(lifts[1:], expected[1:], rtol=0.005)
+    assert lifts == [g.value[0] for g in run_a.h.reports]
     values = _last_values(run_a.h, 'payload_estimator')
-    dropped = [f for f in run_a.faults.values() if f.drops]
+    dropped = [name for name, _, m in outcomes if name and m is None]
     assert values['lifts_dropped'] == str(len(dropped)), values
     assert values['lifts'] == str(len(lifts))
     assert float(values['truck_total_kg']) == pytest.approx(sum(lifts), abs=0.1)
     assert run_a.h.totals[-1].value == pytest.approx(sum(lifts))
     logged = [line for line in run_a.output.splitlines() if DROPPED_LOG in line]
     assert len(logged) == len(dropped), logged
-    assert 'time jumped back' in logged[-1]
 
 
 def test_bursts_change_nothing(run_a: RunA) -> None:
@@ -808,18 +854,26 @@ def test_a_killed_node_is_restarted_and_the_others_stay_up(run_b: RunB) -> None:
     assert 'Traceback' not in run_b.output
 
 
-def test_the_lift_in_progress_when_a_node_dies_is_dropped_and_reported(run_b: RunB,
-                                                                       offline_lifts: list[float]) -> None:
-    lifts = [g.value for g in run_b.h.lifts]
-    assert len(lifts) == 1 and lifts[0] == pytest.approx(offline_lifts[1], rel=0.01), (lifts, offline_lifts)
+def test_the_lift_in_progress_when_a_node_dies_follows_the_lift_rule(run_b: RunB,
+                                                                    offline_lifts: list[float]) -> None:
+    """Killed 1.65 s into lift 1: that lift is published partial (weighed from before the gap) or
+    dropped and reported, once; lift 2 weighs as offline."""
+    reports = [g.value for g in run_b.h.reports]
+    assert [g.value for g in run_b.h.lifts] == [r[0] for r in reports]
+    assert reports and reports[-1][0] == pytest.approx(offline_lifts[1], rel=0.01) and not reports[-1][1], reports
     values = _last_values(run_b.h, 'payload_estimator')
-    assert values['lifts_dropped'] == '1' and ('gap' in values['fault lift_dropped'] or
-                                             'no input' in values['fault lift_dropped']), values
     back = min(src for src, stamp in run_b.h.torques if stamp > T0 + KILL_AT_S)  # the new node's first
     back_seq = int(np.searchsorted(run_b.h.sent_ns, back))
-    assert _warned(run_b.h, 'payload_estimator', run_b.kill_seq, back_seq + int(1000 * B_RATE * 1.6),
-                   'lift_dropped')
-    assert run_b.output.count(DROPPED_LOG) == 1
+    dropped = _warned(run_b.h, 'payload_estimator', run_b.kill_seq, back_seq + int(1000 * B_RATE * 1.6),
+                      'lift_dropped')
+    if len(reports) == 2:
+        assert reports[0][1] and reports[0][0] == pytest.approx(offline_lifts[0], rel=PARTIAL_RTOL), reports
+        assert values['lifts_dropped'] == '0' and not dropped and DROPPED_LOG not in run_b.output
+    else:
+        assert len(reports) == 1, reports
+        assert values['lifts_dropped'] == '1' and ('gap' in values['fault lift_dropped'] or
+                                                 'no input' in values['fault lift_dropped']), values
+        assert dropped and run_b.output.count(DROPPED_LOG) == 1
 
 
 def test_no_mass_while_a_node_is_down_and_back_within_a_second(run_b: RunB) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -189,23 +190,99 @@ def test_topping_up_the_bucket_weighs_the_load_that_is_dumped():
     assert lifts[0].flags == ('top_up',)
 
 
-def test_invalid_block_drops_the_lift_in_progress():
-    pieces = [free(1.0, 0.0), dig(), free(3.0, 800.0), (BLOCK_S, 800.0, 800.0, False), free(1.0, 0.0)]
-    lifts, _, _ = run(stream(pieces))
-    assert lifts == []
-    det2 = LiftDetector(NO_TARE)
-    seen_lift = False
+def fault(duration: float, mass: float = 800.0) -> tuple[float, float, float, bool]:
+    """Invalid samples (a stuck or silent sensor, NaN): what they read is never used."""
+    return (duration, mass, mass, False)
+
+
+def test_a_fault_in_a_lift_weighs_it_once_from_before_the_fault_flagged_partial():
+    # faulted at 9.0 s; after it the bucket reads 950 kg and the rows disagree for a moment (the
+    # filter's edge reads as a dig): the remnant is never weighed as a lift of its own
+    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(0.5), (0.3, 300.0, 2900.0), free(4.0, 950.0),
+              free(3.0, 0.0)]
+    lifts, det, _ = run(stream(pieces))
+    assert len(lifts) == 1 and det.take_drops() == []
+    lift = lifts[0]
+    assert lift.partial and lift.mass_kg == pytest.approx(800.0, rel=1e-12)
+    assert lift.end <= 9.0 - LiftConfig().fault_guard_s
+    # the same lift without the fault: weighed in full, not partial
+    clean, _, _ = run(stream([free(1.0, 0.0), dig(), free(10.0, 800.0), free(3.0, 0.0)]))
+    assert len(clean) == 1 and not clean[0].partial and clean[0].end > lift.end + 3.0
+    # with the tare: the partial gross waits for the dump, then the carry-back is weighed
+    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(0.5), free(3.0, 800.0), free(8.0, 40.0)]
+    lifts, _, _ = run(stream(pieces), LiftConfig())
+    assert len(lifts) == 1 and lifts[0].partial and lifts[0].tared
+    assert lifts[0].gross_kg == pytest.approx(800.0) and lifts[0].mass_kg == pytest.approx(760.0)
+
+
+def test_a_fault_early_in_a_lift_drops_it_and_says_why():
+    pieces = [free(1.0, 0.0), dig(), free(2.0, 800.0), fault(0.5), free(4.0, 800.0), free(2.0, 0.0),
+              free(4.0, 800.0), free(2.0, 0.0)]
+    det = LiftDetector(NO_TARE)
+    seen_lift, found = False, []
     for b in stream(pieces):
-        det2.step(b)
-        seen_lift |= det2.in_lift
-        if not b.valid:
-            assert det2.phase == 'empty' and det2.mass_kg is None and not det2.contact
-    assert seen_lift  # the lift had started before the fault
-    # after the fault a new lift needs a new dig, and is weighed on its own samples only
-    pieces = [free(1.0, 0.0), dig(), free(3.0, 1500.0), (BLOCK_S, 0.0, 0.0, False), free(4.0, 600.0),
-              free(2.0, 0.0), dig(), free(4.0, 650.0), free(2.0, 0.0)]
+        lift = det.step(b)
+        seen_lift |= det.in_lift
+        if lift is not None:
+            found.append(lift)
+    assert seen_lift and found == []  # the lift had started before the fault; nothing is guessed
+    drops = det.take_drops()
+    assert len(drops) == 1 and 'too few valid samples' in drops[0] and det.take_drops() == []
+    # after it, a lift needs the bucket emptied and a new dig, and is weighed on its own samples only
+    pieces = [free(1.0, 0.0), dig(), free(2.0, 1500.0), fault(0.5), free(4.0, 600.0), free(2.0, 0.0), dig(),
+              free(4.0, 650.0), free(2.0, 0.0)]
     lifts, _, _ = run(stream(pieces))
-    assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(650.0, rel=1e-12)
+    assert len(lifts) == 1 and lifts[0].mass_kg == pytest.approx(650.0, rel=1e-12) and not lifts[0].partial
+
+
+def test_a_fault_at_the_start_of_a_lift_keeps_the_dig_and_flags_the_lift():
+    for length in (1.0, 7.0):  # longer than arm_s too: the arming waits for the fault to end
+        pieces = [free(1.0, 0.0), dig(), fault(length, 0.0), free(5.0, 800.0), free(2.0, 0.0)]
+        lifts, det, _ = run(stream(pieces))
+        assert len(lifts) == 1 and lifts[0].partial, length
+        assert lifts[0].mass_kg == pytest.approx(800.0, rel=1e-12) and det.take_drops() == []
+    # a fault on an empty bucket, no dig before it: nothing starts after it
+    lifts, det, _ = run(stream([free(1.0, 0.0), fault(1.0, 0.0), free(5.0, 800.0), free(2.0, 0.0)]))
+    assert lifts == [] and det.take_drops() == []
+    # the dig goes on after the fault: a lift like any other
+    lifts, _, _ = run(stream([free(1.0, 0.0), dig(), fault(0.5, 0.0), dig(1.0), free(5.0, 800.0),
+                              free(2.0, 0.0)]))
+    assert len(lifts) == 1 and not lifts[0].partial
+
+
+def test_a_fault_at_the_end_of_a_lift_keeps_what_came_before_and_the_tare():
+    # the dump happens during the fault: the bucket reads empty after it, the tare is weighed
+    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(1.0, 400.0), free(8.0, 40.0)]
+    lifts, det, _ = run(stream(pieces), LiftConfig())
+    assert len(lifts) == 1 and lifts[0].partial and lifts[0].tared and det.take_drops() == []
+    assert lifts[0].mass_kg == pytest.approx(760.0)
+    # a dig before the dump was seen: the partial lift is reported gross, no tare
+    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(1.0), free(1.0, 800.0), dig(), free(2.0, 0.0)]
+    lifts, _, _ = run(stream(pieces), LiftConfig())
+    assert len(lifts) == 1 and lifts[0].partial and lifts[0].flags == ('no_tare',)
+    assert lifts[0].mass_kg == pytest.approx(800.0)
+
+
+def test_a_partial_lift_is_published_only_within_its_stated_uncertainty():
+    """Each block's noise gives a 1σ of √(W / (n Σy²)) over n blocks: 1 % of 800 kg is reached at
+    about 28 blocks, so a lift faulted 1.3 s after its weighing began is dropped, one faulted 4.5 s
+    after is published partial."""
+    w0 = 7.2e10
+
+    def noisy(pieces):
+        return [replace(b, w0=w0) for b in stream(pieces)]
+
+    short = noisy([free(1.0, 0.0), dig(), free(2.8, 800.0), fault(0.5), free(3.0, 800.0), free(3.0, 0.0)])
+    lifts, det, _ = run(short)
+    drops = det.take_drops()
+    assert lifts == [] and len(drops) == 1 and '1σ' in drops[0], drops
+    long = noisy([free(1.0, 0.0), dig(), free(6.0, 800.0), fault(0.5), free(3.0, 800.0), free(3.0, 0.0)])
+    lifts, det, _ = run(long)
+    assert len(lifts) == 1 and lifts[0].partial and det.take_drops() == []
+    assert 0.0 < lifts[0].sigma_kg <= LiftConfig().partial_sigma_fraction * 800.0
+    # the same short lift under a looser limit is published: it was the 1σ that dropped it
+    lifts, _, _ = run(short, LiftConfig(tare=False, partial_sigma_fraction=0.02))
+    assert len(lifts) == 1 and lifts[0].sigma_kg > 8.0
 
 
 def test_lift_shorter_than_min_lift_s_is_not_reported():

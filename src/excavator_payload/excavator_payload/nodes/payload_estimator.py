@@ -56,9 +56,11 @@ fill (a stall of the sender: a player or driver that sends in one burst what
 fell due meanwhile) is not a gap: `timing.SampleTimes` spreads those samples
 over it. A lift in progress when its samples turn
 invalid (any of these, or invalid samples from upstream), or whose input stays
-silent for `LIFT_TIMEOUT_S`, is dropped, not guessed: `lifts_dropped` and
+silent for `LIFT_TIMEOUT_S`, is taken by the fault rule of `lifts`
+(`LiftDetector.interrupt`): published once flagged partial if its valid samples
+meet the stated uncertainty, else dropped, not guessed: `lifts_dropped` and
 `fault lift_dropped` (the reason) on /diagnostics and a warning in the log;
-and no lift is taken up again until the bucket has been emptied or digs.
+and no lift is taken up again until the bucket has read empty and digs.
 """
 from __future__ import annotations
 
@@ -366,10 +368,7 @@ class PayloadEstimator(PayloadNode):
         """Forget the stream (filter, windows, detector); a lift in progress is dropped and
         reported."""
         self._invalid(reason, 'time_backwards')
-        if self.detector.in_lift:
-            self._drop(reason)
-        self._finish_tare()
-        self.detector.reset()
+        self._interrupt(reason)
         self.filter.reset()
         self.bias.reset()
         self._times.clear()
@@ -457,12 +456,26 @@ class PayloadEstimator(PayloadNode):
         self.count_published(self.topics['state'])
 
     def _step_block(self, block: lifts.Block) -> None:
-        was_lift = self.detector.in_lift
         lift = self.detector.step(block)
-        if was_lift and not block.valid:
-            self._drop(self.reason or 'invalid samples')
+        self._drops(self.reason or 'invalid samples')
         if lift is not None:
             self._publish_lift(lift)
+
+    def _drops(self, why: str) -> None:
+        """Report the lifts the detector dropped, hit by a fault (`why`)."""
+        for drop in self.detector.take_drops():
+            self._drop(f'{why} ({drop})')
+
+    def _interrupt(self, reason: str) -> None:
+        """The input stream ends here (time jumped back, input silent): the lift in progress by
+        the fault rule, published without its tare; then the detector starts afresh."""
+        t = self._last_stamp if self._last_stamp is not None else -np.inf
+        lift = self.detector.interrupt(t, reason='the input ended')
+        self._drops(reason)
+        if lift is not None:
+            self._publish_lift(lift)
+        self._finish_tare()
+        self.detector.reset()
 
     def _publish_lift(self, lift: lifts.Lift) -> None:
         self.truck.add(lift)
@@ -561,8 +574,7 @@ class PayloadEstimator(PayloadNode):
             reason = f'no input for {silent:.1f} s on {self.topics["joint_torques"]}'
             self._invalid(reason, 'stale_input')
             if silent > LIFT_TIMEOUT_S:
-                self._drop(reason)
-                self.detector.reset()
+                self._interrupt(reason)
 
     def extra_status(self) -> Extra:
         self._check_stale()
