@@ -96,26 +96,25 @@ class _Session(Session):
         self.start()
 
 
-def _window(result: Any, a_ns: int, b_ns: int) -> tuple[np.ndarray, np.ndarray, list[bytes]]:
+def _window(result: Any, a_ns: int, b_ns: int, copies: dict[str, np.ndarray] | None = None
+            ) -> tuple[np.ndarray, np.ndarray, list[bytes], np.ndarray]:
     """The messages with log time in [a, b): times [ns], topic index (0-3 IMUs, 4 pressures), CDR
-    bytes; in log-time order, IMUs before pressures at equal times (as bags.write_bag orders
-    them)."""
-    times, which, raws = [], [], []
-    for k, name in enumerate(('cabin', 'boom', 'stick', 'bucket')):
-        s = result.imus[name]
+    bytes, and how many times each is sent (`copies` per stream name, 'pressures' for the
+    pressures; 1 without); in log-time order, IMUs before pressures at equal times (as
+    bags.write_bag orders them)."""
+    times, which, raws, counts = [], [], [], []
+    streams = [(name, result.imus[name]) for name in ('cabin', 'boom', 'stick', 'bucket')]
+    for k, (name, s) in enumerate([*streams, ('pressures', result.pressures)]):
         t = s_to_ns(s.t_log)
         i = slice(*np.searchsorted(t, [a_ns, b_ns]))
         times.append(t[i])
         which.append(np.full(t[i].shape, k))
-        raws += encode_imus(s.t_stamp[i], s.quat[i], s.gyro[i], s.accel[i], f'imu_{name}')
-    t = s_to_ns(result.pressures.t_log)
-    i = slice(*np.searchsorted(t, [a_ns, b_ns]))
-    times.append(t[i])
-    which.append(np.full(t[i].shape, 4))
-    raws += encode_pressures(result.pressures.data[i])
+        counts.append(np.ones(t[i].shape, dtype=np.int64) if copies is None else copies[name][i])
+        raws += (encode_pressures(s.data[i]) if k == 4 else
+                 encode_imus(s.t_stamp[i], s.quat[i], s.gyro[i], s.accel[i], f'imu_{name}'))
     times_a, which_a = np.concatenate(times), np.concatenate(which)
     order = np.lexsort((which_a, times_a))
-    return times_a[order], which_a[order], [raws[k] for k in order]
+    return times_a[order], which_a[order], [raws[k] for k in order], np.concatenate(counts)[order]
 
 
 LIFT_LINE = re.compile(r'lift \d+: (-?[\d.]+) ± [\d.]+ kg \((-?[\d.]+)\S(-?[\d.]+) s[,)]')
@@ -186,7 +185,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
         a = t_first
         while a <= t_last:
             b = a + int(WINDOW_S * 1e9)
-            times, which, raws = _window(result, a, b)
+            times, which, raws, _ = _window(result, a, b)
             pubs = session.pubs
             for t, k, raw in zip(times.tolist(), which.tolist(), raws, strict=True):
                 pacer.wait(t)

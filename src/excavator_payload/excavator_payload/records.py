@@ -48,6 +48,13 @@ def load_record(machine: Machine, path: str | Path, filt: SavitzkyGolay,
         bag = read_bag(path, topics)
     except BagError as exc:
         raise UserError(str(exc)) from None
+    return record_of(machine, bag, filt)
+
+
+def record_of(machine: Machine, bag: BagData, filt: SavitzkyGolay) -> Record:
+    """The record of streams already in memory (a bag read, a simulation); UserError (one line)
+    for anything the user must fix."""
+    path = bag.path
     samples = _pressures_checked(machine, path, pair_latest(bag.imus, bag.pressures))
     if len(samples.t) < filt.length:
         raise UserError(f'{path}: too short: {len(samples.t)} paired samples, need at least '

@@ -111,6 +111,16 @@ class NodeProcesses:
                                                stderr=subprocess.STDOUT))
         return self
 
+    def kill_and_restart(self, k: int = 0) -> subprocess.Popen:
+        """kill -9 child k (a watchdog, a power cut of its computer) and start it again with the
+        same command; its output goes on in the same log."""
+        old = self.procs[k]
+        old.kill()
+        old.wait(10)
+        self.procs[k] = subprocess.Popen(self.commands[k], env=self.env, stdout=self._logs[k],
+                                         stderr=subprocess.STDOUT)
+        return self.procs[k]
+
     def output(self) -> str:
         """What the children wrote so far (stdout and stderr), one block per child."""
         texts = []
