@@ -1,9 +1,12 @@
 """Fixtures shared by the test modules: the model identified once per run, the offline lifts, the
-fault tests' cycles bag and files."""
+fault tests' cycles bag and files; and a ROS_HOME of their own for every module and every test, so
+that no test (nor a node it starts, in process or as a child) writes the production log, or
+anything else, into the user's ROS home."""
 from __future__ import annotations
 
 import json
 import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -15,6 +18,24 @@ from fault_files import make_files
 REPO = Path(__file__).resolve().parents[1]
 MACHINE = REPO / 'config' / 'machine.yaml'
 BAGS = REPO / 'bags'
+
+
+@pytest.fixture(scope='module', autouse=True)
+def module_ros_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """ROS_HOME for the module's own fixtures (nodes started once per module)."""
+    home = tmp_path_factory.mktemp('ros_home')
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_HOME', str(home))
+        yield home
+
+
+@pytest.fixture(autouse=True)
+def test_ros_home(module_ros_home: Path, tmp_path_factory: pytest.TempPathFactory,
+                  monkeypatch: pytest.MonkeyPatch) -> Path:
+    """ROS_HOME for one test: the default production log of the nodes it starts is its own."""
+    home = tmp_path_factory.mktemp('ros_home')
+    monkeypatch.setenv('ROS_HOME', str(home))
+    return home
 
 
 @pytest.fixture(scope='session')

@@ -7,7 +7,8 @@ bag with a per-message clock, so that its data path has run, then stopped. What 
 load: any bag library (rosbags and the compression libraries its storage plugins use: mcap,
 zstandard, lz4), matplotlib, scipy (the nodes' Savitzky–Golay taps are numpy's), pandas, the
 test and tooling packages, and the offline layers of the suite (the bag reader and writer, the
-verbs, identification, reports, the simulator, the production log). The loaded third-party
+verbs, identification, reports, the simulator; the production log's writer, which the estimator
+uses, is the exception: excavator_payload.production and sqlite3). The loaded third-party
 packages are printed, each with the chain of imports that first brought it in.
 """
 
@@ -68,7 +69,6 @@ OFFLINE_MODULES = (
     'excavator_payload.identification',
     'excavator_payload.report',
     'excavator_payload.simulation',
-    'excavator_payload.production',
     'excavator_payload.records',
     'excavator_payload.security',
     'excavator_payload.live.replay',

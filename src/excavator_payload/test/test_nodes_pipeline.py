@@ -7,7 +7,9 @@ nodes on use_sim_time) and this process listens to what they publish.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -55,15 +57,22 @@ def truth_lifts() -> list[float]:
 # --- in process: the three node classes fed a bag message by message ----------------------------
 
 class InProcess:
-    """The three nodes wired by hand (no DDS traffic): each publish goes straight to the next node."""
+    """The three nodes wired by hand (no DDS traffic): each publish goes straight to the next node.
 
-    def __init__(self, params_yaml: Path, domain: int) -> None:
+    The estimator's production log is `production_log`, by default a new one in a temporary folder of
+    this instance's own (removed on close), so that every instance weighs a fresh truck."""
+
+    def __init__(self, params_yaml: Path, domain: int, production_log: Path | None = None,
+                 extra: list[str] | None = None) -> None:
+        self._own_folder = None if production_log is not None else tempfile.mkdtemp(prefix='inprocess_log_')
+        self.production_log = production_log or Path(self._own_folder) / 'production.db'
         self.context = Context()
         rclpy.init(args=[], context=self.context, domain_id=domain)
         args = ['--ros-args', '--params-file', str(MACHINE), '--params-file', str(params_yaml)]
         self.ingest = SensorIngest(context=self.context, cli_args=args)
         self.torque = TorqueComputation(context=self.context, cli_args=args)
-        self.estimator = PayloadEstimator(context=self.context, cli_args=args)
+        self.estimator = PayloadEstimator(context=self.context, cli_args=[
+            *args, '-p', f'production_log:={self.production_log}', *(extra or [])])
         self.lifts: list[float] = []
         self.masses: list[float] = []
         self.totals: list[float] = []
@@ -102,6 +111,8 @@ class InProcess:
         for node in (self.ingest, self.torque, self.estimator):
             node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+        if self._own_folder is not None:
+            shutil.rmtree(self._own_folder, ignore_errors=True)
 
 
 @pytest.fixture(scope='module')

@@ -209,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
         # rclpy and the live helpers only for the live part: `demo --offline` runs without DDS
         from excavator_payload.live.demo import run_live_demo
         live = run_live_demo(str(machine_path), str(params), str(bags / 'cycles'),
-                             args.rate, sys.stdout)
+                             args.rate, sys.stdout, production_log=out / 'production.db')
         offline = [lift.mass_kg for lift in cycles_lifts]
         for k, (a, b) in enumerate(zip(live, offline, strict=False), 1):
             print(f'lift {k}: live {a:.1f} kg, offline {b:.1f} kg ({100 * (a - b) / b:+.2f} %)')

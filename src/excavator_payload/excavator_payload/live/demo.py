@@ -5,6 +5,12 @@ domain (with `use_sim_time`), replays the bag through it in this process at
 `rate` × its pace (with /clock, so the nodes see the recorded times), shows
 the monitor's line view on `out`, waits until the pipeline has drained its
 inputs, stops it and returns the lifts it published.
+
+The pipeline's production log is the demo's own (`production_log`, the demo
+command's `OUT/production.db`), made afresh for every run (the previous
+run's file is removed first): the same bag replayed again would otherwise be
+lifts the log holds already, which the estimator does not publish twice.
+Without a path it is a temporary one, removed at the end.
 """
 from __future__ import annotations
 
@@ -34,20 +40,34 @@ def _received(state_statuses: dict, node: str, topic: str) -> int | None:
     return int(value) if value is not None else None
 
 
+def fresh_log(path: str | os.PathLike[str]) -> Path:
+    """Remove a demo's production log of an earlier run (the file, its WAL, shared memory and
+    lock), so that this run starts a new one at `path`."""
+    for suffix in ('', '-wal', '-shm', '.lock'):
+        Path(f'{os.fspath(path)}{suffix}').unlink(missing_ok=True)
+    return Path(path)
+
+
 def run_live_demo(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
                   bag: str | os.PathLike[str], rate: float, out: TextIO, pipeline: bool = True,
-                  domain: int | None = None) -> list[float]:
+                  domain: int | None = None,
+                  production_log: str | os.PathLike[str] | None = None) -> list[float]:
     """Weigh `bag` live through the node executables; returns the lift masses [kg] they
-    published."""
+    published. `production_log`: the estimator's log, made afresh (None: a temporary one)."""
     domain = private_domain(11) if domain is None else domain
+    log = fresh_log(production_log) if production_log is not None else None
     out.write(f'live: {"payload_pipeline" if pipeline else "three nodes"} on ROS domain {domain}, '
               f'replaying {Path(bag).name} at {rate:g}x\n')
+    if log is not None:
+        out.write(f'live: production log {log} (new for this run; `excavator-payload records '
+                  f'list --log {log}`)\n')
     out.flush()
     session = Session(domain, 'excavator_payload_demo_replay')
     monitor = session.add(MonitorNode(context=session.context))
     session.listen_diagnostics()
     executor = session.executor
-    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=True)
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=True,
+                          production_log=log)
     try:
         nodes.start()
         replay = BagReplay(session.node, bag, rate)

@@ -3,7 +3,9 @@
 For the live demo, the bench helpers and the integration tests: each run gets
 its own ROS_DOMAIN_ID (from the process id, 1..200) and localhost-only
 discovery, and `NodeProcesses` always stops what it started (SIGINT, then
-SIGKILL after a timeout).
+SIGKILL after a timeout). The estimator's production log is the run's own
+(`production_log`, by default a fresh temporary folder removed on `close()`),
+never the user's `$ROS_HOME/excavator_payload/production.db`.
 """
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from ament_index_python.packages import PackageNotFoundError, get_package_prefix
 
 NODE_EXECUTABLES = ('sensor_ingest', 'torque_computation', 'payload_estimator')
 PIPELINE = 'payload_pipeline'
+LOGGING = ('payload_estimator', PIPELINE)
+"""The executables that write the production log (parameter `production_log`)."""
 
 
 def private_domain(salt: int = 0) -> int:
@@ -90,9 +94,19 @@ class NodeProcesses:
     def __init__(self, machine_yaml: str | os.PathLike[str],
                  params_yaml: str | os.PathLike[str], domain: int, pipeline: bool = True,
                  sim_time: bool = True, extra: Sequence[str] = (),
-                 log_dir: str | os.PathLike[str] | None = None) -> None:
+                 log_dir: str | os.PathLike[str] | None = None,
+                 production_log: str | os.PathLike[str] | None = None) -> None:
+        """`production_log`: the estimator's production log; None: one in a temporary folder of
+        this run's own (a fresh log, removed on `close()`)."""
         self.names = (PIPELINE,) if pipeline else NODE_EXECUTABLES
-        self.commands = [node_command(n, machine_yaml, params_yaml, sim_time, extra)
+        self._own_folder: str | None = None
+        if production_log is None:
+            self._own_folder = tempfile.mkdtemp(prefix='excavator_payload_log_')
+            production_log = Path(self._own_folder) / 'production.db'
+        self.production_log = Path(production_log)
+        log_arg = ['-p', f'production_log:={self.production_log}']
+        self.commands = [node_command(n, machine_yaml, params_yaml, sim_time,
+                                      [*extra, *(log_arg if n in LOGGING else [])])
                          for n in self.names]
         self.env = ros_env(domain)
         self.log_dir = Path(log_dir) if log_dir is not None else None
@@ -158,6 +172,9 @@ class NodeProcesses:
         for log in self._logs:
             log.close()
         self._logs.clear()
+        if self._own_folder is not None:
+            shutil.rmtree(self._own_folder, ignore_errors=True)
+            self._own_folder = None
 
     def __exit__(self, *exc: object) -> None:
         self.close()

@@ -6,7 +6,8 @@ ERROR when a callback raised since the last report (the exception is counted
 and the node goes on) or when some inputs have had no message for
 `stale_timeout_s` while others arrive (a dead sensor, a node down) or all
 have and the node warns (it lost a lift to it), STALE when every input is
-silent (nothing plays, or nothing yet), WARN when bad messages
+silent (nothing plays, or nothing yet; WARN instead while the node has a
+notice for the operator, `Extra.notice`), WARN when bad messages
 arrived since the last report (the message names their reasons) or the node
 itself warns (an overloaded truck, a fault: see `faults`), else OK; a node may
 also report an ERROR of its own (a timer clock, a sample rate that is not the
@@ -40,6 +41,9 @@ class Extra:
     level: int = OK
     message: str = ''
     values: list[tuple[str, str]] = field(default_factory=list)
+    notice: bool = False
+    """A WARN that tells the operator something (a truck restored from the production log), not
+    a fault: with every input silent it is the status (WARN), not an ERROR."""
 
 
 @dataclass
@@ -115,9 +119,13 @@ class Health:
             level, message = ERROR, f'{new_errors} internal error(s): {self.last_error}'
         elif extra.level == ERROR:
             level, message = ERROR, extra.message
-        elif stale and (len(stale) < len(self.inputs) or extra.level == WARN):
+        elif stale and (len(stale) < len(self.inputs)
+                        or (extra.level == WARN and not extra.notice)):
             level, message = (ERROR,
                               f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}')
+        elif stale and extra.level == WARN:
+            level, message = (WARN, f'{extra.message}; no input for {self.stale_timeout_s:g} s '
+                                    f'on {", ".join(stale)}')
         elif stale:
             level, message = (STALE,
                               f'no input for {self.stale_timeout_s:g} s on {", ".join(stale)}')

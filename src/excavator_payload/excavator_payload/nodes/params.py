@@ -9,8 +9,9 @@ file may write `750` for a double; the core's parsers (`machine_from_parameters`
 `model_from_parameters`) then validate the tree and name the bad key. A
 node that cannot start raises StartupError, whose message is that one line.
 
-At run time the machine, the model and the topic names are fixed (a change
-needs a restart and is rejected with that reason); `truck_target_kg`,
+At run time the machine, the model, the topic names and the production log's
+path are fixed (a change needs a restart and is rejected with that reason);
+`truck_target_kg`,
 `stale_timeout_s` and `diagnostics_period_s` may change.
 """
 from __future__ import annotations
@@ -59,6 +60,8 @@ RESTART = {
     MODEL_ROOT: 'the payload model is read once at start; restart the node to change it',
     ANALYTICAL_ROOT: 'the analytical model is read once at start; restart the node to change it',
     'topics': 'topic names are fixed at start; restart the node (or remap) to change them',
+    'production_log': 'the production log is opened once at start; restart the node to change '
+                      'it',
 }
 
 
@@ -317,6 +320,39 @@ def declare_number(node: Node, name: str, default: float, lo: float, hi: float,
     except ParameterException as exc:
         raise StartupError(f'{name}: {_reason(exc, node, name, desc)}') from None
     return float(value)
+
+
+def declare_string(node: Node, name: str, default: str, description: str) -> str:
+    """Declare a non-empty string; StartupError naming it if the files give something else."""
+    desc = ParameterDescriptor(name=name, type=ParameterType.PARAMETER_STRING,
+                               description=description)
+    try:
+        value = node.declare_parameter(name, default, desc).value
+    except ParameterException as exc:
+        raise StartupError(f'{name}: {_reason(exc, node, name, desc)}') from None
+    if not isinstance(value, str) or not value.strip():
+        raise StartupError(f'{name}: must be a non-empty string, got {value!r}')
+    return value
+
+
+def given_at_start(node: Node, name: str) -> bool:
+    """Whether the parameter files or `-p` set `name` when the node started."""
+    return name in _overrides(node)
+
+
+def parameter_files(argv: Sequence[str]) -> list[str]:
+    """The `--params-file` paths of a command line, in order."""
+    args = list(argv)
+    return [args[k + 1] for k, arg in enumerate(args[:-1]) if arg == '--params-file']
+
+
+def holds_section(path: str, root: str) -> bool:
+    """Whether the parameter file at `path` sets anything under `root` (False if unreadable)."""
+    try:
+        values = load_parameter_file(path)
+    except ParameterFileError:
+        return False
+    return any(k == root or k.startswith(f'{root}.') for k in values)
 
 
 def check_parameter_files(argv: Sequence[str]) -> None:

@@ -62,9 +62,16 @@ and no lift is taken up again until the bucket has been emptied or digs.
 """
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import json
+import math
+import sqlite3
+import sys
 import time
 from collections import deque
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -72,6 +79,7 @@ from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock
 from rclpy.clock_type import ClockType
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -81,11 +89,13 @@ from excavator_payload.analytical import analytical_load_terms
 from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
+from excavator_payload.model import ROOT as MODEL_ROOT
 from excavator_payload.nodes.common import RESET_SERVICE, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (
     JointRows,
     checked_rows,
     decode_joint_state,
+    plain,
     raw_channels_from_joint_rows,
     rows_finite,
 )
@@ -93,16 +103,29 @@ from excavator_payload.nodes.diagnostics import ERROR, WARN, Extra
 from excavator_payload.nodes.faults import Faults
 from excavator_payload.nodes.inputs import CLOCK_FIX
 from excavator_payload.nodes.params import (
+    ANALYTICAL_ROOT,
     StartupError,
     check_method,
     check_number,
     declare_analytical,
     declare_model,
     declare_number,
+    declare_string,
     declare_topics,
+    given_at_start,
+    holds_section,
+    parameter_files,
 )
 from excavator_payload.nodes.qos import LIFT_QOS, MASS_QOS, STREAM_QOS, TOTAL_QOS
 from excavator_payload.nodes.timing import SampleTimes
+from excavator_payload.production import (
+    Added,
+    LiftRecord,
+    ProductionLog,
+    ProductionLogError,
+    default_log_path,
+    file_sha256,
+)
 from excavator_payload.rates import GyroBias
 from excavator_payload_msgs.msg import Lift as LiftReport
 from excavator_payload_msgs.msg import PayloadState, TruckStatus
@@ -129,6 +152,11 @@ replay that starts late and catches up in a burst) only make their samples inval
 RATE_TOLERANCE = 0.25
 """Samples are invalid while their mean interval over the filter window is off the model's rate by
 more than this fraction (a flood, a wrong rate): the filter's taps assume that rate."""
+RESTORED = 'restored'
+"""The flag of a lift taken back from the production log at start (it is in the truck, it was
+published by an earlier run)."""
+LOG_ERRORS = (ProductionLogError, sqlite3.Error, OSError, ValueError)
+"""What opening or writing the production log may raise; the node goes on without the log."""
 
 
 class ShortWindow:
@@ -164,6 +192,9 @@ class PayloadEstimator(PayloadNode):
     receive_times = False
 
     def __init__(self, chained: bool = False, **kwargs: Any) -> None:
+        # the --params-file arguments of the process and of this node, for the model file's hash
+        self._param_files = [*parameter_files(sys.argv),
+                             *parameter_files(kwargs.get('cli_args') or [])]
         super().__init__(NAME, chained, **kwargs)
 
     def setup(self) -> None:
@@ -225,6 +256,105 @@ class PayloadEstimator(PayloadNode):
         self.sample_times: SampleTimes[JointRows] = SampleTimes(period, GAP_FACTOR)
         self._rate_off: tuple[float, float, float] | None = None
         self._rate_logged = False
+        self.production_path = Path(declare_string(
+            self, 'production_log', str(default_log_path()),
+            'the production log (sqlite) every lift and truck is written to before it is '
+            'published; restart to change')).expanduser()
+        self.production: ProductionLog | None = None
+        self.production_error = ''
+        self.params_sha256 = ''
+        self.duplicates = 0
+        self.restored_lifts = 0
+        self.restored: str | None = None  # the restored-truck notice, while it holds
+        self._open_production(given_at_start(self, 'truck_target_kg'))
+
+    def _params_sha256(self) -> tuple[str, str]:
+        """The sha256 of the model file (the last --params-file that sets payload_model, as
+        `sha256sum` gives it) and its name; without one (the model given by -p or in process),
+        that of the model parameters' canonical JSON (names sorted, as the node holds them)."""
+        files = [f for f in self._param_files if holds_section(f, MODEL_ROOT)]
+        if files:
+            with contextlib.suppress(OSError):
+                return file_sha256(files[-1]), files[-1]
+        names = [f'{root}.{name}' for root in (MODEL_ROOT, ANALYTICAL_ROOT)
+                 for name in self.get_parameters_by_prefix(root)]
+        values = {name: plain(self.get_parameter(name).value) for name in names}
+        text = json.dumps(values, sort_keys=True, separators=(',', ':'), default=str)
+        return hashlib.sha256(text.encode()).hexdigest(), 'the model parameters'
+
+    def _open_production(self, target_given: bool) -> None:
+        """Open the production log and take up the truck in progress: its number, lifts and
+        target (the log's, unless truck_target_kg was given at start: then that is written)."""
+        self.params_sha256, source = self._params_sha256()
+        try:
+            log = ProductionLog(self.production_path, machine=self.machine.name,
+                                params_sha256=self.params_sha256,
+                                target_kg=self.truck.target_kg)
+        except LOG_ERRORS as exc:
+            self._production_failed(exc)
+            return
+        try:
+            truck = log.restore()
+            if target_given and truck.target_kg != self.truck.target_kg:
+                truck = log.set_target(self.truck.target_kg)
+        except LOG_ERRORS as exc:
+            with contextlib.suppress(*LOG_ERRORS):
+                log.close()
+            self._production_failed(exc)
+            return
+        self.production = log
+        self.truck_number = truck.number
+        self.truck = lifts.Truck(target_kg=truck.target_kg,
+                                 lifts=[restored_lift(r) for r in truck.lifts])
+        if not target_given:
+            self.set_parameters([Parameter('truck_target_kg', value=float(truck.target_kg))])
+        self.restored_lifts = len(truck.lifts)
+        self.get_logger().info(f'production log {self.production_path} (parameters sha256 '
+                               f'{self.params_sha256[:12]}… of {source}): truck {truck.number} '
+                               'in progress')
+        if truck.lifts:
+            self.restored = (f'restored truck {truck.number}, {len(truck.lifts)} lifts, '
+                             f'{self.truck.total_kg:.1f} kg')
+            self.get_logger().warning(f'{self.restored} from the production log '
+                                      f'{self.production_path}')
+
+    def _production_failed(self, exc: BaseException) -> None:
+        """Go on without the production log: ERROR on /diagnostics naming the file and the
+        reason (until restart), one log line."""
+        log, self.production = self.production, None
+        if log is not None:
+            with contextlib.suppress(*LOG_ERRORS):
+                log.close()
+        if self.production_error:
+            return
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if str(self.production_path) not in reason:
+            reason = f'{self.production_path}: {reason}'
+        self.production_error = (f'production log {reason}; weighing without it (lifts are '
+                                 'published, not recorded)')
+        self.get_logger().error(self.production_error)
+
+    def _record(self, lift: lifts.Lift) -> Added | None:
+        """Write a lift to the production log (on disk on return); None without a log."""
+        if self.production is None:
+            return None
+        sigma = lift.sigma_kg if math.isfinite(lift.sigma_kg) else None
+        try:
+            return self.production.add_lift(lift.start, lift.end, lift.mass_kg,
+                                            gross_kg=lift.gross_kg, tare_kg=lift.tare_kg,
+                                            sigma_kg=sigma, method=self.method,
+                                            partial=lift.partial, flags=lift.flags)
+        except LOG_ERRORS as exc:
+            self._production_failed(exc)
+            return None
+
+    def destroy_node(self) -> None:
+        log = getattr(self, 'production', None)
+        self.production = None
+        if log is not None:
+            with contextlib.suppress(*LOG_ERRORS):
+                log.close()
+        super().destroy_node()
 
     def _uncertainty(self) -> Uncertainty:
         if self.method == 'analytical' and self.analytical is not None:
@@ -270,6 +400,11 @@ class PayloadEstimator(PayloadNode):
         self.get_logger().info(f'weighing method: {self.method}')
 
     def _set_target(self, value: Any) -> None:
+        if self.production is not None and float(value) != self.truck.target_kg:
+            try:
+                self.production.set_target(float(value))
+            except LOG_ERRORS as exc:
+                self._production_failed(exc)
         self.truck.target_kg = float(value)
         self._publish_total()
 
@@ -465,6 +600,22 @@ class PayloadEstimator(PayloadNode):
             self._publish_lift(lift)
 
     def _publish_lift(self, lift: lifts.Lift) -> None:
+        """Write the lift to the production log, then publish it and the truck's total (a lift
+        the log holds already, offered again, is not published again)."""
+        number = len(self.truck.lifts) + 1
+        added = self._record(lift)
+        if added is not None and not added.written:
+            self.duplicates += 1
+            old = added.lift
+            self.get_logger().warning(
+                f'lift {lift.start:.2f}–{lift.end:.2f} s ({lift.mass_kg:.1f} kg) is already lift '
+                f'{old.number} of truck {old.truck} in the production log ({old.mass_kg:.1f} kg, '
+                f'written {time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(old.written_at))}): '
+                'not published again')
+            return
+        if added is not None:
+            number = added.lift.number
+        self.restored = None
         self.truck.add(lift)
         self.last_lift = lift
         self.n_lifts += 1
@@ -473,7 +624,7 @@ class PayloadEstimator(PayloadNode):
         report = LiftReport()
         report.header.stamp = _time(lift.end)
         report.header.frame_id = self.machine.name
-        report.lift_number = len(self.truck.lifts)
+        report.lift_number = number
         report.truck_number = self.truck_number
         report.start, report.end = _time(lift.start), _time(lift.end)
         report.mass_kg, report.gross_kg, report.tare_kg = lift.mass_kg, lift.gross_kg, lift.tare_kg
@@ -508,11 +659,18 @@ class PayloadEstimator(PayloadNode):
 
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         was = self.truck.total_kg
+        number = self.truck_number + 1
+        if self.production is not None:
+            try:
+                number = self.production.close_truck().number
+            except LOG_ERRORS as exc:
+                self._production_failed(exc)
         self.truck.reset()
-        self.truck_number += 1
+        self.truck_number = number
+        self.restored = None
         self._publish_total()
         response.success = True
-        response.message = f'new truck: total 0.0 kg (was {was:.1f} kg)'
+        response.message = f'new truck {number}: total 0.0 kg (was {was:.1f} kg)'
         self.get_logger().info(response.message)
         return response
 
@@ -584,19 +742,48 @@ class PayloadEstimator(PayloadNode):
             ('last_invalid_reason', self.reason),
         ]
         values += [('input_stalls_evened_out', str(self.sample_times.stalls)),
-                   ('input_gaps', str(self.sample_times.gaps))]
+                   ('input_gaps', str(self.sample_times.gaps)),
+                   ('truck_number', str(self.truck_number)),
+                   ('production_log', str(self.production_path)),
+                   ('production_log_open', 'true' if self.production is not None else 'false'),
+                   ('production_log_error', self.production_error),
+                   ('params_sha256', self.params_sha256),
+                   ('restored_lifts', str(self.restored_lifts)),
+                   ('lifts_already_logged', str(self.duplicates))]
         extra = self.faults.extra(
             values, f'{state}, '
                     f'{"estimate valid" if self.mass_kg is not None else "no valid estimate"}')
         rate_problem = self._rate_problem()
+        if self.production_error:
+            also = f'; {rate_problem}' if rate_problem is not None else ''
+            return Extra(ERROR, f'{self.production_error}{also}', extra.values)
         if rate_problem is not None:
             return Extra(ERROR, rate_problem, extra.values)
+        notice = f'{self.restored}; ' if self.restored is not None else ''
         if truck.overloaded:
             faults = f'; {extra.message}' if extra.level == WARN else ''
             return Extra(WARN,
-                         f'truck overloaded: {truck.total_kg:.0f} kg > target '
+                         f'{notice}truck overloaded: {truck.total_kg:.0f} kg > target '
                          f'{truck.target_kg:.0f} kg{faults}', extra.values)
+        if self.restored is not None:
+            if extra.level == WARN:
+                return Extra(WARN, f'{notice}{extra.message}', extra.values)
+            return Extra(WARN, self.restored, extra.values, notice=True)
         return extra
+
+
+def restored_lift(record: LiftRecord) -> lifts.Lift:
+    """A lift of the production log as the truck holds it: the log keeps one 1σ per lift, taken
+    as its random part (so the truck's 1σ counts restored lifts as independent), flagged
+    `restored`; tared when a tare was subtracted from the gross."""
+    sigma = 0.0 if record.sigma_kg is None else record.sigma_kg
+    gross = record.mass_kg if record.gross_kg is None else record.gross_kg
+    tare = 0.0 if record.tare_kg is None else record.tare_kg
+    tared = tare != 0.0 and math.isclose(record.mass_kg, gross - tare, rel_tol=0.0, abs_tol=1e-6)
+    flags = record.flags if RESTORED in record.flags else (*record.flags, RESTORED)
+    return lifts.Lift(start=record.start_s, end=record.end_s, mass_kg=record.mass_kg,
+                      gross_kg=gross, tare_kg=tare, sigma_kg=sigma, sigma_random_kg=sigma,
+                      sigma_systematic_kg=0.0, tared=tared, partial=record.partial, flags=flags)
 
 
 def _time(t: float) -> Time:
