@@ -43,6 +43,23 @@ total goes to 0.0 and is published). `truck_target_kg` (≥ 0, 0 = none, may
 change at run time) gives the remaining loadable mass and an overload WARN
 on /diagnostics.
 
+The production log (`production_log`, default
+`$ROS_HOME/excavator_payload/production.db`, restart to change; see
+`production.ProductionLog`): opened at start with the machine's name and the
+sha256 of the model file (the last --params-file setting `payload_model`;
+without one, of the model parameters' canonical JSON). The truck in progress
+is restored from it: number, lifts (as `lifts.Lift`, the logged 1σ taken as
+the random part, flagged `restored`) and target (the log's, unless
+`truck_target_kg` was given at start: then that is written). With lifts
+restored, a log line and a /diagnostics WARN `restored truck N, k lifts, X kg`
+(`Extra.notice`: WARN even with no input yet) until the next lift or reset.
+Every lift is written (`add_lift`, on disk on return) before it is published;
+one the log holds already (same truck, times, method) is not published again,
+a warning names it. `reset_truck` closes the truck in the log (the next
+number is the log's), target changes are written. A log that cannot be opened
+or written: /diagnostics ERROR naming the file and the reason until restart,
+one log line; the node goes on weighing and publishing without it.
+
 Faults (each a WARN on /diagnostics naming it, see `faults.Faults`): a stamp
 equal to the previous one is skipped; one going back (a bag looped) restarts
 the stream; a gap of more than `GAP_FACTOR` periods restarts the filter and
