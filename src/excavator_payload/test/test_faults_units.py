@@ -33,7 +33,8 @@ def test_guards_name_each_bad_message() -> None:
     for k in range(1, 101):  # the same values for 0.5 s: frozen from then on, until they change
         got = reason(guard.check, imu(2.005 + 0.005 * k), 10.035 + 0.005 * k)
     assert got == 'frozen'
-    assert reason(guard.check, imu(2.6, g=(0.2, 0.0, 0.0)), 10.7) is None
+    assert reason(guard.check, imu(2.6, g=(0.2, 0.0, 0.0)), 10.7) == 'stuck_orientation'  # only ω came back
+    assert reason(guard.check, imu(2.605, (0.0, 0.0, 0.1, 0.995), (0.3, 0.0, 0.0)), 10.705) is None
 
     p = PressureGuard(scale=1.0e5, frozen_timeout_s=0.5)
     bar = [100.0, 20.0, 50.0, 30.0, 40.0, 15.0]

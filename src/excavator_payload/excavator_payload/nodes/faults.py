@@ -20,6 +20,10 @@ jumps and replays in a loop. What the nodes check, per message:
   `frozen_timeout_s` while another channel changed in that time (a transducer
   fails alone; at rest with every channel quantised to the same values nothing
   is stuck) is 'stuck_<channel>' (e.g. 'stuck_boom_cap') until it changes;
+- a stuck IMU channel: its angular rates ω (a gyro fails alone) or its
+  orientation q held exactly for `frozen_timeout_s` while another of its values
+  changed is 'stuck_rates' or 'stuck_orientation' until it changes (a held
+  specific force alone is not a fault: the weigher does not use it);
 - receive times (pressures): an equal one is 'duplicate_time' (skipped); an
   earlier one (sim time jumping back: a bag looped) is a fault event, not a
   bad message: the nodes drop what they hold of the old timeline.
@@ -62,73 +66,19 @@ def pressure_reason(values: Sequence[float], scale: float) -> str | None:
 
 
 @dataclass
-class Frozen:
-    """Whether a stream has repeated exactly the same values for `timeout_s` of receive time (0:
-    never)."""
-
-    timeout_s: float
-    _last: object = None
-    _since: float | None = None
-
-    def same_for(self, values: object, t: float) -> float:
-        """Feed one message (values, receive time t); how long [s] the stream has held these
-        values."""
-        if self._since is None or values != self._last or t < self._since:
-            self._last, self._since = values, t
-            return 0.0
-        return t - self._since
-
-    def frozen(self, values: object, t: float) -> bool:
-        held = self.same_for(values, t)
-        return self.timeout_s > 0 and held >= self.timeout_s
-
-    def reset(self) -> None:
-        self._last, self._since = None, None
-
-
-@dataclass
-class ImuGuard:
-    """Per-IMU checks beyond decoding (see the module docstring); `check` raises BadMessage."""
-
-    frozen_timeout_s: float
-    last_stamp: float | None = None
-    frozen: Frozen = field(init=False)
-
-    def __post_init__(self) -> None:
-        self.frozen = Frozen(self.frozen_timeout_s)
-
-    def check(self, s: ImuSample, t: float) -> None:
-        if abs(math.sqrt(sum(q * q for q in s.quat)) - 1.0) > UNIT_TOLERANCE:
-            raise BadMessage('non_unit_quaternion')
-        last = self.last_stamp
-        if last is not None and s.stamp <= last:
-            if s.stamp == last:
-                raise BadMessage('duplicate_stamp')
-            if last - s.stamp < TIME_JUMP_S:
-                raise BadMessage('out_of_order')
-            self.last_stamp = s.stamp
-            self.frozen.reset()
-            raise BadMessage('stamp_jump_back')
-        self.last_stamp = s.stamp
-        if self.frozen.frozen((s.quat, s.gyro, s.accel), t):
-            raise BadMessage('frozen')
-
-
-PRESSURE_CHANNELS = ('boom_cap', 'boom_rod', 'stick_cap', 'stick_rod', 'bucket_cap', 'bucket_rod')
-"""The six values of a pressure message, in the contract's order (CONTRACT.md, section 2)."""
-
-
-@dataclass
 class StuckChannels:
     """Which channels of a multi-channel stream have held exactly their value for `timeout_s`
-    while another one changed, and whether all of them have (the stream frozen) (0: never)."""
+    while another one changed, and whether all of them have (the stream frozen) (0: never).
+
+    A channel is a number or a vector (e.g. an IMU's ω), held while every component is."""
 
     timeout_s: float
-    _last: tuple[float, ...] | None = None
+    _last: tuple[object, ...] | None = None
     _since: list[float] = field(default_factory=list)
 
-    def stuck(self, values: Sequence[float], t: float) -> list[int]:
-        """Feed one message (values, receive time t); the indices of the stuck channels."""
+    def stuck(self, values: Sequence[object], t: float) -> list[int]:
+        """Feed one message (its channels' values, receive time t [s]); the indices of the stuck
+        channels."""
         now = tuple(values)
         if self._last is None or len(now) != len(self._last) or t < min(self._since):
             self._last, self._since = now, [t] * len(now)
@@ -149,6 +99,53 @@ class StuckChannels:
 
     def reset(self) -> None:
         self._last, self._since = None, []
+
+
+IMU_CHANNELS = ('orientation', 'rates', 'specific_force')
+"""The values of an IMU message as channels of its stuck check: q (xyzw), ω [rad/s], f [m/s²]."""
+IMU_STUCK_FAULTS = ('orientation', 'rates')
+"""The IMU channels whose being stuck alone is a fault."""
+
+
+@dataclass
+class ImuGuard:
+    """Per-IMU checks beyond decoding (see the module docstring); `check` raises BadMessage."""
+
+    frozen_timeout_s: float
+    last_stamp: float | None = None
+    stuck: StuckChannels = field(init=False)
+    """Per channel (`IMU_CHANNELS`) and for the whole message: how long the values have held."""
+    stuck_now: tuple[str, ...] = ()
+    """The channels (of `IMU_STUCK_FAULTS`) found stuck by the latest message checked this far."""
+
+    def __post_init__(self) -> None:
+        self.stuck = StuckChannels(self.frozen_timeout_s)
+
+    def check(self, s: ImuSample, t: float) -> None:
+        if abs(math.sqrt(sum(q * q for q in s.quat)) - 1.0) > UNIT_TOLERANCE:
+            raise BadMessage('non_unit_quaternion')
+        last = self.last_stamp
+        if last is not None and s.stamp <= last:
+            if s.stamp == last:
+                raise BadMessage('duplicate_stamp')
+            if last - s.stamp < TIME_JUMP_S:
+                raise BadMessage('out_of_order')
+            self.last_stamp = s.stamp
+            self.stuck.reset()
+            raise BadMessage('stamp_jump_back')
+        self.last_stamp = s.stamp
+        stuck = self.stuck.stuck((s.quat, s.gyro, s.accel), t)
+        if self.stuck.all_held(t):
+            self.stuck_now = ()
+            raise BadMessage('frozen')
+        self.stuck_now = tuple(IMU_CHANNELS[k] for k in stuck
+                               if IMU_CHANNELS[k] in IMU_STUCK_FAULTS)
+        if self.stuck_now:
+            raise BadMessage('stuck_' + self.stuck_now[0])
+
+
+PRESSURE_CHANNELS = ('boom_cap', 'boom_rod', 'stick_cap', 'stick_rod', 'bucket_cap', 'bucket_rod')
+"""The six values of a pressure message, in the contract's order (CONTRACT.md, section 2)."""
 
 
 @dataclass

@@ -8,10 +8,12 @@ publishes `sensor_msgs/JointState` on `topics.joint_states` with
 header.stamp = that receive time, names `conversions.JOINT_NAMES`, position
 [θ2, θ3, θ4, φ, ρ, 0], velocity [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s] (gyro based),
 no effort. Bad messages (NaN/inf, zero or non-unit quaternion, pressures not
-six values or outside -0.1..60 MPa, duplicate, late or frozen messages: see
-`faults`) are counted per reason on /diagnostics and skipped; a sample whose
-latest message of some IMU came more than `max_imu_age_s` before the previous
-sample (a silent IMU) is published invalid (NaN) and reported as the fault
+six values or outside -0.1..60 MPa, duplicate, late or frozen messages, a
+stuck pressure channel or IMU rates or orientation: see `faults`) are counted
+per reason on /diagnostics and skipped (a stuck one also makes the status ERROR
+naming it, logged once per onset); a sample whose latest message of some IMU
+came more than `max_imu_age_s` before the previous sample (a silent IMU, or one
+whose messages are skipped) is published invalid (NaN) and reported as the fault
 `stale_imu`. The age is counted from the previous sample, not this one, and a
 message that came after the sample before that is never too old, because an
 interval between samples may be a stall of the sender rather than silence: in
@@ -164,10 +166,12 @@ class SensorIngest(PayloadNode):
         self._clock_logged = problem
         if problem is not None:
             return Extra(ERROR, problem, extra.values)
-        stuck = self.pressure_guard.stuck_now
+        stuck = tuple(f'pressure channel {c}' for c in self.pressure_guard.stuck_now)
+        stuck += tuple(f'{name} IMU {c}' for name, guard in self.imu_guards.items()
+                       for c in guard.stuck_now)
         if stuck:
-            message = (f'pressure channel {", ".join(stuck)} stuck (the same value for '
-                       f'{self.pressure_guard.frozen_timeout_s:g} s while the others change): '
+            message = (f'{", ".join(stuck)} stuck (the same value for '
+                       f'{self.frozen_timeout_s:g} s while the others change): '
                        'its samples are not weighed')
             if stuck != self._stuck_logged:
                 self.get_logger().error(message)
