@@ -184,7 +184,7 @@ def test_in_the_pipeline_no_mass_while_one_channel_is_stuck(params_yaml: Path,
     a, b = t0 + 28.0, t0 + 31.0
     pressures = Topics().pressures
     held = None
-    nodes = InProcess(params_yaml, 120 + channel)
+    nodes = InProcess(params_yaml, private_domain(120 + channel))
     try:
         when: list[float] = []
         levels = []
