@@ -70,6 +70,7 @@ demo: $(STAMP) $(MSGS_STAMP)
 bench: $(STAMP) $(MSGS_STAMP)
 	$(BIN)/python benchmarks/generalisation.py --out $(OUT)/bench
 	$(BIN)/python benchmarks/bench.py --out $(OUT)/bench
+	$(BIN)/python benchmarks/fault_soak.py --out $(OUT)/bench/fault_soak
 
 bags: $(STAMP)
 	$(BIN)/python -m excavator_payload.simulation.reference --machine $(PKG)/config/machine.yaml --out $(PKG)/bags

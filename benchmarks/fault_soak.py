@@ -29,6 +29,8 @@ import argparse
 import contextlib
 import json
 import os
+import re
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -42,7 +44,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from excavator_payload.bags import BagData, encode_clock, s_to_ns
-from excavator_payload.live.processes import NodeProcesses, private_domain
+from excavator_payload.live.processes import NodeProcesses, executable, private_domain
 from excavator_payload.live.replay import Pacer, wait_for_subscribers
 from excavator_payload.machine import load_machine
 from excavator_payload.model import load_model
@@ -77,6 +79,10 @@ DOWN_AFTER_S = 3.0
 RSS_WARMUP_S = 300.0
 RSS_EVERY_S = 2.0
 MATCH_SLACK_S = 4.0
+RESTORED_LINE = re.compile(r'restored truck (\d+), (\d+) lifts, (-?[\d.]+) kg')
+"""The estimator's log line when it restores the truck in progress at start."""
+START_LINE = re.compile(r'production log .* truck (\d+) in progress')
+"""The estimator's log line at start, once its production log is open."""
 
 
 def _log(msg: str) -> None:
@@ -209,7 +215,7 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
     domain = private_domain(171) if domain is None else domain
     session = _FaultSession(domain)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True,
-                          extra=['-p', f'production_log:={db}'], log_dir=out / 'logs')
+                          production_log=db, log_dir=out / 'logs')
     restarts: list[dict[str, Any]] = []
     rss: list[tuple[float, float]] = []
     resets = 0
@@ -296,20 +302,17 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
              for lift in v['clean']]
     reports = [{**r, 'start': r['start'] - t0, 'end': r['end'] - t0} for r in session.reports]
     restored = []
-    for r in restarts:
-        first = next((s for s in session.statuses if s[0] > r['wall']), None)
-        up = next((x['bag_s'] for x in session.reports if x['wall'] > r['wall']), None)
-        r['restored'] = None if first is None else {'truck': first[1], 'lifts': first[2],
-                                                    'total_kg': first[3]}
-        r['up_bag_s'] = r['bag_s'] + DOWN_AFTER_S * 3 if up is None else min(up, r['bag_s'] + 30)
-        restored.append(first is not None and first[1] == r['log_truck']
-                        and abs(first[3] - r['log_total_kg']) < 0.05)
+    for r, said in zip(restarts, _restored(v['output'])[1:], strict=False):
+        r['restored'] = said
+        restored.append(said['truck'] == r['log_truck'] and said['lifts'] == r['log_lifts']
+                        and abs(said['total_kg'] - r['log_total_kg']) < 0.06)
     windows = [(f.a, f.b + DETECT_S) for f in faults]
     downs = [(r['bag_s'], r['bag_s'] + _down_s(session, r)) for r in restarts]
     counts = {'untouched': 0, 'touched_by_fault': 0, 'touched_by_restart': 0}
-    outcome = {'published_once_within_1pct': 0, 'published_flagged': 0, 'not_published': 0,
-               'duplicated': 0, 'untouched_missed': 0, 'untouched_off_1pct': 0,
-               'untouched_flagged': 0}
+    outcome = {'published_once_within_1pct': 0, 'untouched_missed': 0, 'untouched_off_1pct': 0,
+               'untouched_flagged': 0, 'published_flagged': 0, 'published_unflagged': 0,
+               'not_published': 0, 'duplicated': 0}
+    touched_errors: list[float] = []
     errors, used = [], set()
     for lift in clean:
         mine = [k for k, r in enumerate(reports) if _matches(r, lift)]
@@ -331,7 +334,8 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
         flagged = r['partial'] or 'no_tare' in r['flags']
         err = 100.0 * (r['mass_kg'] - lift['mass_kg']) / lift['mass_kg']
         if touched:
-            outcome['published_flagged' if flagged else 'published_once_within_1pct'] += 1
+            outcome['published_flagged' if flagged else 'published_unflagged'] += 1
+            touched_errors.append(err)
             continue
         errors.append(err)
         if flagged:
@@ -353,11 +357,29 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
         'restored_as_logged': sum(restored), 'restarts': restarts, 'truck_resets': v['resets'],
         'clean_lifts': len(clean), 'lifts': counts, 'outcome': outcome,
         'published': len(reports), 'phantoms': phantoms,
-        'untouched_error_percent': {'mean_abs': float(np.mean(np.abs(errors))) if errors else None,
-                                    'max_abs': float(np.max(np.abs(errors))) if errors else None},
+        'untouched_error_percent': _abs_stats(errors),
+        'touched_published_error_percent': _abs_stats(touched_errors),
         'log': log, 'rss_mib': {'first': rss[0], 'end': rss[-1], 'growth': rss[-1] - rss[0]},
         'alive': v['alive'], 'exit_codes': v['codes'], 'tracebacks': est.count('Traceback'),
     }
+
+
+def _restored(output: str) -> list[dict[str, Any]]:
+    """Per start of the estimator, the truck it took up from the production log."""
+    starts = list(START_LINE.finditer(output))
+    ends = [m.start() for m in starts[1:]] + [len(output)]
+    out = []
+    for here, end in zip(starts, ends, strict=True):
+        line = RESTORED_LINE.search(output, here.end(), end)
+        out.append({'truck': int(here.group(1)),
+                    'lifts': 0 if line is None else int(line.group(2)),
+                    'total_kg': 0.0 if line is None else float(line.group(3))})
+    return out
+
+
+def _abs_stats(errors: list[float]) -> dict[str, float | None]:
+    return {'mean_abs': float(np.mean(np.abs(errors))) if errors else None,
+            'max_abs': float(np.max(np.abs(errors))) if errors else None}
 
 
 def _down_s(session: _FaultSession, restart: dict[str, Any]) -> float:
@@ -401,7 +423,10 @@ def summary(fig: dict[str, Any]) -> str:
         f"(mean |{err['mean_abs'] or 0:.2f}| %, max |{err['max_abs'] or 0:.2f}| %), "
         f"{out['untouched_missed']} missed, {out['untouched_off_1pct']} off by more, "
         f"{out['untouched_flagged']} flagged; touched: {out['published_flagged']} published "
-        f"flagged, {out['not_published']} not published; duplicated {out['duplicated']}, "
+        f"flagged, {out['published_unflagged']} unflagged (mean "
+        f"|{fig['touched_published_error_percent']['mean_abs'] or 0:.2f}| %, max "
+        f"|{fig['touched_published_error_percent']['max_abs'] or 0:.2f}| %), "
+        f"{out['not_published']} not published; duplicated {out['duplicated']}, "
         f"phantoms {len(fig['phantoms'])}",
         f"  log: {log['lifts']} lifts in {log['trucks']} trucks, {log['published_and_logged']} "
         f"published and logged, {log['published_not_logged']} published not logged, "
@@ -432,9 +457,45 @@ def main(argv: list[str] | None = None) -> int:
     machine = Path(args.machine) if args.machine else MACHINE
     params = Path(args.params) if args.params else live_params(out)
     fig = fault_soak(machine, params, out, args.hours, args.rate, args.seed, args.kills)
+    fig['records'] = records_on(out / 'production.db', out)
     (out / 'fault_soak.json').write_text(json.dumps(fig, indent=2, default=str))
-    print(summary(fig))
+    text = '\n'.join([summary(fig), '', records_summary(fig['records'])])
+    (out / 'fault_soak.md').write_text(text + '\n')
+    print(text)
     return 0
+
+
+def records_on(db: Path, out: Path) -> dict[str, Any]:
+    """`excavator-payload records` on the soak's log, as a site manager runs it: the shift summary,
+    the CSV export (read back with pandas, its columns against the documented ones) and verify."""
+    import pandas as pd
+
+    from excavator_payload.commands.records import CSV_COLUMNS
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([executable('excavator-payload'), 'records', *args, '--log',
+                               os.fspath(db)], capture_output=True, text=True, timeout=120)
+
+    csv = out / 'lifts.csv'
+    summary_run, export, verify = run('summary'), run('export', '--csv', os.fspath(csv)), \
+        run('verify')
+    table = pd.read_csv(csv) if export.returncode == 0 else None
+    return {'summary': summary_run.stdout, 'summary_exit': summary_run.returncode,
+            'export_exit': export.returncode, 'csv': os.fspath(csv),
+            'csv_rows': None if table is None else len(table),
+            'csv_columns_as_documented': table is not None
+            and tuple(table.columns) == tuple(CSV_COLUMNS),
+            'csv_partial_rows': None if table is None else int(table['partial'].sum()),
+            'verify_exit': verify.returncode, 'verify': (verify.stdout + verify.stderr).strip()}
+
+
+def records_summary(rec: dict[str, Any]) -> str:
+    return '\n'.join([
+        f"records summary (exit {rec['summary_exit']}):", rec['summary'].rstrip(),
+        f"records export: exit {rec['export_exit']}, {rec['csv_rows']} rows in pandas, columns "
+        f"as documented: {rec['csv_columns_as_documented']}, partial rows "
+        f"{rec['csv_partial_rows']}",
+        f"records verify: exit {rec['verify_exit']}: {rec['verify']}"])
 
 
 if __name__ == '__main__':
