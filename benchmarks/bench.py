@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -33,6 +34,7 @@ from excavator_payload.analytical import identify_analytical
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.estimation import METHODS
 from excavator_payload.identification import identify
+from excavator_payload.live.processes import executable
 from excavator_payload.machine import Machine, load_machine
 from excavator_payload.records import load_record
 from excavator_payload.report import markdown_table
@@ -186,7 +188,32 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
         os.sched_setaffinity(0, affinity)
     return {'estimate_x_realtime': duration / best, 'estimate_cpu_s': best,
             'estimate_wall_s': wall, 'bag_s': duration,
-            'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify}
+            'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify,
+            **_as_a_user_runs_it(tmp)}
+
+
+def _as_a_user_runs_it(tmp: Path) -> dict[str, float]:
+    """Wall seconds of whole commands, start-up included (best of 5): `--help`, and `estimate` of
+    the shipped cycles bag (108 s)."""
+    exe = executable('excavator-payload')
+    params = tmp / 'user_params.yaml'
+    subprocess.run([exe, 'identify', '--machine', str(ROOT / MACHINES[0]), '--static',
+                    str(ROOT / 'bags/static_empty'), '--dynamic', str(ROOT / 'bags/dynamic_empty'),
+                    '-o', str(params), '--quiet'], check=True, capture_output=True)
+
+    def best(argv: list[str]) -> float:
+        times = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            subprocess.run([exe, *argv], check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    return {'help_wall_s': best(['--help']),
+            'estimate_user_wall_s': best(['estimate', '--machine', str(ROOT / MACHINES[0]),
+                                          '--params', str(params), str(ROOT / 'bags/cycles'),
+                                          '--json', '--quiet']),
+            'estimate_user_bag_s': 108.0}
 
 
 def bench_live(params: Path, quick: bool) -> dict:
@@ -302,9 +329,13 @@ def summarize(results: list[MachineResult], speed: dict[str, float], live: dict 
             '## Speed (one core)', '',
             markdown_table(('figure', 'value', 'target'),
                            [('estimate throughput [× real time]',
-                             round(speed['estimate_x_realtime'], 1), '≥ 200'),
+                             round(speed['estimate_x_realtime'], 1), '≥ 2000'),
                             ('identify [s per 5 min of 200 Hz data]',
-                             round(speed['identify_s_per_5min'], 2), '< 10')]),
+                             round(speed['identify_s_per_5min'], 2), '≤ 0.5'),
+                            ('`excavator-payload --help` [s wall]',
+                             round(speed['help_wall_s'], 3), '< 0.3'),
+                            ('`estimate` of the 108 s cycles bag as a user runs it [s wall]',
+                             round(speed['estimate_user_wall_s'], 2), '≤ 0.43 (0.4 per 100 s)')]),
             '', '## Live, over DDS', '',
             markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live
             else '(not run: --no-live)', '', '## Soak, over DDS', '',

@@ -180,7 +180,8 @@ def _touches(windows: list[tuple[float, float]], lift: dict[str, Any]) -> bool:
 
 
 def _matches(reported: dict[str, Any], lift: dict[str, Any]) -> bool:
-    return reported['start'] <= lift['end'] + MATCH_SLACK_S and reported['end'] >= lift['start']
+    return bool(reported['start'] <= lift['end'] + MATCH_SLACK_S
+                and reported['end'] >= lift['start'])
 
 
 def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
@@ -189,7 +190,7 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
                log: Callable[[str], None] = _log) -> dict[str, Any]:
     """Run the fault soak (module docstring); the figures as a dict (JSON-ready)."""
     machine = load_machine(machine_yaml)
-    model = load_model(params_yaml, machine.name)
+    model = load_model(Path(params_yaml), machine.name)
     duration = float(hours) * 3600.0
     rng = np.random.default_rng(seed)
     started = time.monotonic()
@@ -229,7 +230,8 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
         pacer = Pacer(rate, min_sleep_s=0.002)
         next_rss, pending, armed = 0.0, list(kill_at), -1
         reset_at = RESET_EVERY
-        a, first_ns, end_ns = s_to_ns(t0), s_to_ns(t0), s_to_ns(t_end)
+        first_ns, end_ns = int(s_to_ns(np.array([t0]))[0]), int(s_to_ns(np.array([t_end]))[0])
+        a = first_ns
         while a <= end_ns:
             b = a + int(WINDOW_S * 1e9)
             times, which, raws, counts = _window(streams, a, b, copies)
@@ -468,7 +470,7 @@ def main(argv: list[str] | None = None) -> int:
 def records_on(db: Path, out: Path) -> dict[str, Any]:
     """`excavator-payload records` on the soak's log, as a site manager runs it: the shift summary,
     the CSV export (read back with pandas, its columns against the documented ones) and verify."""
-    import pandas as pd
+    import pandas as pd  # type: ignore[import-untyped]
 
     from excavator_payload.commands.records import CSV_COLUMNS
 

@@ -14,15 +14,22 @@ from typing import NoReturn
 
 from excavator_payload.errors import UserError
 
-VERBS: tuple[tuple[str, str], ...] = (
-    ('simulate', 'excavator_payload.simulation.command'),
-    ('identify', 'excavator_payload.commands.identify'),
-    ('estimate', 'excavator_payload.commands.estimate'),
-    ('replay', 'excavator_payload.live.replay'),
-    ('monitor', 'excavator_payload.nodes.monitor'),
-    ('demo', 'excavator_payload.commands.demo'),
-    ('records', 'excavator_payload.commands.records'),
+VERBS: tuple[tuple[str, str, str], ...] = (
+    ('simulate', 'excavator_payload.simulation.command',
+     'write a bag of a simulated machine (contract section 2) and its ground truth'),
+    ('identify', 'excavator_payload.commands.identify',
+     'fit the model from empty-bucket bags, write PARAMS.yaml'),
+    ('estimate', 'excavator_payload.commands.estimate', 'weigh the load in each bag'),
+    ('replay', 'excavator_payload.live.replay',
+     'publish a bag live at its recorded pace (x --rate)'),
+    ('monitor', 'excavator_payload.nodes.monitor',
+     'live view: current mass, lifts, truck total vs target'),
+    ('demo', 'excavator_payload.commands.demo', 'the whole job on the shipped machine and bags'),
+    ('records', 'excavator_payload.commands.records',
+     'the production log: list, export, summary, verify'),
 )
+"""(verb, module, one-line help): a verb's module (numpy, rclpy, ...) is imported only when that
+verb runs or shows its own help, so `excavator-payload --help` starts in a few tens of ms."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -33,7 +40,9 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(verb: str | None = None) -> argparse.ArgumentParser:
+    """The parser with `verb`'s module registered in full (None: every verb's); the other verbs
+    are listed by name and help only."""
     parser = _Parser(
         prog='excavator-payload',
         description='Onboard payload weighing for hydraulic excavators: simulate, identify, '
@@ -44,17 +53,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest='verb', metavar='VERB', parser_class=_Parser)
     sub.required = True
-    for _, module in VERBS:
+    for name, module, help in VERBS:
+        if verb is not None and name != verb:
+            sub.add_parser(name, help=help, add_help=False)
+            continue
         try:
-            importlib.import_module(module).register(sub)
+            importlib.import_module(module).register(sub, help)
         except ModuleNotFoundError as exc:
             if not module.startswith(exc.name or '\0'):
                 raise
     return parser
 
 
+def _verb(argv: Sequence[str]) -> str:
+    """The verb the command line names: its first argument that is not an option ('' for none:
+    the top-level help or a usage error)."""
+    return next((a for a in argv if not a.startswith('-')), '')
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_verb(argv))
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)

@@ -9,6 +9,7 @@ in its pure safe mode. A file maps node names (`/**` for every node) to
 from __future__ import annotations
 
 import array
+import copy
 import os
 import tempfile
 from collections.abc import Mapping
@@ -73,6 +74,11 @@ def _node_parameters(doc: Any, path: str) -> dict[str, Any]:
     return dict(params)
 
 
+_PARSED: dict[tuple[str, str], Any] = {}
+"""Documents parsed, by path and text: a command reads one file for several models, and the pure
+YAML parser takes a tenth of a second for an identified parameter file."""
+
+
 def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
     """The ros__parameters mapping of a ROS 2 parameter file: of its `/**` entry, or of its only
     node entry."""
@@ -83,11 +89,16 @@ def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ParameterFileError(f'{p}: no such file') from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ParameterFileError(one_line(f'{p}: cannot read: {exc}')) from None
-    try:
-        doc = _yaml().load(text)
-    except YAMLError as exc:
-        raise ParameterFileError(f'{p}: {_yaml_reason(exc)}') from None
-    return _node_parameters(doc, p)
+    key = (p, text)
+    if key not in _PARSED:
+        try:
+            doc = _yaml().load(text)
+        except YAMLError as exc:
+            raise ParameterFileError(f'{p}: {_yaml_reason(exc)}') from None
+        if len(_PARSED) >= 4:
+            _PARSED.clear()
+        _PARSED[key] = doc
+    return copy.deepcopy(_node_parameters(_PARSED[key], p))
 
 
 def _plain(value: Any) -> Any:

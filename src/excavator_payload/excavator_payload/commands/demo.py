@@ -85,8 +85,8 @@ def _installed_machine() -> list[Path]:
         return []
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('demo', help='the whole job on the shipped machine and bags',
+def register(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser('demo', help=help,
                        description=__doc__, epilog=EXAMPLE,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--out', default='out/demo', help='folder for the parameters, report and plots')

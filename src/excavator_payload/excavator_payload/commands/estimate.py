@@ -22,8 +22,8 @@ EXAMPLE = """example:
 """
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('estimate', help='weigh the load in each bag',
+def register(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser('estimate', help=help,
                        description="Weigh the load in each bag by the paper's methods (static, "
                        "windowed, moving, all) and the second seed's analytical method, and "
                        'detect lifts.',

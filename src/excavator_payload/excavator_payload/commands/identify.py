@@ -24,8 +24,8 @@ EXAMPLE = """example:
 """
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('identify', help='fit the model from empty-bucket bags, write PARAMS.yaml',
+def register(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser('identify', help=help,
                        description='Identify the decoupled arm model (static poses, free-space '
                        "motion, friction) and the second seed's analytical model from "
                        'empty-bucket rosbag2 bags and write both into one ROS 2 parameter file.',

@@ -104,8 +104,8 @@ def _sha(text: str) -> str:
     return t
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('records', help='the production log: list, export, summary, verify',
+def register(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser('records', help=help,
                        description=__doc__.split('\n\n')[0] + '\n\n' + __doc__.split('\n\n')[1],
                        epilog='examples:\n  ' + '\n  '.join(e.splitlines()[0] for e in
                                                           EXAMPLES.values()),

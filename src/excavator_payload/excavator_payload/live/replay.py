@@ -244,8 +244,8 @@ class BagReplay:
                     next_progress = fraction + 0.1
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('replay', help='publish a bag live at its recorded pace (x --rate)',
+def register(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser('replay', help=help,
                        description='Publish the contract topics of a rosbag2 bag at the '
                                    'recorded pace times '
                        '--rate, keeping the recorded header stamps; /clock carries the bag '

@@ -203,8 +203,8 @@ EXAMPLE = """examples:
 """
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser('monitor', help='live view: current mass, lifts, truck total vs target',
+def register(sub: argparse._SubParsersAction, help: str) -> None:
+    p = sub.add_parser('monitor', help=help,
                        description='Live terminal view of the payload nodes: current mass, each '
                        'lift, the truck total against its target and the remaining mass, node '
                        'health. Ctrl-C quits.',

@@ -26,10 +26,10 @@ The ground truth goes to BAG.truth.json beside the bag directory.
 """
 
 
-def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser], help: str) -> None:
     p = subparsers.add_parser(
         'simulate',
-        help='write a bag of a simulated machine (contract section 2) and its ground truth',
+        help=help,
         description='Simulate the machine of M.yaml with a true arm, cylinder friction and noisy, '
         'biased, quantised sensors, and write a contract bag (rosbag2, mcap) plus BAG.truth.json.',
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
