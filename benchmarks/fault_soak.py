@@ -49,6 +49,7 @@ from excavator_payload.live.replay import Pacer, wait_for_subscribers
 from excavator_payload.machine import load_machine
 from excavator_payload.model import load_model
 from excavator_payload.nodes.common import RESET_SERVICE
+from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.params import OUR_TOPICS
 from excavator_payload.nodes.qos import LIFT_QOS, TOTAL_QOS
 from excavator_payload.production import ProductionReader
@@ -68,14 +69,20 @@ PRESSURE_CHANNELS = ('boom_cap', 'boom_rod', 'stick_cap', 'stick_rod', 'bucket_c
 FLOOD_COPIES = 10
 STAMP_JUMP_S = 30.0
 RESET_EVERY = 6
-TOUCH_BEFORE_S = 2.0
-"""A fault touches a lift from this long before the lift's start (the dig's end)..."""
+TOUCH_BEFORE_S = 8.0
+"""A fault touches a lift from this long before the lift's start (its dig: a fault there flags the
+lift partial)..."""
 TOUCH_AFTER_S = 9.0
 """...to this long after its end (the dump, the wait and the carry-back tare)."""
 DETECT_S = 1.5
 """A fault's effect lasts this long after its end (detection, the filter refilling)."""
 DOWN_AFTER_S = 3.0
 """Bag seconds after the restarted pipeline's first output that still count as its restart."""
+TRANSPORTS = 'UDPv4'
+"""Fast DDS transports of the soak (both sides), as the README's machine procedure sets them for a
+weigher a watchdog may kill: with the default shared-memory transport a subscriber restarted after
+kill -9 can match its publishers and still receive nothing (eProsima/Fast-DDS#5053, #2811; seen
+here once: after the fourth of five restarts no lift was weighed for the rest of the hour)."""
 RSS_WARMUP_S = 300.0
 RSS_EVERY_S = 2.0
 MATCH_SLACK_S = 4.0
@@ -186,9 +193,10 @@ def _matches(reported: dict[str, Any], lift: dict[str, Any]) -> bool:
 
 def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
                out: Path, hours: float = 1.0, rate: float = 10.0, seed: int = 41, kills: int = 5,
-               domain: int | None = None,
+               domain: int | None = None, kill_at: list[float] | None = None,
                log: Callable[[str], None] = _log) -> dict[str, Any]:
     """Run the fault soak (module docstring); the figures as a dict (JSON-ready)."""
+    os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = TRANSPORTS
     machine = load_machine(machine_yaml)
     model = load_model(Path(params_yaml), machine.name)
     duration = float(hours) * 3600.0
@@ -204,7 +212,8 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
     faults = schedule(duration, rng)
     faulty, copies = inject(clean_bag, faults, t0)
     streams = replace(result, imus=faulty.imus, pressures=faulty.pressures)
-    kill_at = sorted(float(x) for x in rng.uniform(120.0, duration - 120.0, kills))
+    drawn = sorted(float(x) for x in rng.uniform(120.0, duration - 120.0, kills))
+    kill_at = drawn if kill_at is None else sorted(kill_at)
     after_write = kill_at[len(kill_at) // 2]
     log(f'{len(clean)} lifts in the clean run (in {time.monotonic() - started:.0f} s); '
         f'{len(faults)} faults; kill -9 at ' + ', '.join(f'{k:.0f}' for k in kill_at)
@@ -218,7 +227,7 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=True,
                           production_log=db, log_dir=out / 'logs')
     restarts: list[dict[str, Any]] = []
-    rss: list[tuple[float, float]] = []
+    rss: list[tuple[float, float, int]] = []
     resets = 0
     try:
         nodes.start()
@@ -246,7 +255,6 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
                     armed = -1
                     restarts.append(_restart(nodes, session, db, (t - first_ns) * 1e-9, True))
                     proc = psutil.Process(nodes.pids[0])
-                    rss.clear()
             bag_s = (b - first_ns) * 1e-9
             session.now_bag = bag_s
             if pending and bag_s >= pending[0]:
@@ -255,7 +263,6 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
                 else:
                     restarts.append(_restart(nodes, session, db, bag_s, False))
                     proc = psutil.Process(nodes.pids[0])
-                    rss.clear()
             if len(session.reports) >= reset_at and session.reset.service_is_ready():
                 session.reset.call_async(Trigger.Request())
                 resets += 1
@@ -263,15 +270,16 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
             now = time.monotonic()
             if now >= next_rss:
                 with contextlib.suppress(psutil.Error):
-                    rss.append((bag_s, proc.memory_info().rss / 2**20))
+                    rss.append((bag_s, proc.memory_info().rss / 2**20, len(restarts)))
                 next_rss = now + RSS_EVERY_S
             if int(bag_s) % 600 < WINDOW_S:
                 log(f'{bag_s:5.0f} s of bag played; {len(session.reports)} lifts published, '
                     f'{len(restarts)} restarts')
             a = b
         played_s = time.monotonic() - started
-        session.settled(settle_s=3.0)
-        rss.append((duration, proc.memory_info().rss / 2**20))
+        behind_max = pacer.behind_max_s
+        latest = session.settled(settle_s=3.0)
+        rss.append((duration, proc.memory_info().rss / 2**20, len(restarts)))
         alive, codes, output = nodes.finish()
     finally:
         nodes.close()
@@ -347,13 +355,28 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
         else:
             outcome['published_once_within_1pct'] += 1
     phantoms = [round(r['start'], 1) for k, r in enumerate(reports) if k not in used]
+    timeline: list[tuple[Any, ...]] = []
+    last: dict[str, tuple[str, str]] = {}
+    for array in session.diagnostics:
+        for st in array.status:
+            name = st.name.rsplit('/', 1)[-1]
+            now = (level_name(st), st.message)
+            if last.get(name) != now:
+                last[name] = now
+                stamp = array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
+                timeline.append((round(stamp - t0, 1) if stamp > 0 else None, name, *now))
     log = _log_figures(v['db'], session.reports)
-    rss = [m for t, m in v['rss'] if t >= (restarts[-1]['bag_s'] if restarts else 0.0)
-           + RSS_WARMUP_S] or [m for _, m in v['rss']]
+    starts = [0.0] + [r['bag_s'] for r in restarts]
+    lives = [[m for t, m, k in v['rss'] if k == n and t >= starts[n] + RSS_WARMUP_S]
+             for n in range(len(starts))]
+    longest = max(range(len(lives)), key=lambda n: len(lives[n]))
+    rss = lives[longest] or [m for _, m, k in v['rss'] if k == longest]
     est = v['output']
     return {
         'hours': duration / 3600.0, 'rate': v['rate'], 'seed': v['seed'],
-        'wall_s': v['played_s'], 'faults': len(faults),
+        'wall_s': v['played_s'], 'publisher_behind_max_s': v['behind_max'],
+        'fastdds_builtin_transports': TRANSPORTS,
+        'load_average_1min': os.getloadavg()[0], 'faults': len(faults),
         'fault_kinds': {k: sum(1 for f in faults if f.kind == k) for k in KINDS},
         'kills': len(restarts), 'kills_after_a_write': sum(r['after_write'] for r in restarts),
         'restored_as_logged': sum(restored), 'restarts': restarts, 'truck_resets': v['resets'],
@@ -361,8 +384,13 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
         'published': len(reports), 'phantoms': phantoms,
         'untouched_error_percent': _abs_stats(errors),
         'touched_published_error_percent': _abs_stats(touched_errors),
-        'log': log, 'rss_mib': {'first': rss[0], 'end': rss[-1], 'growth': rss[-1] - rss[0]},
+        'log': log, 'rss_mib': {'first': rss[0], 'end': rss[-1], 'growth': rss[-1] - rss[0],
+                                'process': longest, 'warmup_s': RSS_WARMUP_S},
         'alive': v['alive'], 'exit_codes': v['codes'], 'tracebacks': est.count('Traceback'),
+        'status_changes': timeline,
+        'last_status': {name.rsplit('/', 1)[-1]: {'level': level_name(st), 'message': st.message,
+                                                  **key_values(st)}
+                        for name, st in v['latest'].items()},
     }
 
 
@@ -417,7 +445,8 @@ def summary(fig: dict[str, Any]) -> str:
         f"({', '.join(f'{k} {n}' for k, n in fig['fault_kinds'].items())}), "
         f"{fig['kills']} kill -9 "
         f"({fig['kills_after_a_write']} right after a write), {fig['truck_resets']} truck resets; "
-        f"{fig['wall_s']:.0f} s wall",
+        f"{fig['wall_s']:.0f} s wall (the publisher at most {fig['publisher_behind_max_s']:.2f} s "
+        f"behind its pace; load average {fig['load_average_1min']:.1f})",
         f"  lifts: {fig['clean_lifts']} in the clean run: {lifts['untouched']} untouched, "
         f"{lifts['touched_by_fault']} touched by a fault, {lifts['touched_by_restart']} by a "
         f"restart; published {fig['published']}",
@@ -435,7 +464,8 @@ def summary(fig: dict[str, Any]) -> str:
         f"{log['logged_not_published']} logged not published, {log['duplicated']} duplicated; "
         f"verify {'ok' if log['verify_ok'] else log['problem']} ({log['records']} records)",
         f"  restarts: {fig['restored_as_logged']}/{fig['kills']} restored the truck as logged; "
-        f"RSS {fig['rss_mib']['first']:.1f} -> {fig['rss_mib']['end']:.1f} MiB "
+        f"RSS of the longest-running process after {fig['rss_mib']['warmup_s']:g} s of bag "
+        f"{fig['rss_mib']['first']:.1f} -> {fig['rss_mib']['end']:.1f} MiB "
         f"({fig['rss_mib']['growth']:+.2f}); tracebacks {fig['tracebacks']}",
     ])
 
