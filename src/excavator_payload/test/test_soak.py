@@ -36,7 +36,10 @@ def test_a_missed_a_duplicated_and_a_phantom_lift_are_counted() -> None:
 @pytest.mark.dds
 @pytest.mark.slow
 def test_a_short_soak_reports_every_lift_once_and_loses_nothing(params_yaml: Path) -> None:
-    fig = soak.soak(MACHINE, params_yaml, hours=0.04, rate=10.0, seed=5, warmup_s=30.0,
+    """At 5x: a rate the pipeline sustains here. At 10x it takes 120 % of a core on this machine
+    (issue 14's budget), works off a backlog, and its memory growth measures that backlog (2 to
+    19 MiB in two runs of the same code), not a leak."""
+    fig = soak.soak(MACHINE, params_yaml, hours=0.04, rate=5.0, seed=5, warmup_s=30.0,
                     domain=private_domain(163), log=lambda _m: None)
     print(soak.summary(fig))
     lifts = fig['lifts']
