@@ -45,7 +45,7 @@ from std_srvs.srv import Trigger
 
 from excavator_payload.bags import BagData, encode_clock, s_to_ns
 from excavator_payload.live.processes import NodeProcesses, executable, private_domain
-from excavator_payload.live.replay import Pacer, wait_for_subscribers
+from excavator_payload.live.replay import Pacer
 from excavator_payload.machine import load_machine
 from excavator_payload.model import load_model
 from excavator_payload.nodes.common import RESET_SERVICE
@@ -59,7 +59,7 @@ from excavator_payload.weighing import weigh_record
 from excavator_payload_msgs.msg import Lift as LiftReport
 from excavator_payload_msgs.msg import TruckStatus
 from live_bench import MACHINE, live_params
-from soak import PAYLOAD_KG, START_TIMEOUT_S, WINDOW_S, _Session, _window
+from soak import PAYLOAD_KG, WINDOW_S, _Session, _window, start_pipeline
 
 KINDS = ('stuck_pressure', 'nan_pressures', 'dead_imu', 'stuck_rates', 'flood', 'stamp_jump')
 DURATION_S = {'stuck_pressure': 3.0, 'nan_pressures': 0.5, 'dead_imu': 2.0, 'stuck_rates': 3.0,
@@ -230,11 +230,7 @@ def fault_soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathL
     rss: list[tuple[float, float, int]] = []
     resets = 0
     try:
-        nodes.start()
-        if not wait_for_subscribers([*session.pubs, session.clock], START_TIMEOUT_S, nodes.alive,
-                                    settle_s=0.5):
-            raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
-        proc = psutil.Process(nodes.pids[0])
+        proc = start_pipeline(nodes, session)
         log(f'payload_pipeline up; playing at {rate:g}x')
         pacer = Pacer(rate, min_sleep_s=0.002)
         next_rss, pending, armed = 0.0, list(kill_at), -1

@@ -170,11 +170,7 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
     sent = np.zeros(5, dtype=np.int64)
     rss: list[tuple[float, float]] = []
     try:
-        nodes.start()
-        if not wait_for_subscribers([*session.pubs, session.clock], START_TIMEOUT_S, nodes.alive,
-                                    settle_s=0.5):
-            raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
-        proc = psutil.Process(nodes.pids[0])
+        proc = start_pipeline(nodes, session)
         log(f'payload_pipeline up (pid {proc.pid}); playing at {rate:g}x')
         me = psutil.Process()
         cpu0 = (proc.cpu_times(), me.cpu_times(), time.monotonic())
@@ -216,6 +212,15 @@ def soak(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[st
         nodes.close()
         session.close()
     return _figures(locals())
+
+
+def start_pipeline(nodes: NodeProcesses, session: _Session) -> psutil.Process:
+    """Start the pipeline and wait until it subscribes to every topic the session publishes."""
+    nodes.start()
+    if not wait_for_subscribers([*session.pubs, session.clock], START_TIMEOUT_S, nodes.alive,
+                                settle_s=0.5):
+        raise RuntimeError(f'payload_pipeline did not come up:\n{nodes.output()}')
+    return psutil.Process(nodes.pids[0])
 
 
 def _figures(v: dict[str, Any]) -> dict[str, Any]:
