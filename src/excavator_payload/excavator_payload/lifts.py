@@ -46,8 +46,10 @@ a stamp jump; `interrupt`), one rule: its valid samples up to `fault_guard_s`
 before the fault (a stuck channel is seen only `frozen_timeout_s` after it
 stuck) are weighed; if they span `min_lift_s` after the guards and their 1σ
 is at most `partial_sigma_fraction` (1 %) of the mass, the lift is flagged
-`partial` (its 1σ is that of the fewer samples) and waits for its dump and
-tare as any lift; otherwise it is dropped, its reason in `drops`. Either way
+`partial` (its 1σ is that of the fewer samples) and is published once its dump
+is seen, after its tare as any lift; a dig before that dump (a top-up: the
+next lift weighs the whole load) or the input ending drops it; otherwise it is
+dropped too. Every drop gives its reason in `drops`. Either way
 what the bucket carries after the fault is never weighed again: no lift
 starts until the bucket has read empty and a dig follows. A fault during the
 dig, before a lift has started, keeps the dig's arming (for as long again as
@@ -519,13 +521,17 @@ class LiftDetector:
         """Invalid input from `t`: the one rule for a lift a fault hits (module docstring)."""
         if self._fault_at is not None:
             return None
-        done = None
-        if self.awaiting_tare:
-            done = self._finish(None)
-        elif self.in_lift:
+        self._fault_at = t
+        if self._remnant:
+            self._short.clear()
+            self.mass_kg = self.sigma_kg = None
+            self.contact = False
+            return None
+        if self.in_lift:
             done = self.interrupt(t, reason=f'a fault at {t:.2f} s')
             self._fault_at = t
             return done
+        done = self._finish(None) if self.awaiting_tare else None
         if self.phase == 'digging':
             self._short.clear()
             self._pending.clear()
@@ -536,8 +542,7 @@ class LiftDetector:
         else:
             carrying = self._carrying
             self.reset()
-            self._carrying = carrying
-        self._fault_at = t
+            self._carrying, self._fault_at = carrying, t
         return done
 
     def interrupt(self, t: float, reason: str = 'the input ended') -> Lift | None:
@@ -573,12 +578,14 @@ class LiftDetector:
         return None
 
     def _step_remnant(self, block: Block) -> Lift | None:
-        """After a lift weighed at a fault: its dump starts the tare; contact ends the wait (no
-        tare)."""
+        """After a lift weighed at a fault: its dump starts the tare. A dig before the dump (a
+        top-up) drops it: the load goes on with the next lift, which weighs all of it."""
         assert self._gross is not None
         if self.contact:
-            self._remnant, self.phase = False, 'empty'
-            return self._finish(None)
+            self._drop_remnant('dug again before its dump: the load is weighed with the next lift')
+            self._carrying = False
+            self._on_contact(block)
+            return None
         dump = self.config.dump_fraction * self._gross.mass_kg
         if self.mass_kg is not None and self.mass_kg < dump:
             self._remnant, self.phase = False, 'dumping'
@@ -674,11 +681,24 @@ class LiftDetector:
             return None
         return self._finish(weigh(self._tare, self.uncertainty))
 
-    def finish_tare(self, trim: bool = False) -> Lift:
+    def _drop_remnant(self, why: str) -> None:
+        self.drops.append(f'{why} (the lift weighed at a fault, {self._gross_mass():.0f} kg)')
+        self._gross, self._remnant = None, False
+        self._tare.clear()
+
+    def _gross_mass(self) -> float:
+        return 0.0 if self._gross is None else self._gross.mass_kg
+
+    def finish_tare(self, trim: bool = False) -> Lift | None:
         """The lift awaiting its tare, with what was weighed of the tare so far (a dig began:
         `trim` leaves out the short window and guard before its contact was seen; or the input
-        ended)."""
+        ended). None for a lift weighed at a fault whose dump was never seen: dropped, its reason
+        in `drops` (nobody saw the load go to the truck)."""
         cfg = self.config
+        if self._remnant:
+            self._drop_remnant('the input ended before its dump')
+            self.phase = 'empty'
+            return None
         body = self._tare
         if trim:
             body = body[:max(len(body) - max(cfg.blocks_for(cfg.short_s), 1)
@@ -730,9 +750,8 @@ def detect_lifts(t: Array, terms: LoadTerms, config: LiftConfig = LiftConfig(),
         lift = det.step(b)
         if lift is not None:
             out.append(lift)
-    if det.awaiting_tare:
-        out.append(det.finish_tare())
-    return out
+    last = det.finish_tare() if det.awaiting_tare else None
+    return out if last is None else [*out, last]
 
 
 @dataclass

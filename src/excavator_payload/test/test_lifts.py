@@ -256,11 +256,27 @@ def test_a_fault_at_the_end_of_a_lift_keeps_what_came_before_and_the_tare():
     lifts, det, _ = run(stream(pieces), LiftConfig())
     assert len(lifts) == 1 and lifts[0].partial and lifts[0].tared and det.take_drops() == []
     assert lifts[0].mass_kg == pytest.approx(760.0)
-    # a dig before the dump was seen: the partial lift is reported gross, no tare
-    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(1.0), free(1.0, 800.0), dig(), free(2.0, 0.0)]
-    lifts, _, _ = run(stream(pieces), LiftConfig())
-    assert len(lifts) == 1 and lifts[0].partial and lifts[0].flags == ('no_tare',)
-    assert lifts[0].mass_kg == pytest.approx(800.0)
+    # a dig before its dump was seen (a top-up): the partial lift is dropped and the next lift,
+    # flagged top_up, weighs all that is then dumped (nothing counted twice)
+    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(1.0), free(1.0, 800.0), dig(),
+              free(5.0, 1100.0), free(8.0, 30.0)]
+    lifts, det, _ = run(stream(pieces), LiftConfig())
+    assert len(lifts) == 1 and not lifts[0].partial and lifts[0].flags == ('top_up',)
+    assert lifts[0].mass_kg == pytest.approx(1070.0)
+    drops = det.take_drops()
+    assert len(drops) == 1 and 'dug again before its dump' in drops[0]
+    # the input ending before its dump: the partial lift is dropped (nobody saw the load leave)
+    pieces = [free(1.0, 0.0), dig(), free(6.0, 800.0), fault(1.0), free(3.0, 800.0)]
+    det = LiftDetector(LiftConfig())
+    assert [lift for b in stream(pieces) if (lift := det.step(b)) is not None] == []
+    assert det.finish_tare() is None and 'input ended before its dump' in det.take_drops()[0]
+    # a lift in progress over the whole record, its end the edge of the data: no lift
+    t = np.arange(0, 12.0, DT)
+    y = np.tile([0.0, 40.0, 60.0], (len(t), 1))
+    dtau = 800.0 * y
+    dtau[t < 0.5, 1] += 2500.0 * y[t < 0.5, 1]
+    valid = t < 11.5
+    assert detect_lifts(t, LoadTerms(dtau=dtau, y=y, valid=valid), LiftConfig()) == []
 
 
 def test_a_partial_lift_is_published_only_within_its_stated_uncertainty():

@@ -543,7 +543,10 @@ class PayloadEstimator(PayloadNode):
         """A lift weighed up to its dump and awaiting its tare is published with what the tare
         saw."""
         if self.detector.awaiting_tare:
-            self._publish_lift(self.detector.finish_tare())
+            lift = self.detector.finish_tare()
+            self._drops(self.reason or 'the input ended')
+            if lift is not None:
+                self._publish_lift(lift)
 
     def _process(self, times: list[float], outputs: list[np.ndarray]) -> None:
         if not outputs:
