@@ -287,11 +287,10 @@ def _restart(nodes: NodeProcesses, session: _FaultSession, db: Path, bag_s: floa
              after_write: bool) -> dict[str, Any]:
     """kill -9 the pipeline, note what its log holds of the truck, start it again."""
     reports = len(session.reports)
-    nodes.procs[0].kill()
-    nodes.procs[0].wait(10)
+    nodes.kill(0)
     with ProductionReader(db) as reader:
         truck = reader.current_truck()
-    nodes.kill_and_restart(0)
+    nodes.restart(0)
     when = ' right after a lift was written' if after_write else ''
     _log(f'kill -9 at {bag_s:.0f} s of bag{when}'
          f' (truck {truck.number}: {len(truck.lifts)} lifts, {truck.total_kg:.1f} kg in the log); '

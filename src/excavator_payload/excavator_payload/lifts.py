@@ -521,28 +521,23 @@ class LiftDetector:
         """Invalid input from `t`: the one rule for a lift a fault hits (module docstring)."""
         if self._fault_at is not None:
             return None
-        self._fault_at = t
-        if self._remnant:
-            self._short.clear()
-            self.mass_kg = self.sigma_kg = None
-            self.contact = False
-            return None
+        done = None
         if self.in_lift:
             done = self.interrupt(t, reason=f'a fault at {t:.2f} s')
-            self._fault_at = t
-            return done
-        done = self._finish(None) if self.awaiting_tare else None
-        if self.phase == 'digging':
+        elif self._remnant or self.phase == 'digging':
             self._short.clear()
-            self._pending.clear()
-            self._above_since = None
             self.mass_kg = self.sigma_kg = None
             self.contact = False
-            self._partial = True
+            if not self._remnant:
+                self._pending.clear()
+                self._above_since = None
+                self._partial = True
         else:
+            done = self._finish(None) if self.awaiting_tare else None
             carrying = self._carrying
             self.reset()
-            self._carrying, self._fault_at = carrying, t
+            self._carrying = carrying
+        self._fault_at = t
         return done
 
     def interrupt(self, t: float, reason: str = 'the input ended') -> Lift | None:

@@ -125,12 +125,13 @@ class NodeProcesses:
                                                stderr=subprocess.STDOUT))
         return self
 
-    def kill_and_restart(self, k: int = 0) -> subprocess.Popen:
-        """kill -9 child k (a watchdog, a power cut of its computer) and start it again with the
-        same command; its output goes on in the same log."""
-        old = self.procs[k]
-        old.kill()
-        old.wait(10)
+    def kill(self, k: int = 0) -> None:
+        """kill -9 child k (a watchdog, a power cut of its computer) and wait for it to end."""
+        self.procs[k].kill()
+        self.procs[k].wait(10)
+
+    def restart(self, k: int = 0) -> subprocess.Popen:
+        """Start child k again with the same command; its output goes on in the same log."""
         self.procs[k] = subprocess.Popen(self.commands[k], env=self.env, stdout=self._logs[k],
                                          stderr=subprocess.STDOUT)
         return self.procs[k]
