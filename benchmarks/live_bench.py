@@ -129,7 +129,9 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
                and (want is None or len(pressures) < want)):
             time.sleep(0.1)
         _stop(replay)
-        time.sleep(0.5)  # the nodes work off what the replay sent last
+        # the nodes work off what the replay sent last: the estimator flushes a held block after
+        # two FLUSH_S ticks of its timer, which the executor serves one callback per 0.1 s spin
+        time.sleep(1.5)
     finally:
         if replay is not None:
             _stop(replay)
