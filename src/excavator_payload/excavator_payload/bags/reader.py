@@ -9,26 +9,31 @@ parsed. The codec decodes each connection's messages in batches with numpy,
 message by message only what is outside its layout (`engine='rosbags'`
 deserializes every message with rosbags instead: the tests' reference).
 
-MCAP storage (not compressed by message) is read with rosbags' record-by-record
-scan of each file, `McapReader.messages_scan`: about twice as fast as its
-indexed reader (0.15 s against 0.30 s for the 88 000 messages of the shipped
-cycles bag), and it also reads chunks without message index, which the indexed
-reader skips. Every message a connection lists
-must be read: a storage that yields fewer is a BagError, never a silently
-shorter stream.
+MCAP storage (not compressed by message) is scanned record by record, as
+rosbags' `McapReader.messages_scan` does (it also reads chunks without message
+index, which rosbags' indexed reader skips), but a chunk at a time: each chunk
+is decompressed by rosbags, its message records are located in one pass over
+their headers, and each connection's messages go to the codec as offsets into
+the chunk's bytes, never as one bytes object each (0.03 s for the 88 000
+messages of the shipped cycles bag, against 0.15 s for rosbags' scan). Every
+message a connection lists must be read: a storage that yields fewer is a
+BagError, never a silently shorter stream.
 """
 from __future__ import annotations
 
 import contextlib
+import struct
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from rosbags.interfaces import Connection
 from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.errors import ReaderError
 from rosbags.rosbag2.reader import DirectoryReader
-from rosbags.rosbag2.storage_mcap import McapReader
+from rosbags.rosbag2.storage_mcap import McapReader, decompress, read_exact
 
 from excavator_payload.bags import codec
 from excavator_payload.bags.codec import ImuColumns, PressureColumns, Serialized
@@ -79,10 +84,13 @@ class _Decoder:
 
     def flush(self) -> None:
         if self.raws:
-            batch = Serialized.of(self.log_ns, self.raws)
-            self.parts.append(self.decode(batch, self.deserialize, self.vectorised))
-            self.read += len(batch)
+            self.add(Serialized.of(self.log_ns, self.raws))
             self.log_ns, self.raws = [], []
+
+    def add(self, batch: Serialized) -> None:
+        """Decode messages already in one buffer."""
+        self.parts.append(self.decode(batch, self.deserialize, self.vectorised))
+        self.read += len(batch)
 
 
 def read_bag(path: str | Path, topics: Topics = Topics(), progress: Progress | None = None, *,
@@ -125,9 +133,8 @@ def _read(p: Path, reader: Reader, topics: Topics, progress: Progress | None,
     total = sum(c.msgcount for c in conns)
     if progress is not None:
         progress(0.0)
-    messages = _mcap_scan(reader, conns)
-    _collect(reader.messages(connections=conns) if messages is None else messages, decoders,
-             progress, total)
+    if not _mcap_read(reader, decoders, progress, total):
+        _collect(reader.messages(connections=conns), decoders, progress, total)
     for d in decoders.values():
         c = d.connection
         if d.read < c.msgcount:
@@ -199,9 +206,10 @@ def _collect(messages: Iterable[RawMessage], decoders: dict[int, _Decoder],
         d.flush()
 
 
-def _mcap_scan(reader: Reader, conns: Sequence[Connection]) -> Iterator[RawMessage] | None:
-    """The contract messages by rosbags' record-by-record scan of each MCAP file; None unless
-    the bag's storage is MCAP, not compressed by message (the scan yields messages as stored)."""
+def _mcap_read(reader: Reader, decoders: dict[int, _Decoder], progress: Progress | None,
+               total: int) -> bool:
+    """Read the contract messages by scanning each MCAP file chunk by chunk (module docstring);
+    False, reading nothing, unless the bag's storage is MCAP not compressed by message."""
     storage = reader.storage
     if isinstance(storage, McapReader):
         storages: list[McapReader] = [storage]
@@ -209,17 +217,185 @@ def _mcap_scan(reader: Reader, conns: Sequence[Connection]) -> Iterator[RawMessa
           and all(isinstance(s, McapReader) for s in storage.storages)):
         storages = [s for s in storage.storages if isinstance(s, McapReader)]
     else:
+        return False
+    wanted = {(d.connection.topic, d.connection.msgtype): d for d in decoders.values()}
+    done = 0
+    for s in storages:
+        mine = {x.id: wanted[(x.topic, x.msgtype)] for x in s.connections
+                if (x.topic, x.msgtype) in wanted}
+        for channel, batch in _batches(_mcap_records(s), set(mine)):
+            mine[channel].add(batch)
+            done += len(batch)
+            if progress is not None:
+                progress(min(0.9 * done / max(total, 1), 0.9))
+    return True
+
+
+_RECORD = struct.Struct('<BQ')
+_CHUNK = struct.Struct('<QQQI')
+_U32 = struct.Struct('<I')
+_U64 = struct.Struct('<Q')
+_MESSAGE_HEAD = 31
+"""Bytes of a message record before its data: opcode, record length, channel id, sequence, log
+time, publish time."""
+
+
+def _mcap_records(s: McapReader) -> Iterator[tuple[bytes, NDArray[np.int64]]]:
+    """The data section of one MCAP file, in file order: per chunk its decompressed bytes and the
+    offsets of its message records; a message record outside chunks alone. Like rosbags' scan, a
+    record other than a message's that overruns its chunk (a damaged chunk) ends the scan of the
+    file without error: the message counts then tell."""
+    bio = s.bio
+    assert bio is not None
+    bio.seek(s.data_start)
+    chunk: bytes | None = None  # the chunk last read, held until its message indexes are read
+    index: list[bytes] = []
+    while True:
+        at_end = bio.tell() >= s.data_end
+        head = b'' if at_end else read_exact(bio, 9)
+        op, size = (0, 0) if at_end else _RECORD.unpack(head)
+        if op == 0x07 and chunk is not None:
+            index.append(read_exact(bio, size))
+            continue
+        if chunk is not None and (at_end or op in (0x05, 0x06)):
+            found, complete = _message_records(chunk, index)
+            yield chunk, found
+            if not complete:
+                return
+            chunk, index = None, []
+        if at_end:
+            return
+        if op == 0x05:
+            if size < 22:
+                raise ReaderError(f'Invalid message record length {size}.')
+            yield head + read_exact(bio, size), np.zeros(1, dtype=np.int64)
+        elif op == 0x06:
+            if size < 40:
+                raise ReaderError(f'Invalid chunk record length {size} or nested chunk.')
+            record = read_exact(bio, size)
+            _, _, uncompressed, crc = _CHUNK.unpack_from(record)
+            (clen,) = _U32.unpack_from(record, 28)
+            compression = record[32:32 + clen].decode()
+            (csize,) = _U64.unpack_from(record, 32 + clen)
+            begin = 40 + clen
+            if begin + csize > size:
+                raise ReaderError('Compressed data exceeds its chunk record boundary.')
+            chunk = decompress(record[begin:begin + csize], compression, uncompressed, crc)
+        else:
+            bio.seek(size, 1)
+
+
+def _message_records(chunk: bytes, index: Sequence[bytes]) -> tuple[NDArray[np.int64], bool]:
+    """The offsets of a decompressed chunk's message records and whether its records end where
+    it does. The chunk's message indexes (the records after it) give the offsets at once; every
+    byte they do not account for is walked record by record, so a message missing from them is
+    found all the same."""
+    listed = _indexed(chunk, index)
+    if listed is None:
+        found, stop = _walk(chunk, 0, len(chunk))
+        return np.asarray(found, dtype=np.int64), stop == len(chunk)
+    offsets, ends = listed
+    gaps = np.flatnonzero(np.concatenate([offsets, [len(chunk)]])
+                          != np.concatenate([[0], ends]))
+    if gaps.size == 0:
+        return offsets, True
+    bounds = np.concatenate([[0], ends])
+    parts = [offsets]
+    for g in gaps:
+        begin, stop = int(bounds[g]), int(offsets[g]) if g < offsets.size else len(chunk)
+        found, reached = _walk(chunk, begin, stop)
+        if reached != stop:
+            found, reached = _walk(chunk, 0, len(chunk))
+            return np.asarray(found, dtype=np.int64), reached == len(chunk)
+        parts.append(np.asarray(found, dtype=np.int64))
+    return np.sort(np.concatenate(parts)), True
+
+
+def _indexed(chunk: bytes, index: Sequence[bytes]) -> tuple[NDArray[np.int64],
+                                                            NDArray[np.int64]] | None:
+    """The message records the indexes list (offsets, sorted, and their ends), None unless they
+    are whole message records inside the chunk that do not overlap."""
+    pairs = []
+    for rec in index:
+        if len(rec) < 6:
+            return None
+        (length,) = _U32.unpack_from(rec, 2)
+        if length % 16 or 6 + length > len(rec):
+            return None
+        pairs.append(np.frombuffer(rec, dtype='<u8', count=length // 8, offset=6)[1::2])
+    if not pairs:
         return None
-    wanted = {(c.topic, c.msgtype): c for c in conns}
+    end = len(chunk)
+    raw = np.unique(np.concatenate(pairs))
+    if raw.size == 0 or int(raw[-1]) > end - _MESSAGE_HEAD:
+        return None
+    offsets = raw.astype(np.int64)
+    buf = np.frombuffer(chunk, dtype=np.uint8)
+    size = buf[offsets[:, None] + np.arange(1, 9)].copy().view('<u8')[:, 0]
+    if np.any(buf[offsets] != 0x05) or np.any(size < 22) or np.any(size > end):
+        return None
+    ends = offsets + 9 + size.astype(np.int64)
+    if int(ends[-1]) > end or np.any(offsets[1:] < ends[:-1]):
+        return None
+    return offsets, ends
 
-    def scan() -> Iterator[RawMessage]:
-        for s in storages:
-            mine = {x.id: wanted[(x.topic, x.msgtype)] for x in s.connections
-                    if (x.topic, x.msgtype) in wanted}
-            for x, log_ns, raw in s.messages_scan([x for x in s.connections if x.id in mine]):
-                yield mine[x.id], log_ns, raw
 
-    return scan()
+def _walk(chunk: bytes, pos: int, stop: int) -> tuple[list[int], int]:
+    """The offsets of the message records from `pos`, record by record, up to `stop` or the first
+    record that overruns it; and where the walk stopped."""
+    found: list[int] = []
+    unpack = _RECORD.unpack_from
+    while pos < stop:
+        if pos + 9 > stop:
+            raise ReaderError(f'Truncated record at offset {pos}: expected 8 bytes, got '
+                              f'{stop - pos - 1}.')
+        op, size = unpack(chunk, pos)
+        if op == 0x05:
+            if size < 22:
+                raise ReaderError(f'Invalid message record length {size}.')
+            if pos + 9 + size > stop:
+                raise ReaderError(f'Truncated record at offset {pos + 31}: expected {size - 22} '
+                                  f'bytes, got {stop - pos - 31}.')
+            found.append(pos)
+        elif op == 0x06:
+            raise ReaderError(f'Invalid chunk record length {size} or nested chunk.')
+        pos += 9 + size
+    return found, pos
+
+
+def _batches(records: Iterable[tuple[bytes, NDArray[np.int64]]],
+             channels: set[int]) -> Iterator[tuple[int, Serialized]]:
+    """The wanted channels' messages, at most BATCH of a channel at a time: the chunks' bytes
+    laid end to end until they hold BATCH messages, the messages' fields read with numpy."""
+    held: list[tuple[bytes, NDArray[np.int64]]] = []
+    count = 0
+    for chunk, found in records:
+        held.append((chunk, found))
+        count += len(found)
+        if count >= BATCH:
+            yield from _split(held, channels)
+            held, count = [], 0
+    if held:
+        yield from _split(held, channels)
+
+
+def _split(held: list[tuple[bytes, NDArray[np.int64]]],
+           channels: set[int]) -> Iterator[tuple[int, Serialized]]:
+    shift = np.cumsum([0] + [len(chunk) for chunk, _ in held[:-1]])
+    at = np.concatenate([found + k
+                         for (_, found), k in zip(held, shift, strict=True)])
+    buf = np.frombuffer(b''.join(chunk for chunk, _ in held), dtype=np.uint8)
+    head = buf[at[:, None] + np.arange(_MESSAGE_HEAD)]
+    size = head[:, 1:9].copy().view('<u8')[:, 0].astype(np.int64)
+    channel = head[:, 9:11].copy().view('<u2')[:, 0]
+    log_ns = head[:, 15:23].copy().view('<i8')[:, 0]
+    for c in np.unique(channel):
+        if int(c) not in channels:
+            continue
+        sel = np.flatnonzero(channel == c)
+        for k in range(0, sel.size, BATCH):
+            part = sel[k:k + BATCH]
+            yield int(c), Serialized(buf, at[part] + _MESSAGE_HEAD, size[part] - 22, log_ns[part])
 
 
 def _counted(bad: dict[str, int], key: str, n: int) -> None:
