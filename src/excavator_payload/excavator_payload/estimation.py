@@ -46,7 +46,7 @@ from excavator_payload.dynamics import (
 from excavator_payload.friction import TERMS, friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
-from excavator_payload.noise import DECOUPLING
+from excavator_payload.noise import DECOUPLING, N_EFFECTS
 from excavator_payload.signals import ArmSignals
 
 TAU23 = 2
@@ -156,15 +156,42 @@ def _friction(model: PayloadModel, clean: ArmSignals, directions: np.ndarray | N
     return total
 
 
+CHUNK = 4096
+"""Samples whose regressor rows (CHUNK×3×P) load_terms forms at a time: memory stays that of its
+outputs, whatever the record's length, and the temporaries stay in cache."""
+
+
 def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
                directions: np.ndarray | None = None) -> LoadTerms:
     """Δτ = τ_L − τ_NL and y (torque per kg at the load point) for every sample (eq. 20), with the
-    variance of each sample's no-load prediction and its sensitivities (LoadTerms)."""
+    variance of each sample's no-load prediction and its sensitivities (LoadTerms).
+
+    Per sample, so evaluated CHUNK samples at a time; only the directions of motion carry over
+    (they are found over the whole record first)."""
     clean = sig.finite()
-    geom = geometry(machine)
     shape = model.friction_shape
     if directions is None:
         directions = motion_directions(clean.ldot, shape.v_stribeck)
+    n = len(sig)
+    p = model.theta.shape[0]
+    out = {name: np.empty((n,) + tail) for name, tail in (
+        ('dtau', (3,)), ('y', (3,)), ('var', (3,)), ('weight_var', ()), ('noise', ()),
+        ('effects', (N_EFFECTS,)), ('resting', (3,)), ('g', (p,)), ('h', (2,)))}
+    for a in range(0, n, CHUNK):
+        part = slice(a, min(n, a + CHUNK))
+        for name, value in _load_terms(machine, model, clean.take(part),
+                                       directions[part]).items():
+            out[name][part] = value
+    valid = sig.valid & np.all(np.isfinite(out['dtau']), axis=1) & np.all(np.isfinite(out['y']),
+                                                                          axis=1)
+    return LoadTerms(valid=valid, **out)
+
+
+def _load_terms(machine: Machine, model: PayloadModel, clean: ArmSignals,
+                directions: np.ndarray) -> dict[str, np.ndarray]:
+    """load_terms' arrays (but valid) for finite signals."""
+    geom = geometry(machine)
+    shape = model.friction_shape
     rows = np.concatenate([regressor(clean.motion, geom),
                            friction_regressor(clean.jac, clean.ldot, shape),
                            rest_friction_regressor(clean.jac, clean.ldot, directions,
@@ -172,15 +199,14 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     dtau = clean.tau_dec - rows @ model.theta
     point = rows[:, :, :N_PARAMS] @ np.stack([point_mass_delta(geom, model.load_point),
                                               *load_point_derivatives(model.load_point)], axis=1)
-    y = point[:, :, 0]
     d, effects = model.noise.parts(clean.jac, clean.ldot)
     d = d + extrapolation_variance(model, clean.jac, clean.ldot)
-    pvar = np.einsum('nrp,pq,nrq->nr', rows, model.covariance, rows)
-    valid = sig.valid & np.all(np.isfinite(dtau), axis=1) & np.all(np.isfinite(y), axis=1)
-    return LoadTerms(dtau=dtau, y=y, valid=valid, var=d + np.sum(effects * effects, axis=2) + pvar,
-                     weight_var=d[:, TAU23] + pvar[:, TAU23], noise=d[:, TAU23],
-                     effects=effects[:, TAU23, :], resting=model.noise.resting(clean.ldot),
-                     g=rows[:, TAU23, :], h=point[:, TAU23, 1:])
+    flat = rows.reshape(-1, rows.shape[2])
+    pvar = np.sum((flat @ model.covariance) * flat, axis=1).reshape(-1, 3)
+    return {'dtau': dtau, 'y': point[:, :, 0], 'var': d + np.sum(effects * effects, axis=2) + pvar,
+            'weight_var': d[:, TAU23] + pvar[:, TAU23], 'noise': d[:, TAU23],
+            'effects': effects[:, TAU23, :], 'resting': model.noise.resting(clean.ldot),
+            'g': rows[:, TAU23, :], 'h': point[:, TAU23, 1:]}
 
 
 EXTRAPOLATION = 0.1

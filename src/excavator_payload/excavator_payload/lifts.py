@@ -219,28 +219,45 @@ class Block:
     slid: Array = field(default_factory=lambda: np.ones(3, dtype=bool))
 
 
+BLOCKS_AT_ONCE = 2048
+"""Blocks whose sums `blocks` forms at a time: its temporaries stay this size, whatever the
+record's length."""
+
+
 def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     """Cut per-sample terms into whole blocks (a trailing part block is left for later)."""
     n = (len(t) // BLOCK) * BLOCK
+    step = BLOCKS_AT_ONCE * BLOCK
+    out: list[Block] = []
+    for a in range(0, n, step):
+        part = slice(a, min(n, a + step))
+        out.extend(_blocks(t[part], terms.take(part)))
+    return out
+
+
+def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
+    """The blocks of whole blocks of samples: the sums of Block, each a reduction over the block's
+    samples (the outer products' as one matrix product per block)."""
+    n = len(t)
     if n == 0:
         return []
     nb = n // BLOCK
-    valid = terms.valid[:n]
+    valid = terms.valid
     mask = valid[:, None]
 
     def per_block(x: Array) -> Array:
         return x.reshape((nb, BLOCK) + x.shape[1:])
 
-    d = per_block(np.where(mask, terms.dtau[:n, 1:], 0.0))
-    y = per_block(np.where(mask, terms.y[:n, 1:], 0.0))
+    d = per_block(np.where(mask, terms.dtau[:, 1:], 0.0))
+    y = per_block(np.where(mask, terms.y[:, 1:], 0.0))
     yd = np.sum(d * y, axis=1)
     yy = np.sum(y * y, axis=1)
     sd = np.zeros_like(yd) if terms.var is None else np.sum(
-        np.abs(y) * per_block(np.sqrt(np.where(mask, terms.var[:n, 1:], 0.0))), axis=1)
+        np.abs(y) * per_block(np.sqrt(np.where(mask, terms.var[:, 1:], 0.0))), axis=1)
     wv = terms.weight_var
-    q = np.where(valid, 1.0 / (np.ones(n) if wv is None else wv[:n]), 0.0)
-    e = np.sqrt(np.where(valid, terms.noise[:n], 0.0)) if terms.noise is not None else np.zeros(n)
-    sk = (np.where(mask, terms.effects[:n], 0.0) if terms.effects is not None
+    q = np.where(valid, 1.0 / (np.ones(n) if wv is None else wv), 0.0)
+    e = np.sqrt(np.where(valid, terms.noise, 0.0)) if terms.noise is not None else np.zeros(n)
+    sk = (np.where(mask, terms.effects, 0.0) if terms.effects is not None
           else np.zeros((n, N_EFFECTS)))
     y23, d23 = y[:, :, 1].reshape(-1), d[:, :, 1].reshape(-1)
     qy, qs = q * y23, q[:, None] * sk
@@ -249,23 +266,27 @@ def blocks(t: Array, terms: LoadTerms) -> list[Block]:
         sums: Array = per_block(x).sum(axis=1)
         return sums
 
+    def outer(x: Array, z: Array) -> Array:
+        """Σ x zᵀ per block: (nb, kx, kz)."""
+        prod: Array = per_block(x).transpose(0, 2, 1) @ per_block(z)
+        return prod
+
     a, b = total(qy * d23), total(qy * y23)
     u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
-    gram = total(qs[:, :, None] * sk[:, None, :])
+    gram = outer(qs, sk)
     qye, qse = qy * e, qs * e[:, None]
     r0, rk = total(qye), total(qse)
-    w0, w1, w2 = (total(qye * qye), total(qye[:, None] * qse),
-                  total(qse[:, :, None] * qse[:, None, :]))
+    w0, w1, w2 = total(qye * qye), total(qye[:, None] * qse), outer(qse, qse)
     if terms.g is None:
         gy = gs = None
     else:
-        g = np.where(mask, terms.g[:n], 0.0)
-        gy, gs = total(qy[:, None] * g), total(qs[:, :, None] * g[:, None, :])
-    hp = np.zeros((n, 2)) if terms.h is None else np.where(mask, terms.h[:n], 0.0)
-    hy, hs = total(qy[:, None] * hp), total(qs[:, :, None] * hp[:, None, :])
-    resting = np.zeros((n, 3)) if terms.resting is None else np.where(mask, terms.resting[:n], 1.0)
+        g = np.where(mask, terms.g, 0.0)
+        gy, gs = outer(qy[:, None], g)[:, 0, :], outer(qs, g)
+    hp = np.zeros((n, 2)) if terms.h is None else np.where(mask, terms.h, 0.0)
+    hy, hs = total(qy[:, None] * hp), outer(qs, hp)
+    resting = np.zeros((n, 3)) if terms.resting is None else np.where(mask, terms.resting, 1.0)
     slid = per_block(resting).min(axis=1) < SLIDING
-    tt = t[:n].reshape(nb, BLOCK)
+    tt = t.reshape(nb, BLOCK)
     allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
     return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k],
                   float(a[k]), float(b[k]), u[k], v[k], gram[k], float(r0[k]), rk[k],
@@ -480,20 +501,30 @@ class LiftDetector:
         self._topped_up = False
 
     def step(self, block: Block) -> Lift | None:
-        cfg = self.config
         if not block.valid:
             return self._on_fault(block.t0)
-        if self._fault_at is not None:
-            if self.phase == 'digging':
-                self._armed_until += block.t0 - self._fault_at
-            self._fault_at = None
         self._short.append(block)
-        while len(self._short) > max(cfg.blocks_for(cfg.short_s), 1):
+        while len(self._short) > self.short_blocks:
             self._short.popleft()
         zero = np.zeros_like(block.yd)
         yd = sum((b.yd for b in self._short), zero)
         yy = sum((b.yy for b in self._short), zero)
         sd = sum((b.sd for b in self._short), zero)
+        return self._advance(block, yd, yy, sd)
+
+    @property
+    def short_blocks(self) -> int:
+        """Blocks in the short window."""
+        return max(self.config.blocks_for(self.config.short_s), 1)
+
+    def _advance(self, block: Block, yd: Array, yy: Array, sd: Array) -> Lift | None:
+        """`step` of a valid block, given the short window's sums of yd, yy and sd (the window:
+        the block and the valid blocks before it since the last fault, `short_blocks` at most)."""
+        cfg = self.config
+        if self._fault_at is not None:
+            if self.phase == 'digging':
+                self._armed_until += block.t0 - self._fault_at
+            self._fault_at = None
         m34 = yd[0] / yy[0] if yy[0] > 0 else np.nan
         m23 = yd[1] / yy[1] if yy[1] > 0 else np.nan
         s34 = sd[0] / yy[0] if yy[0] > 0 else 0.0
@@ -739,14 +770,41 @@ class LiftDetector:
 def detect_lifts(t: Array, terms: LoadTerms, config: LiftConfig = LiftConfig(),
                  uncertainty: Uncertainty = Uncertainty()) -> list[Lift]:
     """Offline: run the detector over a whole record."""
+    return detect_in_blocks(blocks(t, terms), config, uncertainty)
+
+
+def detect_in_blocks(body: list[Block], config: LiftConfig = LiftConfig(),
+                     uncertainty: Uncertainty = Uncertainty()) -> list[Lift]:
+    """Offline: the lifts LiftDetector.step finds in the blocks one by one (and its tare at the
+    end), the short window's sums formed for all blocks at once (window_sums)."""
     det = LiftDetector(config, uncertainty)
     out = []
-    for b in blocks(t, terms):
-        lift = det.step(b)
+    yd, yy, sd = window_sums(body, det.short_blocks)
+    for k, b in enumerate(body):
+        lift = det._advance(b, yd[k], yy[k], sd[k]) if b.valid else det.step(b)
         if lift is not None:
             out.append(lift)
     last = det.finish_tare() if det.awaiting_tare else None
     return out if last is None else [*out, last]
+
+
+def window_sums(body: list[Block], length: int) -> tuple[Array, Array, Array]:
+    """The short-window sums of yd, yy and sd (nb, 2) that LiftDetector.step forms at each valid
+    block, for all blocks at once and added in the same order (so to the bit): a fault (an invalid
+    block) empties the window."""
+    nb = len(body)
+    x = np.stack([np.array([b.yd for b in body]), np.array([b.yy for b in body]),
+                  np.array([b.sd for b in body])], axis=1).reshape(nb, 3, -1)
+    valid = np.array([b.valid for b in body], dtype=bool)
+    index = np.arange(nb)
+    run_start = np.maximum.accumulate(np.where(valid, -1, index)) + 1
+    first = np.maximum(index - length + 1, run_start)
+    acc = np.zeros_like(x)
+    for j in range(length):
+        at = first + j
+        take = at <= index
+        acc[take] += x[at[take]]
+    return acc[:, 0], acc[:, 1], acc[:, 2]
 
 
 @dataclass

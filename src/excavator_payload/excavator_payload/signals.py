@@ -71,7 +71,7 @@ class ArmSignals:
     def __len__(self) -> int:
         return int(self.t.shape[0])
 
-    def take(self, index: np.ndarray) -> ArmSignals:
+    def take(self, index: np.ndarray | slice) -> ArmSignals:
         """The signals at the given indices or mask."""
         m = self.motion
         motion = Motion(eps=m.eps[index], deps=m.deps[index], ddeps=m.ddeps[index],
