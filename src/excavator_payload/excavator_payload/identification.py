@@ -195,12 +195,16 @@ class DynamicData:
     ldot: np.ndarray
     history: tuple[tuple[np.ndarray, np.ndarray], ...]
 
-    def friction(self, shape: FrictionShape) -> np.ndarray:
-        """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES)."""
+    def friction(self, shape: FrictionShape, rows: np.ndarray | None = None) -> np.ndarray:
+        """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
+        `rows`, of those samples only (computed there alone: all but the last motion's direction
+        is per sample)."""
         directions = np.concatenate([motion_directions(ldot, shape.v_stribeck)[keep]
                                      for ldot, keep in self.history])
-        return np.concatenate([friction_regressor(self.jac, self.ldot, shape),
-                               rest_friction_regressor(self.jac, self.ldot, directions,
+        pick = slice(None) if rows is None else rows
+        jac, ldot = self.jac[pick], self.ldot[pick]
+        return np.concatenate([friction_regressor(jac, ldot, shape),
+                               rest_friction_regressor(jac, ldot, directions[pick],
                                                        shape.v_eps)], axis=2)
 
 
@@ -394,7 +398,7 @@ def fit_friction_shape(data: DynamicData,
     rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
 
     def cost(shape: FrictionShape) -> float:
-        a = np.concatenate([data.y[rows], data.friction(shape)[rows]], axis=2)
+        a = np.concatenate([data.y[rows], data.friction(shape, rows)], axis=2)
         _, _, _, resid = weighted_lstsq(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 

@@ -90,15 +90,17 @@ class NoiseModel:
     def parts(self, jac: Array, ldot: Array) -> tuple[Array, Array]:
         """The independent variance d (N,3) per row and the random effects' amplitudes s (N,3 rows,
         N_EFFECTS): the three cylinders' held forces, then their curves' misfit."""
-        f = features(jac, ldot, self.v_hold)
-        other = np.ones(N_FEATURES, dtype=bool)
-        other[HELD] = False
-        d = np.maximum(np.einsum('nrf,rf->nr', f[:, :, other], self.coefficients[:, other]), 1e-12)
         lever = np.nan_to_num(np.asarray(jac, dtype=float))[:, None, :] * DECOUPLING[None, :, :]
         h = self.resting(ldot)[:, None, :]
-        held = np.sqrt(self.coefficients[None, :, HELD]) * h * lever
-        misfit = np.sqrt(self.form[None, :, :]) * (1.0 - h) * lever
-        return d, np.concatenate([held, misfit], axis=2)
+        c = self.coefficients
+        slide = 1.0 - h
+        d = np.maximum(c[:, 0] + np.sum(lever * lever * (c[None, :, 4:7] * slide
+                                                         + c[None, :, 7:10] * (4.0 * h * slide)),
+                                        axis=2), 1e-12)
+        out = np.empty(lever.shape[:2] + (N_EFFECTS,))
+        out[:, :, :3] = np.sqrt(c[None, :, HELD]) * h * lever
+        out[:, :, 3:] = np.sqrt(self.form[None, :, :]) * slide * lever
+        return d, out
 
     def variance(self, jac: Array, ldot: Array) -> Array:
         """The total σ_r² (N,3) of the rows [τ4, τ34, τ23]."""
