@@ -2,9 +2,15 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
 
+from excavator_payload.analytical import AnalyticalParameters
 from excavator_payload.commands.common import (
     Progress,
     analytical_arg,
@@ -12,13 +18,18 @@ from excavator_payload.commands.common import (
     machine_arg,
     model_arg,
 )
+from excavator_payload.errors import UserError
 from excavator_payload.lifts import LiftConfig
+from excavator_payload.machine import Machine
+from excavator_payload.model import PayloadModel
 from excavator_payload.records import load_record
 from excavator_payload.weighing import weigh_record
 
-EXAMPLE = """example:
+EXAMPLE = """examples:
   excavator-payload estimate --machine config/machine.yaml --params params.yaml \\
       bags/dynamic_loaded_800 bags/cycles --json
+  excavator-payload estimate --machine config/machine.yaml --params params.yaml \\
+      --jobs 4 --json shift/*/   # many bags, one process per core
 """
 
 
@@ -37,8 +48,21 @@ def register(sub: argparse._SubParsersAction, help: str) -> None:
     p.add_argument('--no-tare', action='store_true',
                    help="report lifts gross: no carry-back tare after the dump (the "
                         "node's tare:=false)")
+    p.add_argument('--jobs', type=_jobs, default=1, metavar='N',
+                   help='weigh N bags at a time, in N processes (default 1); the output keeps '
+                        'the order of the bags')
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
     p.set_defaults(run=run)
+
+
+def _jobs(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f'expected a number of processes >= 1, got {text!r}')
+    return n
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,12 +74,16 @@ def run(args: argparse.Namespace) -> int:
         progress(f'{args.params} holds no analytical_model: the analytical method is left out')
     paths = [existing_bag(b) for b in args.bags]
     config = LiftConfig.for_machine(machine.bucket_mass_empty, tare=not args.no_tare)
-    results = []
-    for k, path in enumerate(paths, 1):
-        progress(f'weighing {path} ({k}/{len(paths)})')
-        record = load_record(machine, path, model.filter)
-        result = weigh_record(machine, model, record, config, analytical=analytical)
-        results.append(result.as_json(str(path)))
+    job = _Job(machine, model, config, analytical)
+    jobs = min(args.jobs, len(paths))
+    if jobs == 1:
+        results = []
+        for k, path in enumerate(paths, 1):
+            progress(f'weighing {path} ({k}/{len(paths)})')
+            results.append(job.weigh(path))
+    else:
+        progress(f'weighing {len(paths)} bags in {jobs} processes')
+        results = list(_in_pool(job, paths, jobs, progress))
     if args.json:
         json.dump({'bags': results}, sys.stdout)
         sys.stdout.write('\n')
@@ -74,3 +102,61 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  analytical lift {lift['start']:.2f}–{lift['end']:.2f} s: "
                       f"{lift['mass_kg']:.1f} kg")
     return 0
+
+
+class _Job:
+    """What weighs one bag: the machine, model, lift thresholds and second seed."""
+
+    def __init__(self, machine: Machine, model: PayloadModel, config: LiftConfig,
+                 analytical: AnalyticalParameters | None) -> None:
+        self.machine, self.model, self.config, self.analytical = machine, model, config, analytical
+
+    def weigh(self, path: Path) -> dict[str, Any]:
+        record = load_record(self.machine, path, self.model.filter)
+        result = weigh_record(self.machine, self.model, record, self.config,
+                              analytical=self.analytical)
+        return result.as_json(str(path))
+
+
+_WORKER: _Job | None = None
+
+
+def _start_worker(job: _Job) -> None:
+    global _WORKER
+    _WORKER = job
+
+
+def _weigh_in_worker(path: Path) -> dict[str, Any] | tuple[str, int]:
+    """The bag's JSON, or a UserError's (message, exit code)."""
+    assert _WORKER is not None, 'the pool starts its workers with the job'
+    try:
+        return _WORKER.weigh(path)
+    except UserError as exc:
+        return str(exc), exc.exit_code
+
+
+def _in_pool(job: _Job, paths: Sequence[Path], jobs: int,
+             progress: Progress) -> Iterator[dict[str, Any]]:
+    """The bags weighed `jobs` at a time, in their order; a bag's UserError ends the run, as it
+    does one bag at a time (the first in the bags' order)."""
+    with ProcessPoolExecutor(max_workers=jobs, initializer=_start_worker,
+                             initargs=(job,)) as pool:
+        futures = [pool.submit(_weigh_in_worker, path) for path in paths]
+        done = [0]
+
+        def report(path: Path, future: Future[dict[str, Any] | tuple[str, int]]) -> None:
+            if not future.cancelled():
+                done[0] += 1
+                progress(f'weighed {path} ({done[0]}/{len(paths)})')
+
+        for future, path in zip(futures, paths, strict=True):
+            future.add_done_callback(functools.partial(report, path))
+        try:
+            for future in futures:
+                result = future.result()
+                if isinstance(result, tuple):
+                    raise UserError(*result)
+                yield result
+        finally:
+            for future in futures:
+                future.cancel()
