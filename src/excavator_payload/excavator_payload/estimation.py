@@ -168,10 +168,9 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
 
     Per sample, so evaluated CHUNK samples at a time; only the directions of motion carry over
     (they are found over the whole record first)."""
-    clean = sig.finite()
     shape = model.friction_shape
     if directions is None:
-        directions = motion_directions(clean.ldot, shape.v_stribeck)
+        directions = record_directions(sig, shape.v_stribeck)
     n = len(sig)
     p = model.theta.shape[0]
     out = {name: np.empty((n,) + tail) for name, tail in (
@@ -179,12 +178,18 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
         ('effects', (N_EFFECTS,)), ('resting', (3,)), ('g', (p,)), ('h', (2,)))}
     for a in range(0, n, CHUNK):
         part = slice(a, min(n, a + CHUNK))
-        for name, value in _load_terms(machine, model, clean.take(part),
+        for name, value in _load_terms(machine, model, sig.take(part).finite(),
                                        directions[part]).items():
             out[name][part] = value
     valid = sig.valid & np.all(np.isfinite(out['dtau']), axis=1) & np.all(np.isfinite(out['y']),
                                                                           axis=1)
     return LoadTerms(valid=valid, **out)
+
+
+def record_directions(sig: ArmSignals, v_move: float) -> np.ndarray:
+    """motion_directions of a record's rod speeds, invalid samples at rest (as sig.finite())."""
+    ldot = sig.ldot if np.all(sig.valid) else np.where(sig.valid[:, None], sig.ldot, 0.0)
+    return motion_directions(ldot, v_move)
 
 
 def _load_terms(machine: Machine, model: PayloadModel, clean: ArmSignals,

@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -226,13 +227,17 @@ record's length."""
 
 def blocks(t: Array, terms: LoadTerms) -> list[Block]:
     """Cut per-sample terms into whole blocks (a trailing part block is left for later)."""
+    return [b for part in block_parts(t, terms) for b in part]
+
+
+def block_parts(t: Array, terms: LoadTerms) -> Iterator[list[Block]]:
+    """`blocks`, BLOCKS_AT_ONCE at a time (offline: a long record's blocks never all exist at
+    once)."""
     n = (len(t) // BLOCK) * BLOCK
     step = BLOCKS_AT_ONCE * BLOCK
-    out: list[Block] = []
     for a in range(0, n, step):
         part = slice(a, min(n, a + step))
-        out.extend(_blocks(t[part], terms.take(part)))
-    return out
+        yield _blocks(t[part], terms.take(part))
 
 
 def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
@@ -770,20 +775,33 @@ class LiftDetector:
 def detect_lifts(t: Array, terms: LoadTerms, config: LiftConfig = LiftConfig(),
                  uncertainty: Uncertainty = Uncertainty()) -> list[Lift]:
     """Offline: run the detector over a whole record."""
-    return detect_in_blocks(blocks(t, terms), config, uncertainty)
+    return detect_in_parts(block_parts(t, terms), config, uncertainty)
 
 
 def detect_in_blocks(body: list[Block], config: LiftConfig = LiftConfig(),
                      uncertainty: Uncertainty = Uncertainty()) -> list[Lift]:
     """Offline: the lifts LiftDetector.step finds in the blocks one by one (and its tare at the
     end), the short window's sums formed for all blocks at once (window_sums)."""
+    return detect_in_parts([body], config, uncertainty)
+
+
+def detect_in_parts(parts: Iterable[list[Block]], config: LiftConfig = LiftConfig(),
+                    uncertainty: Uncertainty = Uncertainty()) -> list[Lift]:
+    """detect_in_blocks over consecutive lists of blocks: each list's window sums are formed with
+    the blocks before it that its first windows reach."""
     det = LiftDetector(config, uncertainty)
     out = []
-    yd, yy, sd = window_sums(body, det.short_blocks)
-    for k, b in enumerate(body):
-        lift = det._advance(b, yd[k], yy[k], sd[k]) if b.valid else det.step(b)
-        if lift is not None:
-            out.append(lift)
+    before: list[Block] = []
+    reach = det.short_blocks - 1
+    for part in parts:
+        body = before + part
+        yd, yy, sd = window_sums(body, det.short_blocks)
+        for k in range(len(before), len(body)):
+            b = body[k]
+            lift = det._advance(b, yd[k], yy[k], sd[k]) if b.valid else det.step(b)
+            if lift is not None:
+                out.append(lift)
+        before = body[len(body) - reach:] if reach else []
     last = det.finish_tare() if det.awaiting_tare else None
     return out if last is None else [*out, last]
 
@@ -793,6 +811,9 @@ def window_sums(body: list[Block], length: int) -> tuple[Array, Array, Array]:
     block, for all blocks at once and added in the same order (so to the bit): a fault (an invalid
     block) empties the window."""
     nb = len(body)
+    if nb == 0:
+        empty = np.zeros((0, 2))
+        return empty, empty, empty
     x = np.stack([np.array([b.yd for b in body]), np.array([b.yy for b in body]),
                   np.array([b.sd for b in body])], axis=1).reshape(nb, 3, -1)
     valid = np.array([b.valid for b in body], dtype=bool)

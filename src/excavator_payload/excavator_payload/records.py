@@ -61,8 +61,9 @@ def record_of(machine: Machine, bag: BagData, filt: SavitzkyGolay) -> Record:
                         f'{filt.length}')
     raw = raw_channels(machine, samples.quats, samples.gyros, samples.pressures)
     raw[~samples.valid] = np.nan
-    return Record(path=Path(path), bag=bag,
-                  signals=arm_signals(machine, samples.t, raw, filt), raw=raw)
+    t = samples.t
+    del samples  # the paired streams, as large as the bag's, are not needed by the filter
+    return Record(path=Path(path), bag=bag, signals=arm_signals(machine, t, raw, filt), raw=raw)
 
 
 PRESSURE_HELD_MIN_PA = 0.5e6

@@ -38,9 +38,30 @@ N_CHANNELS = 13
 def raw_channels(machine: Machine, quats: Mapping[str, np.ndarray],
                  gyros: Mapping[str, np.ndarray], pressures: np.ndarray) -> np.ndarray:
     """(N, N_CHANNELS) per-sample channels: ε2, ε23, ε234, φ, g·cos ρ, ω_s, gyro ε̇ (3), τ2, τ3,
-    τ4, and the cabin's own in-plane gyro rate."""
+    τ4, and the cabin's own in-plane gyro rate.
+
+    Per sample, so formed RAW_AT_ONCE samples at a time: the kinematics' temporaries stay that
+    size, whatever the record's length."""
+    pressures = np.asarray(pressures, dtype=float)
+    n = pressures.shape[0]
+    if n <= RAW_AT_ONCE:
+        return _raw_channels(machine, quats, gyros, pressures)
+    out = np.empty((n, N_CHANNELS))
+    for a in range(0, n, RAW_AT_ONCE):
+        part = slice(a, min(n, a + RAW_AT_ONCE))
+        out[part] = _raw_channels(machine, {k: np.asarray(v)[part] for k, v in quats.items()},
+                                  {k: np.asarray(v)[part] for k, v in gyros.items()},
+                                  pressures[part])
+    return out
+
+
+RAW_AT_ONCE = 1 << 16
+
+
+def _raw_channels(machine: Machine, quats: Mapping[str, np.ndarray],
+                  gyros: Mapping[str, np.ndarray], pressures: np.ndarray) -> np.ndarray:
     state = kinematics.arm_state(machine, quats, gyros)
-    tau = cylinders.joint_torques(machine, state.theta, np.asarray(pressures, dtype=float))
+    tau = cylinders.joint_torques(machine, state.theta, pressures)
     n = state.phi.shape[0]
     out = np.empty((n, N_CHANNELS))
     out[:, EPS] = state.eps

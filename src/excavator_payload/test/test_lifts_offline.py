@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from test_lifts import dig, fault, free, stream
 
+from excavator_payload import lifts, weighing
 from excavator_payload.estimation import load_terms
 from excavator_payload.lifts import (Block, Lift, LiftConfig, LiftDetector, blocks, detect_in_blocks, detect_lifts,
                                      model_uncertainty, window_sums)
@@ -65,7 +66,10 @@ def test_window_sums_are_the_steps_sums_to_the_bit() -> None:
         assert c.tobytes() == sd[k].tobytes()
 
 
-def test_a_bag_with_faults_gives_the_streaming_lifts(params_yaml: Path) -> None:
+@pytest.mark.parametrize('at_once', [lifts.BLOCKS_AT_ONCE, 7])
+def test_a_bag_with_faults_gives_the_streaming_lifts(params_yaml: Path, at_once: int, monkeypatch) -> None:
+    """Also when the blocks come a few at a time (a long record's), the windows reaching back over
+    each part's start."""
     machine = load_machine(ROOT / 'config' / 'machine.yaml')
     model = load_model(params_yaml)
     record = load_record(machine, ROOT / 'bags' / 'cycles', model.filter)
@@ -80,4 +84,32 @@ def test_a_bag_with_faults_gives_the_streaming_lifts(params_yaml: Path) -> None:
     unc = model_uncertainty(model)
     want = streamed(blocks(t, terms), config, LiftDetector(config, unc))
     assert len(want) >= 2
+    monkeypatch.setattr(lifts, 'BLOCKS_AT_ONCE', at_once)
     assert detect_lifts(t, terms, config, unc) == want
+
+
+@pytest.mark.parametrize('part', [weighing.PART, 3000])
+def test_weigh_record_in_parts_is_weigh_terms_of_the_whole_record(params_yaml: Path, part: int,
+                                                                 monkeypatch) -> None:
+    """weigh_record forms the load terms a part at a time (a few parts here, many in a long bag): the
+    methods and lifts are those of the whole record's terms."""
+    machine = load_machine(ROOT / 'config' / 'machine.yaml')
+    model = load_model(params_yaml)
+    record = load_record(machine, ROOT / 'bags' / 'cycles', model.filter)
+    config = LiftConfig.for_machine(machine.bucket_mass_empty)
+    whole = weighing.weigh_terms(record.signals, load_terms(machine, model, record.signals), config,
+                                 model_uncertainty(model))
+    monkeypatch.setattr(weighing, 'PART', part)
+    parts = weighing.weigh_record(machine, model, record, config)
+    assert len(record.signals) > 5 * 3000 and len(whole.lifts) >= 3
+    assert parts.methods.keys() == whole.methods.keys()
+    for name, m in whole.methods.items():
+        assert parts.methods[name].samples == m.samples
+        assert (parts.methods[name].mass_kg is None) == (m.mass_kg is None)
+        if m.mass_kg is not None:
+            assert parts.methods[name].mass_kg == pytest.approx(m.mass_kg, rel=1e-12)
+    assert len(parts.lifts) == len(whole.lifts)
+    for a, b in zip(parts.lifts, whole.lifts, strict=True):
+        assert (a.start, a.end, a.flags, a.tared, a.partial) == (b.start, b.end, b.flags, b.tared, b.partial)
+        assert a.mass_kg == pytest.approx(b.mass_kg, rel=1e-12)
+        assert a.sigma_kg == pytest.approx(b.sigma_kg, rel=1e-10)

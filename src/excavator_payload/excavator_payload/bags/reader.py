@@ -77,7 +77,7 @@ class _Decoder:
             self.deserialize = lambda raw: jazzy().deserialize_cdr(raw, msgtype)
         self.vectorised = vectorised
         self.decode = codec.decode_imus if msgtype == IMU_TYPE else codec.decode_pressures
-        self.parts: list[ImuColumns | PressureColumns] = []
+        self.gathered: _Gathered | None = None
         self.read = 0
         self.log_ns: list[int] = []
         self.raws: list[bytes] = []
@@ -89,8 +89,42 @@ class _Decoder:
 
     def add(self, batch: Serialized) -> None:
         """Decode messages already in one buffer."""
-        self.parts.append(self.decode(batch, self.deserialize, self.vectorised))
+        assert self.gathered is not None, '_read gives each decoder its stream'
+        self.gathered.add(self.decode(batch, self.deserialize, self.vectorised))
         self.read += len(batch)
+
+
+class _Gathered:
+    """One stream's decoded batches, copied into arrays sized for the messages the bag lists as
+    they come (so a long bag's columns exist once, not also as batches to concatenate)."""
+
+    def __init__(self, imu: bool) -> None:
+        self.imu = imu
+        self.capacity = 0
+        self.n = 0
+        self.arrays: dict[str, np.ndarray] = {}
+        self.counts = {'undecodable': 0, 'fallback': 0}
+
+    def add(self, cols: ImuColumns | PressureColumns) -> None:
+        m = cols.log_ns.shape[0]
+        for name, value in vars(cols).items():
+            if name in self.counts:
+                self.counts[name] += value
+                continue
+            have = self.arrays.get(name)
+            if have is None or have.shape[0] < self.n + m:
+                size = max(self.capacity, self.n + m, 2 * (0 if have is None else have.shape[0]))
+                grown = np.empty((size,) + value.shape[1:], dtype=value.dtype)
+                if have is not None:
+                    grown[:self.n] = have[:self.n]
+                self.arrays[name] = have = grown
+            have[self.n:self.n + m] = value
+        self.n += m
+
+    def columns(self) -> ImuColumns | PressureColumns:
+        arrays = {name: a[:self.n] for name, a in self.arrays.items()}
+        kind = ImuColumns if self.imu else PressureColumns
+        return kind(**arrays, **self.counts)  # type: ignore[arg-type]
 
 
 def read_bag(path: str | Path, topics: Topics = Topics(), progress: Progress | None = None, *,
@@ -129,6 +163,11 @@ def _read(p: Path, reader: Reader, topics: Topics, progress: Progress | None,
           vectorised: bool) -> BagData:
     bad: dict[str, int] = {}
     decoders = _decoders(p, reader.connections, topics, vectorised, bad)
+    streams: dict[str, _Gathered] = {}
+    for d in decoders.values():
+        streams.setdefault(d.stream, _Gathered(d.decode is codec.decode_imus))
+        streams[d.stream].capacity += d.connection.msgcount
+        d.gathered = streams[d.stream]
     conns = [d.connection for d in decoders.values()]
     total = sum(c.msgcount for c in conns)
     if progress is not None:
@@ -141,10 +180,12 @@ def _read(p: Path, reader: Reader, topics: Topics, progress: Progress | None,
             raise BagError(f'{p}: topic {c.topic}: read {d.read} of the {c.msgcount} messages '
                            'the bag lists')
     parts: dict[str, list[Any]] = {name: [] for name, _, _ in topics.streams()}
-    for d in decoders.values():
-        parts[d.stream].extend(d.parts)
-    imus = {name: _imu_stream(name, parts[name], bad) for name in IMU_NAMES}
-    pressures = _pressure_stream(parts['pressures'], bad)
+    for stream, gathered in streams.items():
+        if gathered.arrays:
+            parts[stream].append(gathered.columns())
+    del streams, decoders
+    imus = {name: _imu_stream(name, parts.pop(name), bad) for name in IMU_NAMES}
+    pressures = _pressure_stream(parts.pop('pressures'), bad)
     if progress is not None:
         progress(1.0)
     start = float(ns_to_s(reader.start_time))
@@ -408,12 +449,10 @@ def _imu_stream(name: str, parts: list[ImuColumns], bad: dict[str, int]) -> ImuS
     if not parts:
         parts = [codec.decode_imus(Serialized.of([], []), _nothing)]
     _counted(bad, f'{name}.undecodable', sum(d.undecodable for d in parts))
-    log_ns = np.concatenate([d.log_ns for d in parts])
-    order = np.argsort(log_ns, kind='stable')
-    log_ns = log_ns[order]
-    sec = np.concatenate([d.sec for d in parts])[order]
-    nsec = np.concatenate([d.nsec for d in parts])[order]
-    vals = np.concatenate([d.values for d in parts])[order]
+    log_ns, ordered = _in_log_order(_joined([d.log_ns for d in parts]))
+    sec = ordered(_joined([d.sec for d in parts]))
+    nsec = ordered(_joined([d.nsec for d in parts]))
+    vals = ordered(_joined([d.values for d in parts]))
     ok = np.all(np.isfinite(vals), axis=1)
     _counted(bad, f'{name}.nonfinite', int((~ok).sum()))
     return ImuStream(t_log=ns_to_s(log_ns[ok]), t_stamp=stamp_to_s(sec[ok], nsec[ok]),
@@ -426,16 +465,27 @@ def _pressure_stream(parts: list[PressureColumns], bad: dict[str, int]) -> Press
     if not parts:
         parts = [codec.decode_pressures(Serialized.of([], []), _nothing)]
     _counted(bad, 'pressures.undecodable', sum(d.undecodable for d in parts))
-    log_ns = np.concatenate([d.log_ns for d in parts])
-    order = np.argsort(log_ns, kind='stable')
-    log_ns = log_ns[order]
-    cnt = np.concatenate([d.count for d in parts])[order]
-    vals = np.concatenate([d.values for d in parts])[order]
+    log_ns, ordered = _in_log_order(_joined([d.log_ns for d in parts]))
+    cnt = ordered(_joined([d.count for d in parts]))
+    vals = ordered(_joined([d.values for d in parts]))
     six = cnt == PRESSURE_COUNT
     ok = six & np.all(np.isfinite(vals), axis=1)
     _counted(bad, 'pressures.length', int((~six).sum()))
     _counted(bad, 'pressures.nonfinite', int((six & ~ok).sum()))
     return PressureStream(t_log=ns_to_s(log_ns[ok]), data=vals[ok])
+
+
+def _joined(arrays: list[np.ndarray]) -> np.ndarray:
+    return arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+
+
+def _in_log_order(log_ns: np.ndarray) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+    """The log times sorted (stable) and what puts another column in their order (nothing when
+    they already are: no copies)."""
+    if log_ns.shape[0] < 2 or bool(np.all(log_ns[1:] >= log_ns[:-1])):
+        return log_ns, lambda x: x
+    order = np.argsort(log_ns, kind='stable')
+    return log_ns[order], lambda x: x[order]
 
 
 def _nothing(raw: bytes) -> object:
