@@ -11,6 +11,7 @@ from __future__ import annotations
 import array
 import copy
 import os
+import re
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -91,14 +92,87 @@ def load_parameter_file(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise ParameterFileError(one_line(f'{p}: cannot read: {exc}')) from None
     key = (p, text)
     if key not in _PARSED:
-        try:
-            doc = _yaml().load(text)
-        except YAMLError as exc:
-            raise ParameterFileError(f'{p}: {_yaml_reason(exc)}') from None
+        doc = _plain_load(text)
+        if doc is _NOT_PLAIN:
+            try:
+                doc = _yaml().load(text)
+            except YAMLError as exc:
+                raise ParameterFileError(f'{p}: {_yaml_reason(exc)}') from None
         if len(_PARSED) >= 4:
             _PARSED.clear()
         _PARSED[key] = doc
     return copy.deepcopy(_node_parameters(_PARSED[key], p))
+
+
+_NOT_PLAIN = object()
+_NODE_PROPERTY = re.compile(r'(?:^|[\s\[{,])[!&*%]')
+"""A tag, anchor, alias or directive may start here (or a comment's '!': ruamel reads those)."""
+_INT = re.compile(r'[-+]?(?:0|[1-9][0-9]*)')
+_FLOAT = re.compile(r'[-+]?[0-9]+(?:\.[0-9]*(?:[eE][-+]?[0-9]+)?|[eE][-+]?[0-9]+)')
+_VERSION = re.compile(r'[0-9]+(?:\.[0-9]+){2,}')
+_WORDY = re.compile(r'[g-hj-mp-su-wyG-HJ-MP-SU-WY]')
+"""A letter that no YAML number or timestamp holds: the scalar is a string."""
+_SPECIAL = {'.inf': float('inf'), '+.inf': float('inf'), '-.inf': float('-inf'),
+            '.nan': float('nan')}
+_TRUE, _FALSE, _NULL = {'true', 'True', 'TRUE'}, {'false', 'False', 'FALSE'}, {'null', 'Null',
+                                                                               'NULL', '~', ''}
+
+
+class _Ambiguous(Exception):
+    """A document that libyaml with the YAML 1.2 core schema might read otherwise than ruamel."""
+
+
+def _plain_load(text: str) -> Any:
+    """The document parsed by libyaml (PyYAML's C parser, ~15× faster than ruamel's pure one:
+    0.006 against 0.09 s for an identified parameter file) when it holds nothing but mappings,
+    sequences and plain scalars whose YAML 1.2 type is beyond doubt (strings, booleans, null,
+    decimal ints, floats); _NOT_PLAIN otherwise (tags, anchors, directives, duplicate keys,
+    octal-looking or other number-like scalars, a parse error), which ruamel then reads and
+    judges."""
+    if _NODE_PROPERTY.search(text) or '<<' in text:
+        return _NOT_PLAIN
+    try:
+        import yaml  # type: ignore[import-untyped]  # PyYAML: installed with the ROS wheels
+        loader_base = yaml.CSafeLoader
+    except (ImportError, AttributeError):
+        return _NOT_PLAIN
+    node_kinds = (yaml.MappingNode, yaml.SequenceNode)
+
+    class Loader(loader_base):  # type: ignore[misc, valid-type]
+        def construct_object(self, node: Any, deep: bool = False) -> Any:
+            if isinstance(node, node_kinds):
+                if isinstance(node, yaml.MappingNode):
+                    keys = [k.value for k, _ in node.value]
+                    if len(set(keys)) != len(keys):
+                        raise _Ambiguous
+                return super().construct_object(node, deep)
+            if node.style is not None and node.style != '':
+                return str(node.value)
+            return _core_scalar(node.value)
+
+    try:
+        return yaml.load(text, Loader=Loader)
+    except (_Ambiguous, yaml.YAMLError, ValueError, TypeError):
+        return _NOT_PLAIN
+
+
+def _core_scalar(value: str) -> Any:
+    """A plain scalar by the YAML 1.2 core schema; _Ambiguous unless its type is beyond doubt."""
+    if value in _NULL:
+        return None
+    if value in _TRUE or value in _FALSE:
+        return value in _TRUE
+    if _INT.fullmatch(value):
+        return int(value)
+    if _FLOAT.fullmatch(value):
+        return float(value)
+    if value in _SPECIAL:
+        return _SPECIAL[value]
+    if _VERSION.fullmatch(value) or _WORDY.search(value):
+        return value
+    if value[0] in '0123456789+-.=<' or ('_' in value and value.replace('_', '').isdigit()):
+        raise _Ambiguous
+    return value
 
 
 def _plain(value: Any) -> Any:
