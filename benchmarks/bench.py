@@ -24,7 +24,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import overload
+from typing import Any, overload
 
 import numpy as np
 
@@ -161,35 +161,78 @@ def bench_machine(path: str, seeds: int, tmp: Path, quick: bool) -> MachineResul
     return out
 
 
-def bench_speed(tmp: Path, quick: bool) -> dict[str, float]:
-    """estimate throughput (bag seconds per CPU second, pinned to one core) and identify seconds
-    per 5 minutes."""
+def bench_speed(tmp: Path, quick: bool) -> dict[str, Any]:
+    """estimate throughput (bag seconds per CPU second) and identify seconds per 5 minutes, each
+    pinned to one core in a process of its own with one BLAS thread, as the CLI runs
+    (benchmarks/offline_speed.py)."""
     machine = load_machine(ROOT / MACHINES[0])
-    filt = SavitzkyGolay()
     duration = 120.0 if quick else 300.0
     bag, _ = _bag(tmp, machine, 'dynamic', 600.0, 9001, duration)
     st, _ = _bag(tmp, machine, 'static', 0.0, 9002, duration / 2)
     dy, _ = _bag(tmp, machine, 'dynamic', 0.0, 9003, duration / 2)
-    affinity = os.sched_getaffinity(0)
-    os.sched_setaffinity(0, {min(affinity)})
-    try:
-        t0 = time.perf_counter()
-        static, dynamic = [load_record(machine, st, filt)], [load_record(machine, dy, filt)]
-        ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
-        identify_analytical(machine, static, dynamic, log=lambda m: None)
-        t_identify = time.perf_counter() - t0
-        best = wall = float('inf')
-        for _ in range(3):
-            t0, c0 = time.perf_counter(), time.process_time()
-            weigh_record(machine, ident.model, load_record(machine, bag, ident.model.filter))
-            best = min(best, time.process_time() - c0)
-            wall = min(wall, time.perf_counter() - t0)
-    finally:
-        os.sched_setaffinity(0, affinity)
-    return {'estimate_x_realtime': duration / best, 'estimate_cpu_s': best,
-            'estimate_wall_s': wall, 'bag_s': duration,
+    params = tmp / 'speed_params.yaml'
+    ident = _offline_speed('identify', '--machine', str(ROOT / MACHINES[0]), '--static', str(st),
+                           '--dynamic', str(dy), '-o', str(params))
+    t_identify = ident['wall_s']
+    fig = _offline_speed('weigh', '--machine', str(ROOT / MACHINES[0]), '--params', str(params),
+                         str(bag), '--repeat', '3')
+    user = _as_a_user_runs_it(tmp)
+    return {'estimate_x_realtime': duration / fig['cpu_s'], 'estimate_cpu_s': fig['cpu_s'],
+            'estimate_wall_s': fig['wall_s'], 'bag_s': duration,
+            'weigh_x_realtime': duration / fig['weigh_cpu_s'], 'weigh_cpu_s': fig['weigh_cpu_s'],
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify,
-            **_as_a_user_runs_it(tmp)}
+            'identify_cpu_s': ident['cpu_s'], 'identify_records_s': ident['records_wall_s'],
+            **user, **bench_offline(tmp, machine, tmp / 'user_params.yaml', quick)}
+
+
+OFFLINE_SPEED = Path(__file__).resolve().parent / 'offline_speed.py'
+SCALING_MIN = (1, 10, 60)
+"""Bag lengths [min] of the offline scaling: a simulated minute of cycles, then 10 and 60 shifted
+copies of it."""
+JOBS_BAGS = 4
+
+
+def _offline_speed(*argv: str) -> dict:
+    """One run of benchmarks/offline_speed.py (one BLAS thread, as the CLI), its JSON."""
+    env = {**os.environ, 'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1'}
+    r = subprocess.run([sys.executable, str(OFFLINE_SPEED), *argv], check=True,
+                       capture_output=True, text=True, env=env)
+    out: dict = json.loads(r.stdout)
+    return out
+
+
+def bench_offline(tmp: Path, machine: Machine, params: Path, quick: bool) -> dict:
+    """estimate's cost on 1, 10 and 60 min bags (per bag second: linear if constant) and its peak
+    RSS, the per-stage profile, and `estimate --jobs` 1 against 2 over JOBS_BAGS bags."""
+    one, _ = _bag(tmp, machine, 'cycles', 800.0, 9005, 60.0)
+    bags = {1: one}
+    for minutes in SCALING_MIN[1:]:
+        log(f'offline: a {minutes} min bag of {minutes} shifted copies of a simulated minute')
+        out = tmp / f'offline_{minutes}min'
+        bags[minutes] = out
+        _offline_speed('repeat', str(one), str(out), '--times', str(minutes))
+    scaling = {}
+    for minutes, path in bags.items():
+        log(f'offline: weighing the {minutes} min bag')
+        argv = ['weigh', '--machine', str(ROOT / MACHINES[0]), '--params', str(params), str(path),
+                '--repeat', '1' if minutes >= 60 or quick else '3']
+        fig = _offline_speed(*argv, *(['--stages'] if minutes == 10 else []))
+        fig['us_per_bag_s'] = 1e6 * fig['cpu_s'] / fig['bag_s']
+        fig['x_realtime'] = fig['bag_s'] / fig['cpu_s']
+        scaling[f'{minutes}min'] = fig
+    exe = executable('excavator-payload')
+    jobs = {}
+    for n in (1, 2):
+        argv = [exe, 'estimate', '--machine', str(ROOT / MACHINES[0]), '--params', str(params),
+                *[str(bags[10])] * JOBS_BAGS, '--json', '--quiet', '--jobs', str(n)]
+        t0 = time.perf_counter()
+        subprocess.run(argv, check=True, capture_output=True)
+        jobs[f'jobs_{n}_wall_s'] = time.perf_counter() - t0
+    jobs['jobs_bags'] = JOBS_BAGS
+    jobs['jobs_bag_s'] = scaling['10min']['bag_s']
+    jobs['cores'] = len(os.sched_getaffinity(0))
+    return {'offline_scaling': scaling, 'offline_jobs': jobs,
+            'offline_stages_us_per_sample': scaling['10min'].pop('stages_us_per_sample')}
 
 
 def _as_a_user_runs_it(tmp: Path) -> dict[str, float]:
@@ -290,7 +333,26 @@ def _live_rows(live: dict) -> list[tuple]:
             ('messages lost at 5× replay', lost.get('lost_total'), '0')]
 
 
-def summarize(results: list[MachineResult], speed: dict[str, float], live: dict | None = None,
+def _offline_rows(speed: dict) -> list[tuple]:
+    """The weighing alone, the scaling over bag lengths, peak RSS and --jobs."""
+    rows: list[tuple] = [('weigh_record alone, 300 s bag [× real time]',
+                          round(speed['weigh_x_realtime'], 1), '≥ 2000')]
+    for name, fig in speed.get('offline_scaling', {}).items():
+        rows.append((f'estimate of a {name} bag [µs CPU per bag second; × real time]',
+                     f"{fig['us_per_bag_s']:.0f}; {fig['x_realtime']:.0f}×",
+                     'the same for every length (linear)'))
+        rows.append((f'peak RSS, {name} bag [MiB]', round(fig['max_rss_mib']),
+                     '< 1024' if name == '60min' else ''))
+    jobs = speed.get('offline_jobs')
+    if jobs:
+        rows.append((f"estimate --jobs 1 / 2 of {jobs['jobs_bags']} × {jobs['jobs_bag_s']:.0f} s "
+                     f"bags [s wall] ({jobs['cores']} cores)",
+                     f"{jobs['jobs_1_wall_s']:.1f} / {jobs['jobs_2_wall_s']:.1f}",
+                     '~2× faster with 2'))
+    return rows
+
+
+def summarize(results: list[MachineResult], speed: dict[str, Any], live: dict | None = None,
               soak: dict | None = None) -> tuple[str, dict]:
     rows = []
     figures: dict = {'machines': {}, 'speed': speed, 'live': live, 'soak': soak}
@@ -335,7 +397,12 @@ def summarize(results: list[MachineResult], speed: dict[str, float], live: dict 
                             ('`excavator-payload --help` [s wall]',
                              round(speed['help_wall_s'], 3), '< 0.3'),
                             ('`estimate` of the 108 s cycles bag as a user runs it [s wall]',
-                             round(speed['estimate_user_wall_s'], 2), '≤ 0.43 (0.4 per 100 s)')]),
+                             round(speed['estimate_user_wall_s'], 2), '≤ 0.43 (0.4 per 100 s)'),
+                            *_offline_rows(speed)]),
+            '', '## Offline stages (10 min bag, one core) [µs per sample]', '',
+            markdown_table(('stage', 'µs per sample'),
+                           [(k, round(v, 2)) for k, v in
+                            speed.get('offline_stages_us_per_sample', {}).items()]),
             '', '## Live, over DDS', '',
             markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live
             else '(not run: --no-live)', '', '## Soak, over DDS', '',

@@ -2,14 +2,19 @@
 
     python benchmarks/offline_speed.py weigh --machine M --params P BAG [--repeat 3] [--stages]
     python benchmarks/offline_speed.py repeat BAG OUT --times K
+    python benchmarks/offline_speed.py identify --machine M --static BAG.. --dynamic BAG.. [-o P]
 
 `weigh`: one core (pinned; bench.py also sets OPENBLAS_NUM_THREADS=1, as the
 CLI does); `load_record` + `weigh_record` of
 the bag as `estimate` does them (the second seed's method too when PARAMS holds
-it), best of --repeat: CPU and wall seconds, and this process's peak RSS, so
+it), best of --repeat: CPU and wall seconds, the CPU of `weigh_record` alone,
+and this process's peak RSS (before that last step), so
 the memory a bag needs is not hidden by what the bench itself holds. With
 --stages, the CPU µs per paired sample of each stage (bag decode, kinematics,
 torques, filter, load terms, lift detector). Prints one JSON object.
+
+`identify`: wall and CPU seconds of identify's work (records, least squares,
+analytical) on one core; -o writes the least-squares model.
 
 `repeat`: a bag made of K copies of BAG, each shifted by the bag's span plus one
 pressure period (a long bag without simulating it for as long: its cost is what
@@ -30,9 +35,11 @@ from typing import Any, TypeVar
 import numpy as np
 
 from excavator_payload import cylinders, kinematics
-from excavator_payload.analytical import load_analytical
+from excavator_payload.analytical import identify_analytical, load_analytical
 from excavator_payload.bags import BagData, ImuStream, PressureStream, read_bag, write_bag
+from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.estimation import load_terms
+from excavator_payload.identification import identify
 from excavator_payload.lifts import LiftConfig, detect_lifts, model_uncertainty
 from excavator_payload.machine import load_machine
 from excavator_payload.model import load_model
@@ -69,11 +76,44 @@ def weigh(args: argparse.Namespace) -> dict[str, Any]:
         return len(record.signals.t), record.duration_s
 
     cpu, wall, (samples, duration) = _cpu(run, args.repeat)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak = _peak_rss_mib()
+    record = load_record(machine, args.bag, model.filter)
+    weigh_cpu, _, _ = _cpu(lambda: weigh_record(machine, model, record, analytical=analytical),
+                           args.repeat)
     out: dict[str, Any] = {'bag': str(args.bag), 'bag_s': duration, 'samples': samples,
-                           'cpu_s': cpu, 'wall_s': wall, 'max_rss_mib': peak}
+                           'cpu_s': cpu, 'wall_s': wall, 'weigh_cpu_s': weigh_cpu,
+                           'max_rss_mib': peak}
     if args.stages:
         out['stages_us_per_sample'] = stages(machine, model, args.bag, samples)
+    return out
+
+
+def _peak_rss_mib() -> float:
+    """This process's peak RSS (VmHWM: ru_maxrss would also count the RSS of the parent it was
+    forked from)."""
+    for line in Path('/proc/self/status').read_text().splitlines():
+        if line.startswith('VmHWM:'):
+            return int(line.split()[1]) / 1024
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def identify_speed(args: argparse.Namespace) -> dict[str, Any]:
+    """Wall and CPU seconds of identify's work on one core: the records, the least-squares and
+    the analytical identification (as bench.py timed it in its own process before)."""
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    machine = load_machine(args.machine)
+    filt = SavitzkyGolay()
+    t0, c0 = time.perf_counter(), time.process_time()
+    static = [load_record(machine, b, filt) for b in args.static]
+    dynamic = [load_record(machine, b, filt) for b in args.dynamic]
+    t1 = time.perf_counter()
+    ident = identify(machine, static, dynamic, filt.window_s, filt.order, log=lambda m: None)
+    identify_analytical(machine, static, dynamic, log=lambda m: None)
+    out: dict[str, Any] = {'wall_s': time.perf_counter() - t0, 'cpu_s': time.process_time() - c0,
+                           'records_wall_s': t1 - t0,
+                           'data_s': sum(r.duration_s for r in static + dynamic)}
+    if args.output:
+        ident.model.save(args.output)
     return out
 
 
@@ -133,8 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument('bag')
     r.add_argument('out')
     r.add_argument('--times', type=int, required=True)
+    i = sub.add_parser('identify', help="identify's work from static and dynamic bags")
+    i.add_argument('--machine', required=True)
+    i.add_argument('--static', nargs='+', required=True)
+    i.add_argument('--dynamic', nargs='+', required=True)
+    i.add_argument('-o', '--output', help='write the least-squares model here')
     args = parser.parse_args(argv)
-    out = weigh(args) if args.what == 'weigh' else repeat(args)
+    out = {'weigh': weigh, 'repeat': repeat, 'identify': identify_speed}[args.what](args)
     json.dump(out, sys.stdout)
     sys.stdout.write('\n')
     return 0
