@@ -265,10 +265,10 @@ def weigh_methods(sig: ArmSignals, terms: LoadTerms) -> dict[str, MethodResult]:
     """The paper's four scenarios over one record."""
     moving = segmentation.moving_mask(sig.motion.deps, terms.valid)
     poses = segmentation.rest_poses(sig.t, sig.motion.deps, terms.valid)
-    pose_masses = [r.mass_kg for r in (lsq_mass(terms, _interval_mask(len(sig), p)) for p in poses)
+    pose_masses = [r.mass_kg for r in (_interval_mass(terms, p) for p in poses)
                    if r.mass_kg is not None]
     windows = segmentation.moving_windows(sig.t, moving)
-    per_window = [lsq_mass(terms, _interval_mask(len(sig), w)) for w in windows]
+    per_window = [_interval_mass(terms, w) for w in windows]
     used = [r for r in per_window if r.mass_kg is not None]
     return {
         'static': MethodResult(float(np.mean(pose_masses)) if pose_masses else None,
@@ -286,6 +286,14 @@ def best_estimate(methods: dict[str, MethodResult]) -> float | None:
         if methods[name].mass_kg is not None:
             return methods[name].mass_kg
     return None
+
+
+def _interval_mass(terms: LoadTerms, interval: segmentation.Interval) -> MethodResult:
+    """lsq_mass over the samples of one interval (its slice only: the same sums, in the same
+    order, as over the record with a mask of it)."""
+    part = slice(interval.start, interval.stop)
+    return lsq_mass(LoadTerms(terms.dtau[part], terms.y[part], terms.valid[part]),
+                    np.ones(len(terms.valid[part]), dtype=bool))
 
 
 def _interval_mask(n: int, interval: segmentation.Interval) -> np.ndarray:

@@ -79,7 +79,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -293,11 +293,21 @@ def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
     slid = per_block(resting).min(axis=1) < SLIDING
     tt = t.reshape(nb, BLOCK)
     allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
-    return [Block(float(tt[k, 0]), float(tt[k, -1]), yd[k], yy[k], bool(allok[k]), sd[k],
-                  float(a[k]), float(b[k]), u[k], v[k], gram[k], float(r0[k]), rk[k],
-                  float(w0[k]), w1[k], w2[k], None if gy is None else gy[k],
-                  None if gs is None else gs[k], hy[k], hs[k], slid[k])
-            for k in range(nb)]
+    columns = (tt[:, 0].tolist(), tt[:, -1].tolist(), yd, yy, allok.tolist(), sd, a.tolist(),
+               b.tolist(), u, v, gram, r0.tolist(), rk, w0.tolist(), w1, w2,
+               [None] * nb if gy is None else gy, [None] * nb if gs is None else gs, hy, hs, slid)
+    return [_block(values) for values in zip(*columns, strict=True)]
+
+
+_BLOCK_FIELDS = tuple(f.name for f in fields(Block))
+
+
+def _block(values: tuple[Any, ...]) -> Block:
+    """Block(*values) without its frozen __init__ (one object.__setattr__ per field: most of the
+    cost of cutting a long record into blocks)."""
+    block = object.__new__(Block)
+    block.__dict__.update(zip(_BLOCK_FIELDS, values, strict=True))
+    return block
 
 
 @dataclass(frozen=True)
