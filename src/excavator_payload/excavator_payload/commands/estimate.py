@@ -6,9 +6,8 @@ import functools
 import json
 import sys
 from collections.abc import Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from excavator_payload.analytical import AnalyticalParameters
 from excavator_payload.commands.common import (
@@ -24,6 +23,9 @@ from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
 from excavator_payload.records import load_record
 from excavator_payload.weighing import weigh_record
+
+if TYPE_CHECKING:
+    from concurrent.futures import Future
 
 EXAMPLE = """examples:
   excavator-payload estimate --machine config/machine.yaml --params params.yaml \\
@@ -139,6 +141,8 @@ def _in_pool(job: _Job, paths: Sequence[Path], jobs: int,
              progress: Progress) -> Iterator[dict[str, Any]]:
     """The bags weighed `jobs` at a time, in their order; a bag's UserError ends the run, as it
     does one bag at a time (the first in the bags' order)."""
+    from concurrent.futures import ProcessPoolExecutor  # with --jobs only: 25 ms of imports
+
     with ProcessPoolExecutor(max_workers=jobs, initializer=_start_worker,
                              initargs=(job,)) as pool:
         futures = [pool.submit(_weigh_in_worker, path) for path in paths]
