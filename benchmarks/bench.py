@@ -5,7 +5,10 @@ its own seed, for the default machine and a second one (config/generic-20t:
 larger, pressures in bar, bucket IMU on the bucket). Per machine: identify
 from empty static + dynamic bags, then weigh loaded dynamic bags (three
 loads, several seeds), loaded static bags, and cycles bags (one level, one on
-a 5° slope). Then the node suite over DDS: latency, CPU, loss, and the soak
+a 5° slope). Then the offline speed (benchmarks/offline_speed.py, each figure in
+a process of its own, one core): estimate and identify throughput, estimate's
+cost per bag second and peak RSS on 1, 10 and 60 min bags, `--jobs` 1 against
+2, and a per-stage profile. Then the node suite over DDS: latency, CPU, loss, and the soak
 (an hour of simulated cycles at 10× through payload_pipeline: memory growth,
 lifts missed or duplicated). Prints one table and writes it to OUT/bench.md
 and bench.json.
