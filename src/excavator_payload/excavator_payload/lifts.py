@@ -322,32 +322,32 @@ class Weighing:
     end: float
 
 
-def _effects(body: list[Block]) -> tuple[list[list[int]], int]:
-    """Per block, the index of each random effect: a cylinder's held force is a new one after every
-    slide; its friction curve's misfit is one for the whole weighing."""
-    index: dict[tuple[int, int], int] = {}
-    rests = [0] * N_EFFECTS
-    out = []
-    for block in body:
-        ids = []
-        for k in range(N_EFFECTS):
-            if k < 3:
-                rests[k] += int(block.slid[k])
-            ids.append(index.setdefault((k, rests[k]), len(index)))
-        out.append(ids)
-    return out, len(index)
+def _effects(body: list[Block]) -> tuple[NDArray[np.int64], int]:
+    """Per block, the index of each random effect (nb, N_EFFECTS): a cylinder's held force is a
+    new one after every slide; its friction curve's misfit is one for the whole weighing. Numbered
+    in the order they first appear, block by block."""
+    nb = len(body)
+    slid = np.array([b.slid for b in body], dtype=np.int64).reshape(nb, 3)
+    rests = np.zeros((nb, N_EFFECTS), dtype=np.int64)
+    rests[:, :3] = np.cumsum(slid, axis=0)
+    key = (np.arange(N_EFFECTS) * (nb + 2))[None, :] + rests
+    first, inverse = np.unique(key.reshape(-1), return_index=True, return_inverse=True)[1:]
+    rank = np.empty(first.shape[0], dtype=np.int64)
+    rank[np.argsort(first, kind='stable')] = np.arange(first.shape[0])
+    ids: NDArray[np.int64] = rank[inverse].reshape(nb, N_EFFECTS)
+    return ids, int(first.shape[0])
 
 
-def _noise_var(body: list[Block], ids: list[list[int]], z: Array, den: float,
-               correlation_s: float) -> float:
+def _noise_var(body: list[Block], zs: Array, den: float, correlation_s: float) -> float:
     """Var(Σ c_i ε_i) of the independent noise ε (σ² = noise) with autocorrelation exp(−Δt / T), T
     half the correlation time: within a block from the sums and squares of c_i e_i, between blocks
-    from their sums at the blocks' centres."""
-    sums = np.array([(blk.r0 - float(z[j] @ blk.rk))
-                     / den for blk, j in zip(body, ids, strict=True)])
-    squares = np.array([(blk.w0 - 2.0 * float(z[j] @ blk.w1) + float(z[j] @ blk.w2 @ z[j]))
-                        / den ** 2
-                        for blk, j in zip(body, ids, strict=True)])
+    from their sums at the blocks' centres. zs (nb, N_EFFECTS): z at each block's effects."""
+    r0 = np.array([blk.r0 for blk in body])
+    w0 = np.array([blk.w0 for blk in body])
+    rk, w1, w2 = (np.array([getattr(blk, f) for blk in body]) for f in ('rk', 'w1', 'w2'))
+    sums = (r0 - np.sum(zs * rk, axis=1)) / den
+    squares = (w0 - 2.0 * np.sum(zs * w1, axis=1)
+               + np.einsum('bk,bkj,bj->b', zs, w2, zs)) / den ** 2
     if correlation_s <= 0.0:
         return float(np.sum(squares))
     scale = 0.5 * correlation_s
@@ -375,26 +375,29 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     big_u, big_v, gram = np.zeros(k), np.zeros(k), np.zeros((k, k))
     a = sum(blk.a for blk in body)
     b = sum(blk.b for blk in body)
-    for blk, j in zip(body, ids, strict=True):
-        np.add.at(big_u, j, blk.u)
-        np.add.at(big_v, j, blk.v)
-        np.add.at(gram, (np.repeat(j, N_EFFECTS), np.tile(j, N_EFFECTS)), blk.gram.reshape(-1))
+    flat = ids.reshape(-1)
+    np.add.at(big_u, flat, np.array([blk.u for blk in body]).reshape(-1))
+    np.add.at(big_v, flat, np.array([blk.v for blk in body]).reshape(-1))
+    rows = np.repeat(ids, N_EFFECTS, axis=1).reshape(-1)
+    cols = np.tile(ids, (1, N_EFFECTS)).reshape(-1)
+    np.add.at(gram, (rows, cols), np.array([blk.gram for blk in body]).reshape(-1))
     z: np.ndarray = np.linalg.solve(np.eye(k) + gram, big_u) if k else np.zeros(0)
     den = b - float(big_u @ z)
     if den <= 0.0 or b <= 0.0:
         return None
     mass = (a - float(z @ big_v)) / den
-    random_var = _noise_var(body, ids, z, den, unc.correlation_s)
+    zs = z[ids]
+    random_var = _noise_var(body, zs, den, unc.correlation_s)
     random_var += float(np.sum(((big_u - gram @ z) / den) ** 2))
     sensitivity = None
     gys = [blk.gy for blk in body if blk.gy is not None]
-    gss = [(blk.gs, j) for blk, j in zip(body, ids, strict=True) if blk.gs is not None]
+    gss = [blk.gs for blk in body if blk.gs is not None]
     if len(gys) == len(gss) == len(body):
         gy: Array = np.sum(gys, axis=0)
-        gz = sum((z[j] @ gs for gs, j in gss), np.zeros_like(gy))
+        gz = np.einsum('bk,bkp->p', zs, np.array(gss))
         sensitivity = (gy - gz) / den
     hy = np.sum([blk.hy for blk in body], axis=0)
-    hz = sum(z[j] @ blk.hs for blk, j in zip(body, ids, strict=True)) if k else 0.0
+    hz = np.einsum('bk,bkp->p', zs, np.array([blk.hs for blk in body])) if k else 0.0
     return Weighing(mass, random_var, sensitivity, (hy - hz) / den, body[0].t0, body[-1].t1)
 
 
