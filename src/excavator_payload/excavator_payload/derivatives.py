@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -81,35 +80,60 @@ def segments(t: np.ndarray, rate_hz: float) -> list[tuple[int, int]]:
 
 @dataclass
 class StreamingSavitzkyGolay:
-    """The same filter sample by sample: `push` returns the estimate for the sample L steps back.
+    """The same filter as samples arrive: the estimate for each sample comes L steps later.
 
-    Gives exactly `SavitzkyGolay.apply` for the same samples; a gap resets it.
+    Gives exactly `SavitzkyGolay.apply` for the same samples (one FIR window per output, the
+    same taps); a gap resets it. `push_block` takes the samples of a block at once (one numpy
+    pass for all of them), `push` one.
     """
 
     filt: SavitzkyGolay
     derivs: tuple[int, ...] = (0, 1)
-    _buf: deque[np.ndarray] = field(default_factory=deque, init=False, repr=False)
+    _hist: np.ndarray | None = field(default=None, init=False, repr=False)
     _last_t: float | None = field(default=None, init=False, repr=False)
     _taps: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._taps = np.stack([self.filt.coefficients(d) for d in self.derivs])
-        self._buf = deque(maxlen=self.filt.length)
 
     def reset(self) -> None:
-        self._buf.clear()
+        self._hist = None
         self._last_t = None
 
     def push(self, t: float, x: np.ndarray) -> np.ndarray | None:
         """Add a sample (k,) taken at t; returns (len(derivs), k) for sample t − lag, or None."""
-        if self._last_t is not None and t - self._last_t > GAP_FACTOR / self.filt.rate_hz:
-            self._buf.clear()
-        self._last_t = t
-        self._buf.append(np.asarray(x, dtype=float))
-        if len(self._buf) < self.filt.length:
-            return None
-        estimate: np.ndarray = self._taps @ np.stack(self._buf)
-        return estimate
+        out, ready = self.push_block(np.array([t], dtype=float),
+                                     np.asarray(x, dtype=float).reshape(1, -1))
+        return out[0] if ready[0] else None
+
+    def push_block(self, t: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add samples (m, k) taken at t (m,): (m, len(derivs), k) estimates, row i for the
+        sample L before sample i, and (m,) whether row i is one (not while the window fills,
+        at the start and after a gap)."""
+        n = self.filt.length
+        m = t.shape[0]
+        out = np.empty((m, len(self.derivs), x.shape[1]))
+        ready = np.zeros(m, dtype=bool)
+        if m == 0:
+            return out, ready
+        gap = np.diff(t, prepend=t[0] if self._last_t is None else self._last_t) > (
+            GAP_FACTOR / self.filt.rate_hz)
+        hist = None if gap[0] else self._hist
+        cuts = [0, *(np.flatnonzero(gap[1:]) + 1).tolist(), m]
+        for k, (lo, hi) in enumerate(itertools.pairwise(cuts)):
+            hist = hist if k == 0 else None
+            data = x[lo:hi] if hist is None else np.concatenate((hist, x[lo:hi]))
+            first = data.shape[0] - (hi - lo)  # where sample lo is in data
+            if data.shape[0] >= n:
+                done = max(n - 1, first)  # the first sample of data whose window is full
+                rows, (s0, s1) = data.shape[0] - done, data.strides
+                windows = np.lib.stride_tricks.as_strided(data[done - n + 1:], (rows, n, x.shape[1]),
+                                                          (s0, s0, s1), writeable=False)
+                out[lo + done - first:hi] = np.einsum('dl,wlk->wdk', self._taps, windows)
+                ready[lo + done - first:hi] = True
+            self._hist = hist = data[max(len(data) - (n - 1), 0):].copy()
+        self._last_t = float(t[-1])
+        return out, ready
 
 
 def savgol_taps(length: int, order: int, deriv: int, delta: float) -> np.ndarray:

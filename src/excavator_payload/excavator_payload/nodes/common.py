@@ -121,6 +121,9 @@ class PayloadNode(Node):
     receive_times = True
     """Whether the node stamps its inputs with their receive times (then, in sim time, it follows
     /clock)."""
+    tick_s: float | None = None
+    """If set, none of the node's inputs wakes the executor: it takes them every tick_s
+    (`LeanExecutor.ticking`)."""
 
     def setup(self) -> None:
         """Declare the node's own parameters (may raise StartupError)."""
@@ -184,16 +187,22 @@ class LeanExecutor(SingleThreadedExecutor):
     that wake the executor are waited on through one plain rcl wait set and their
     callbacks called directly; every `FULL_SPIN_S` one ordinary `spin_once` serves
     timers, services (parameters, reset) and everything else, so those answer within
-    that period. `chain`: nodes whose inputs are taken after every callback (see
-    `PayloadNode`).
+    that period. `ticking`: nodes whose inputs wake nothing and are taken every
+    `PayloadNode.tick_s` instead (the sensor ingest: a block of the samples that
+    arrived meanwhile per pass, one wake-up per tick instead of one per pressure
+    message). `chain`: nodes whose inputs are taken after every callback or tick
+    (see `PayloadNode`).
     """
 
     FULL_SPIN_S = 0.1
 
-    def __init__(self, chain: Sequence[PayloadNode] = (), **kwargs: Any) -> None:
+    def __init__(self, chain: Sequence[PayloadNode] = (), ticking: Sequence[PayloadNode] = (),
+                 **kwargs: Any) -> None:
         super().__init__(**kwargs)
         self.chain = list(chain)
+        self.ticking = list(ticking)
         self._next_full = 0.0
+        self._next_tick = 0.0
         self._subs: list[Subscription] = []
         self._wait_set: Any = None
 
@@ -205,11 +214,17 @@ class LeanExecutor(SingleThreadedExecutor):
             self._subs = [s for node in self.get_nodes() for s in node.subscriptions
                           if self.can_execute(s)]
             self._wait_set = None
-        else:
-            wait = self._next_full - now
+        elif not self.ticking or now < self._next_tick:
+            due = min(self._next_full, self._next_tick) if self.ticking else self._next_full
+            wait = due - now
             if timeout_sec is not None and timeout_sec >= 0:
                 wait = min(wait, timeout_sec)
             self._wait_data(wait)
+        if self.ticking and time.monotonic() >= self._next_tick:
+            tick = min(node.tick_s for node in self.ticking)
+            self._next_tick = max(self._next_tick + tick, time.monotonic())
+            for node in self.ticking:
+                node.mux.poll()
         for node in self.chain:
             node.mux.poll()
 
@@ -266,6 +281,7 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
     try:
         for k, factory in enumerate(factories):
             nodes.append(factory(chained=chained and k > 0) if chained else factory())
+        executor.ticking = [n for n in nodes if isinstance(n, PayloadNode) and n.tick_s]
         if chained:
             executor.chain = [n for n in nodes[1:] if isinstance(n, PayloadNode)]
             _share_time_source(nodes[0], nodes[1:])

@@ -179,27 +179,27 @@ LOG_ERRORS = (ProductionLogError, sqlite3.Error, OSError, ValueError)
 
 
 class ShortWindow:
-    """The last n per-sample load terms, for the short-window mass."""
+    """The last n per-sample load terms (τ23 row), for the short-window mass."""
 
     def __init__(self, n: int) -> None:
         self.n = n
-        self.dtau = np.zeros((n, 3))
-        self.y = np.zeros((n, 3))
+        self.dtau = np.zeros(n)
+        self.y = np.zeros(n)
         self.valid = np.zeros(n, dtype=bool)
-        self._k = 0
-        self._all = np.ones(n, dtype=bool)
 
-    def push(self, dtau: np.ndarray, y: np.ndarray, valid: bool) -> None:
-        self.dtau[self._k] = dtau
-        self.y[self._k] = y
-        self.valid[self._k] = valid
-        self._k = (self._k + 1) % self.n
-
-    def mass(self) -> float | None:
-        """The least-squares mass over the window, None with fewer than half of it valid."""
-        if 2 * int(self.valid.sum()) < self.n:
-            return None
-        return estimation.lsq_mass(LoadTerms(self.dtau, self.y, self.valid), self._all).mass_kg
+    def push(self, dtau: np.ndarray, y: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """Add m samples' τ23 terms (m,): (m,) the least-squares mass M̂ = Σ y·Δτ / Σ y² over the
+        window ending at each (`estimation.lsq_mass`), NaN with fewer than half of it valid."""
+        n, m = self.n, valid.shape[0]
+        d = np.concatenate((self.dtau, np.where(valid, dtau, 0.0)))
+        yv = np.concatenate((self.y, np.where(valid, y, 0.0)))
+        v = np.concatenate((self.valid, valid))
+        self.dtau, self.y, self.valid = d[m:], yv[m:], v[m:]
+        sums = np.cumsum(np.stack((yv * d, yv * yv, v)), axis=1)  # window k: sums[n+k] - sums[k]
+        num, den, count = sums[:, n:] - sums[:, :m]
+        enough = 2 * count >= n
+        with np.errstate(invalid='ignore', divide='ignore'):
+            return np.where(enough & (den > 0.0), num / den, np.nan)
 
     def clear(self) -> None:
         self.valid[:] = False
@@ -251,7 +251,9 @@ class PayloadEstimator(PayloadNode):
         self.truck_number = 1
         self._state_t = -np.inf  # sample time the next PayloadState is due
         self.lag = self.model.filter.half
-        self.process_every = max(round(PROCESS_S * self.model.filter.rate_hz), 1)
+        # chained, the ingest's tick hands over a whole block at once: it is processed as it comes
+        self.process_every = 1 if self.chained else max(round(PROCESS_S *
+                                                              self.model.filter.rate_hz), 1)
         self._times: deque[float] = deque(maxlen=self.lag + 1)
         self._nan_row = np.full((2, signals.N_CHANNELS), np.nan)
         self.directions = np.zeros(3)
@@ -444,20 +446,36 @@ class PayloadEstimator(PayloadNode):
                                            np.array([p.velocity for p in pending]),
                                            np.array([p.effort[0:3] for p in pending]))
         times, outputs = self._ready_t, self._ready_x
+        seg_t: list[float] = []
+        seg_x: list[np.ndarray] = []
         for k, rows in enumerate(pending):
             t = rows.stamp
+            if self._last_stamp is not None and t < self._last_stamp:  # a restart: filter first
+                self._filter(seg_t, seg_x, times, outputs)
             x = self._checked(t, raw[k], times, outputs)
-            if x is None:
-                continue
-            out = self.filter.push(t, x)
-            self._times.append(t)
-            if len(self._times) > self.lag:
-                times.append(self._times[0])
-                outputs.append(self._nan_row if out is None else out)
+            if x is not None:
+                seg_t.append(t)
+                seg_x.append(x)
+        self._filter(seg_t, seg_x, times, outputs)
         if len(times) >= self.process_every:
             self._process(times, outputs)
             times.clear()
             outputs.clear()
+
+    def _filter(self, seg_t: list[float], seg_x: list[np.ndarray], times: list,
+                outputs: list) -> None:
+        """Filter the checked samples collected (and empty the lists): each gives the filtered
+        sample `lag` before it, NaN while the filter fills."""
+        if not seg_t:
+            return
+        out, ready = self.filter.push_block(np.array(seg_t), np.stack(seg_x))
+        for k, t in enumerate(seg_t):
+            self._times.append(t)
+            if len(self._times) > self.lag:
+                times.append(self._times[0])
+                outputs.append(out[k] if ready[k] else self._nan_row)
+        seg_t.clear()
+        seg_x.clear()
 
     def _flush_idle(self) -> None:
         """Process the samples held for an unfinished block if no input came since the last
@@ -572,17 +590,19 @@ class PayloadEstimator(PayloadNode):
                   if whole else [])
         self._block_t = self._block_t[whole:]
         self._block_terms = [held.take(slice(whole, None))]
+        masses = self.window.push(terms.dtau[:, estimation.TAU23], terms.y[:, estimation.TAU23],
+                                  terms.valid)
         done = 0
         for k in range(len(times)):
-            self.window.push(terms.dtau[k], terms.y[k], bool(terms.valid[k]))
             if done < len(blocks) and k == (done + 1) * lifts.BLOCK - leftover - 1:
                 self._step_block(blocks[done])
                 done += 1
-            self._sample(times[k], bool(terms.valid[k]))
+            self._sample(times[k], bool(terms.valid[k]), float(masses[k]))
 
-    def _sample(self, t: float, valid: bool) -> None:
-        """The short-window mass of the sample just pushed, published unless it comes late."""
-        mass = self.window.mass() if valid and not self.detector.contact else None
+    def _sample(self, t: float, valid: bool, window_kg: float) -> None:
+        """A sample with its short-window mass (NaN: none), published unless it comes late."""
+        mass = window_kg if valid and not self.detector.contact and window_kg == window_kg \
+            else None
         self.mass_kg = mass
         late = (self._last_stamp is not None
                 and self._last_stamp - t > self.model.filter.lag_s + MAX_MASS_DELAY_S)

@@ -50,10 +50,15 @@ from excavator_payload.nodes.qos import SENSOR_QOS, STREAM_QOS
 from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples
 
 NAME = 'sensor_ingest'
+TICK_S = 0.02
+"""The inputs are taken and processed this often (`LeanExecutor.ticking`): a block of about four
+samples at 200 Hz per numpy pass, at most this much added to the latency."""
 
 
 class SensorIngest(PayloadNode):
     """IMUs + pressures → JointState (see the module docstring)."""
+
+    tick_s = TICK_S
 
     def __init__(self, chained: bool = False, **kwargs: Any) -> None:
         super().__init__(NAME, chained, **kwargs)
@@ -90,7 +95,7 @@ class SensorIngest(PayloadNode):
             self.mux.add(name, Imu, self.topics[name], SENSOR_QOS, self._imu_handler(name),
                          raw=True, priority=0, wakes=False)
         self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS,
-                     self._on_pressure, raw=True, priority=1, clocked=True)
+                     self._on_pressure, raw=True, priority=1, clocked=True, wakes=False)
         self._pressure_topic = self.mux.inputs[-1].topic
         self.output = self.publisher(JointState, self.topics['joint_states'], STREAM_QOS)
 
