@@ -189,10 +189,11 @@ def pair_latest(imus: Mapping[str, ImuLike], pressures: PressureLike) -> Samples
 
 def pressure_ok(data: ArrayLike) -> str | None:
     """None if `data` is a usable pressure message, else the reason ('length' or 'nonfinite')."""
-    values = np.asarray(data, dtype=np.float64).reshape(-1)
-    if values.shape[0] != PRESSURE_COUNT:
+    values = data if isinstance(data, tuple) else np.asarray(data, dtype=np.float64).reshape(
+        -1).tolist()
+    if len(values) != PRESSURE_COUNT:
         return 'length'
-    if not bool(np.all(np.isfinite(values))):
+    if not all(map(math.isfinite, values)):
         return 'nonfinite'
     return None
 
@@ -235,6 +236,10 @@ class LatestPairer:
             return
         self._latest[name] = (float(t), values)
 
+    def keep(self, name: str, t: float, values: tuple[float, ...]) -> None:
+        """Keep an IMU sample already known finite: `values` (q xyzw, ω, f) received at t [s]."""
+        self._latest[name] = (t, values)
+
     def on_pressure(self, t: float, data: ArrayLike) -> Samples | None:
         """One-row `Samples` for this pressure message (receive time t [s]), or None if it is
         bad."""
@@ -246,20 +251,37 @@ class LatestPairer:
 
     def pair(self, t: float, data: ArrayLike) -> Samples:
         """The one-row `Samples` of a pressure message already known good (see `on_pressure`)."""
-        p = np.asarray(data, dtype=np.float64).reshape(1, PRESSURE_COUNT).copy()
+        return self.samples([self.row(t, data)])
+
+    def row(self, t: float, data: ArrayLike) -> PairedRow:
+        """A pressure message already known good, paired (plain floats, for `samples`): its time,
+        its six values and, per IMU, (age, q, ω, f) of its latest sample or None before any."""
         tt = float(t)
+        latest = [self._latest.get(name) for name in self.names]
+        return tt, _floats(data, PRESSURE_COUNT), tuple(
+            None if r is None else (tt - r[0], *r[1]) for r in latest)
+
+    def samples(self, rows: Sequence[PairedRow]) -> Samples:
+        """The `Samples` of paired rows (`row`), in order: one numpy pass for a block of them."""
         nan = (math.nan,) * 11
-        rows = [self._latest.get(name) for name in self.names]
-        table = np.array([nan if r is None else (tt - r[0], *r[1])
-                          for r in rows]).reshape(len(rows), 1, 11)
+        table = np.array([[nan if r is None else r for r in imus] for _, _, imus in rows],
+                         dtype=np.float64).reshape(len(rows), len(self.names), 11)
+        table = table.transpose(1, 0, 2)
         names = self.names
         return Samples(
-            t=np.array([tt]), quats={n: table[i, :, 1:5] for i, n in enumerate(names)},
+            t=np.array([t for t, _, _ in rows], dtype=np.float64),
+            quats={n: table[i, :, 1:5] for i, n in enumerate(names)},
             gyros={n: table[i, :, 5:8] for i, n in enumerate(names)},
             accels={n: table[i, :, 8:11] for i, n in enumerate(names)},
-            pressures=p, imu_age={n: table[i, :, 0] for i, n in enumerate(names)},
-            valid=np.array([all(r is not None for r in rows)]),
+            pressures=np.array([p for _, p, _ in rows], dtype=np.float64).reshape(
+                len(rows), PRESSURE_COUNT),
+            imu_age={n: table[i, :, 0] for i, n in enumerate(names)},
+            valid=np.array([all(r is not None for r in imus) for _, _, imus in rows], dtype=bool),
         )
+
+
+PairedRow = tuple[float, tuple[float, ...], tuple[tuple[float, ...] | None, ...]]
+"""A pressure message paired with the IMUs (`LatestPairer.row`)."""
 
 
 def _floats(values: ArrayLike, n: int) -> tuple[float, ...]:

@@ -122,7 +122,9 @@ class ImuGuard:
         self.stuck = StuckChannels(self.frozen_timeout_s)
 
     def check(self, s: ImuSample, t: float) -> None:
-        if abs(math.sqrt(sum(q * q for q in s.quat)) - 1.0) > UNIT_TOLERANCE:
+        q = s.quat
+        if abs(math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) - 1.0) > \
+                UNIT_TOLERANCE:
             raise BadMessage('non_unit_quaternion')
         last = self.last_stamp
         if last is not None and s.stamp <= last:

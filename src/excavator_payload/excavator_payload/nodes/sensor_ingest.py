@@ -47,7 +47,7 @@ from excavator_payload.nodes.diagnostics import ERROR, Extra
 from excavator_payload.nodes.faults import Faults, ImuGuard, PressureGuard
 from excavator_payload.nodes.params import declare_number, declare_topics
 from excavator_payload.nodes.qos import SENSOR_QOS, STREAM_QOS
-from excavator_payload.samples import IMU_NAMES, LatestPairer, Samples, concat_samples
+from excavator_payload.samples import IMU_NAMES, LatestPairer, PairedRow
 
 NAME = 'sensor_ingest'
 TICK_S = 0.02
@@ -79,7 +79,7 @@ class SensorIngest(PayloadNode):
         self.imu_guards = {name: ImuGuard(self.frozen_timeout_s) for name in IMU_NAMES}
         self.pressure_guard = PressureGuard(self.machine.pressure_scale, self.frozen_timeout_s)
         self.faults = Faults()
-        self._rows: list[Samples] = []
+        self._rows: list[PairedRow] = []
         self._invalid: list[bool] = []
         self.waiting = 0
         self.unknown = 0
@@ -101,9 +101,9 @@ class SensorIngest(PayloadNode):
 
     def _imu_handler(self, name: str):
         def handle(raw: bytes, t: float) -> None:
-            s = decode_imu(raw)
+            s = decode_imu(raw)  # finite, or BadMessage
             self.imu_guards[name].check(s, t)
-            self.pairer.on_imu(name, t, s.quat, s.gyro, s.accel)
+            self.pairer.keep(name, t, s.quat + s.gyro + s.accel)
             self._imu_at[name] = self._pressures_seen
         return handle
 
@@ -112,8 +112,8 @@ class SensorIngest(PayloadNode):
         back = self.pressure_guard.check(values, t)
         if back > 0.0:
             self.faults.note('time_backwards', f'receive time jumped back {back:.3f} s')
-        row = self.pairer.pair(t, values)  # the guard has checked the values as on_pressure would
-        if not row.valid[0]:
+        row = self.pairer.row(t, values)  # the guard has checked the values as on_pressure would
+        if any(imu is None for imu in row[2]):
             self.waiting += 1
         previous, self._previous_t = self._previous_t, t
         since = t - previous if previous is not None and t - previous > 0.0 else 0.0
@@ -123,14 +123,16 @@ class SensorIngest(PayloadNode):
         self._rows.append(row)
         self._invalid.append(self._stale_imu(row, since) or refused)
 
-    def _stale_imu(self, row: Samples, since: float) -> bool:
+    def _stale_imu(self, row: PairedRow, since: float) -> bool:
         """Whether the sample holds an IMU message that came more than max_imu_age_s before the
         previous sample (`since` s before this one), or after this one."""
         late = []
-        for name in IMU_NAMES:
-            age = float(row.imu_age[name][0])
+        for name, imu in zip(IMU_NAMES, row[2], strict=True):
+            if imu is None:
+                continue
+            age = imu[0]
             behind = self._pressures_seen - 1 - self._imu_at.get(name, -2)
-            if age == age and (age < 0.0 or (behind >= 2 and age - since > self.max_imu_age_s)):
+            if age < 0.0 or (behind >= 2 and age - since > self.max_imu_age_s):
                 late.append(f'{name} {age:.3f} s old')
         if not late:
             self.faults.active.pop('stale_imu', None)
@@ -145,7 +147,7 @@ class SensorIngest(PayloadNode):
             return
         rows, self._rows = self._rows, []
         invalid, self._invalid = self._invalid, []
-        samples = rows[0] if len(rows) == 1 else concat_samples(rows, IMU_NAMES)
+        samples = self.pairer.samples(rows)
         with np.errstate(invalid='ignore', divide='ignore'):
             state = kinematics.arm_state(self.machine, samples.quats, samples.gyros)
             pos, vel = joint_state_rows(state, samples.gyros['cabin'])
