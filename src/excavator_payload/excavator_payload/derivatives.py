@@ -127,8 +127,8 @@ class StreamingSavitzkyGolay:
             if data.shape[0] >= n:
                 done = max(n - 1, first)  # the first sample of data whose window is full
                 rows, (s0, s1) = data.shape[0] - done, data.strides
-                windows = np.lib.stride_tricks.as_strided(data[done - n + 1:], (rows, n, x.shape[1]),
-                                                          (s0, s0, s1), writeable=False)
+                windows = np.lib.stride_tricks.as_strided(
+                    data[done - n + 1:], (rows, n, x.shape[1]), (s0, s0, s1), writeable=False)
                 out[lo + done - first:hi] = np.einsum('dl,wlk->wdk', self._taps, windows)
                 ready[lo + done - first:hi] = True
             self._hist = hist = data[max(len(data) - (n - 1), 0):].copy()

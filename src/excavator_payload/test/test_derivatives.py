@@ -173,3 +173,33 @@ def test_smoothing_spline_fits_each_segment_and_skips_short_ones():
     assert ok.sum() == 800
     np.testing.assert_allclose(rate[ok], 0.2, atol=1e-6)  # a line is in the spline's null space
     np.testing.assert_allclose(value[ok], x[ok], atol=1e-6)
+
+
+@pytest.mark.parametrize('seed', [0, 3])
+def test_a_block_at_once_gives_what_sample_by_sample_gives(seed: int) -> None:
+    """push_block over blocks of random sizes (gaps and a NaN inside blocks and between them) equals
+    push sample by sample: the node filters a block of samples in one numpy pass."""
+    filt = SavitzkyGolay(rate_hz=RATE, window_s=0.25, order=3)
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / RATE
+    t = np.concatenate([np.arange(300) * dt, 5.0 + np.arange(40) * dt, 7.0 + np.arange(200) * dt])
+    x = rng.normal(size=(len(t), 5))
+    x[100, 2] = np.nan
+    one = StreamingSavitzkyGolay(filt)
+    expected = [one.push(ti, xi) for ti, xi in zip(t, x)]
+    block = StreamingSavitzkyGolay(filt)
+    got: list[np.ndarray | None] = []
+    k = 0
+    while k < len(t):
+        m = int(rng.integers(1, 12))
+        out, ready = block.push_block(t[k:k + m], x[k:k + m])
+        assert out.shape == (len(t[k:k + m]), 2, 5)
+        got += [out[i] if ready[i] else None for i in range(len(ready))]
+        k += m
+    assert [g is None for g in got] == [e is None for e in expected]
+    assert sum(e is not None for e in expected) == (300 - 50) + 0 + (200 - 50)
+    for g, e in zip(got, expected):
+        if e is not None:
+            np.testing.assert_allclose(g, e, rtol=1e-12, atol=1e-12)
+    nan_rows = [i for i, e in enumerate(expected) if e is not None and np.isnan(e[:, 2]).any()]
+    assert nan_rows == list(range(100, 151)), 'the NaN spoils exactly the windows that hold it'

@@ -143,6 +143,28 @@ def test_latest_pairer_equals_pair_latest(seed: int) -> None:
     assert_samples_equal(concat_samples(rows), pair_latest(imus, p))
 
 
+@pytest.mark.parametrize('seed', [1, 7])
+def test_a_block_of_paired_rows_is_the_rows_paired_one_by_one(seed: int) -> None:
+    """The ingest pairs each pressure message as a plain row and builds one Samples per block:
+    the same arrays as one Samples per message, concatenated."""
+    imus, p = make(seed)
+    one_by_one = feed(imus, p, LatestPairer())
+    pairer = LatestPairer()
+    events = sorted([(t, 0, name, j) for name, imu in imus.items() for j, t in enumerate(imu.t_log)]
+                    + [(t, 1, 'p', j) for j, t in enumerate(p.t_log)], key=lambda e: (e[0], e[1]))
+    rows = []
+    for t, _, name, j in events:
+        if name == 'p':
+            rows.append(pairer.row(t, tuple(p.data[j].tolist())))
+        else:
+            imu = imus[name]
+            pairer.keep(name, t, tuple(np.concatenate([imu.quat[j], imu.gyro[j], imu.accel[j]]).tolist()))
+    cut = len(rows) // 3
+    blocks = [pairer.samples(rows[:cut]), pairer.samples(rows[cut:cut + 1]), pairer.samples(rows[cut + 1:])]
+    assert_samples_equal(concat_samples(blocks), concat_samples(one_by_one))
+    assert not blocks[0].valid[0], 'the first pressure message comes before every IMU has spoken'
+
+
 def test_latest_pairer_skips_bad_input_like_read_bag() -> None:
     pairer = LatestPairer()
     assert pairer.on_pressure(1.0, np.ones(6)) is not None  # no IMU yet: a row, but not valid

@@ -121,8 +121,8 @@ class PayloadNode(Node):
     receive_times = True
     """Whether the node stamps its inputs with their receive times (then, in sim time, it follows
     /clock)."""
-    tick_s: float | None = None
-    """If set, none of the node's inputs wakes the executor: it takes them every tick_s
+    tick_s = 0.0
+    """If positive, none of the node's inputs wakes the executor: it takes them every tick_s
     (`LeanExecutor.ticking`)."""
 
     def setup(self) -> None:
@@ -221,8 +221,10 @@ class LeanExecutor(SingleThreadedExecutor):
                 wait = min(wait, timeout_sec)
             self._wait_data(wait)
         if self.ticking and time.monotonic() >= self._next_tick:
-            tick = min(node.tick_s for node in self.ticking)
-            self._next_tick = max(self._next_tick + tick, time.monotonic())
+            tick, now = min(node.tick_s for node in self.ticking), time.monotonic()
+            self._next_tick += tick
+            if self._next_tick <= now:  # the first tick, or one late by a whole period
+                self._next_tick = now + tick
             for node in self.ticking:
                 node.mux.poll()
         for node in self.chain:
@@ -281,7 +283,7 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
     try:
         for k, factory in enumerate(factories):
             nodes.append(factory(chained=chained and k > 0) if chained else factory())
-        executor.ticking = [n for n in nodes if isinstance(n, PayloadNode) and n.tick_s]
+        executor.ticking = [n for n in nodes if isinstance(n, PayloadNode) and n.tick_s > 0]
         if chained:
             executor.chain = [n for n in nodes[1:] if isinstance(n, PayloadNode)]
             _share_time_source(nodes[0], nodes[1:])
