@@ -7,13 +7,15 @@ window); nothing else looks ahead. Every published figure is therefore
 `lag_s` (plus processing time) behind the sensors.
 
 Filtered samples are processed `PROCESS_S` (20 ms) of samples at a time: one
-numpy pass per few samples instead of one per message (at 1x the torque
-messages come one by one), each sample's mass published in it; the lift
-detector steps over whole blocks of `lifts.BLOCK` samples (50 ms). Measured
-at 1x, the pipeline's latency pressure → mass: 24 ms mean, 49 ms p99
-processing 50 ms at a time; 10 ms mean, 21 ms p99 at 20 ms (`make bench`).
-When the input pauses, the samples held for an unfinished block are
-processed `FLUSH_S` later, so the last samples before a pause get their mass.
+numpy pass per few samples instead of one per message (as a node of its own,
+the torque messages may come one by one), each sample's mass published in it;
+in `payload_pipeline` the ingest's tick (`sensor_ingest.TICK_S`, 20 ms) hands
+over a block at once and it is processed as it comes. The lift detector steps
+over whole blocks of `lifts.BLOCK` samples (50 ms). Measured at 1x, the
+pipeline's latency pressure → mass: 24 ms mean, 49 ms p99 processing 50 ms at
+a time; 10 ms mean, 20 ms p99 at 20 ms (`make bench`). When the input pauses,
+the samples held for an unfinished block are processed `FLUSH_S` later, so the
+last samples before a pause get their mass.
 
 Per joint-torque message: `conversions.raw_channels_from_joint_rows` rebuilds
 the raw channels of `signals.raw_channels`; `derivatives.StreamingSavitzkyGolay`

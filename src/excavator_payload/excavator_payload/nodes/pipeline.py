@@ -1,14 +1,17 @@
 """`payload_pipeline`: sensor_ingest, torque_computation and payload_estimator in one process.
 
 The same three node classes, in one single-threaded executor
-(`common.LeanExecutor`, a SingleThreadedExecutor with a lean data path), in
-which the torque node and the estimator take their input right after the
-node before them published it instead of waking the executor for it. Why:
-the callbacks are GIL-bound Python, so a MultiThreadedExecutor adds thread
-hand-offs and no throughput, and each executor wake-up is, after the core's
-numpy work, the largest cost per sample. Measured on the 2-vCPU reference VM,
-the cycles bag at 1x, CPU of this process: rclpy's SingleThreadedExecutor
-66-75 %, MultiThreadedExecutor 70-87 %, LeanExecutor with the chain 41-47 %.
+(`common.LeanExecutor`, a SingleThreadedExecutor with a lean data path): the
+ingest takes what arrived every 20 ms (its tick), and the torque node and the
+estimator take their input right after the node before them published it
+instead of waking the executor for it, so a tick's samples go through the
+three in one numpy pass each. Why: the callbacks are GIL-bound Python, so a
+MultiThreadedExecutor adds thread hand-offs and no throughput, and the cost
+per numpy pass (call overhead, not arithmetic) dominates. Measured on the
+2-vCPU reference VM, the cycles bag at 1x, CPU of this process: rclpy's
+SingleThreadedExecutor 66-75 %, MultiThreadedExecutor 70-87 %, LeanExecutor
+waking on each pressure message 41-47 %, ticking 29-35 %
+(`benchmarks/live_stages.py` says where it goes).
 """
 from __future__ import annotations
 
