@@ -75,30 +75,39 @@ class StuckChannels:
     timeout_s: float
     _last: tuple[object, ...] | None = None
     _since: list[float] = field(default_factory=list)
+    _earliest: float = 0.0
+    """min(_since)."""
 
     def stuck(self, values: Sequence[object], t: float) -> list[int]:
         """Feed one message (its channels' values, receive time t [s]); the indices of the stuck
         channels."""
         now = tuple(values)
-        if self._last is None or len(now) != len(self._last) or t < min(self._since):
-            self._last, self._since = now, [t] * len(now)
-            return []
-        for k, (v, was) in enumerate(zip(now, self._last, strict=True)):
-            if v != was:
-                self._since[k] = t
+        last, since = self._last, self._since
         self._last = now
+        if last is None or len(now) != len(last) or t < self._earliest:
+            self._since, self._earliest = [t] * len(now), t
+            return []
+        held = False
+        for k, v in enumerate(now):
+            if v != last[k]:
+                since[k] = t
+            else:
+                held = True
+        if not held:  # every channel changed: nothing is stuck (the common case, made cheap)
+            self._earliest = t
+            return []
+        self._earliest = min(since)
         if self.timeout_s <= 0:
             return []
-        latest = max(self._since)
-        return [k for k, since in enumerate(self._since)
-                if t - since >= self.timeout_s and latest > since]
+        latest = max(since)
+        return [k for k, s in enumerate(since) if t - s >= self.timeout_s and latest > s]
 
     def all_held(self, t: float) -> bool:
         """Every channel has held its value for `timeout_s` up to t (call after `stuck`)."""
         return self.timeout_s > 0 and bool(self._since) and t - max(self._since) >= self.timeout_s
 
     def reset(self) -> None:
-        self._last, self._since = None, []
+        self._last, self._since, self._earliest = None, [], 0.0
 
 
 IMU_CHANNELS = ('orientation', 'rates', 'specific_force')
