@@ -45,8 +45,9 @@ def rotate(angle: ArrayLike, point: ArrayLike) -> FloatArray:
 def _pair(x: FloatArray, z: FloatArray) -> FloatArray:
     """(..., 2) from two equal-shaped or broadcastable arrays (np.stack's work without its
     overhead: these run once per sample in the nodes)."""
-    x, z = np.broadcast_arrays(x, z)
-    out = np.empty(x.shape + (2,))
+    if np.shape(x) != np.shape(z):
+        x, z = np.broadcast_arrays(x, z)
+    out = np.empty(np.shape(x) + (2,))
     out[..., 0] = x
     out[..., 1] = z
     return out
@@ -83,12 +84,16 @@ def _quat_axes(quat_xyzw: ArrayLike) -> tuple[FloatArray, FloatArray]:
         raise ValueError(f'quaternions must have shape (N, 4) in (x, y, z, w) order, '
                          f'got {q.shape}')
     with np.errstate(invalid='ignore', divide='ignore'):
-        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        q = q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    x_w = np.stack([1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + z * w), 2.0 * (x * z - y * w)],
-                   axis=-1)
-    y_w = np.stack([2.0 * (x * y - z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + x * w)],
-                   axis=-1)
+    x_w = np.empty(q.shape[:-1] + (3,))
+    y_w = np.empty(q.shape[:-1] + (3,))
+    x_w[..., 0] = 1.0 - 2.0 * (y * y + z * z)
+    x_w[..., 1] = 2.0 * (x * y + z * w)
+    x_w[..., 2] = 2.0 * (x * z - y * w)
+    y_w[..., 0] = 2.0 * (x * y - z * w)
+    y_w[..., 1] = 1.0 - 2.0 * (x * x + z * z)
+    y_w[..., 2] = 2.0 * (y * z + x * w)
     return x_w, y_w
 
 
@@ -288,7 +293,8 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike],
     if missing:
         raise KeyError(f'arm_state needs quaternions and gyros for {", ".join(ARM_IMUS)}; missing '
                        f'{", ".join(missing)}')
-    q = np.asarray(np.broadcast_arrays(*(np.asarray(quats[k], dtype=float) for k in ARM_IMUS)))
+    arrays = [np.asarray(quats[k], dtype=float) for k in ARM_IMUS]
+    q = np.asarray(arrays if len({a.shape for a in arrays}) == 1 else np.broadcast_arrays(*arrays))
     e, r = imu_elevation_roll(q)
     mounts = np.array([machine.imus[k].mount_angle for k in ARM_IMUS]).reshape((4,)
                                                                                + (1,)
@@ -316,9 +322,11 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike],
             theta_r = rocker_angle_from_bucket(linkage, machine.a3, theta4)
         else:
             theta_r = np.full(np.shape(theta4), np.nan)
-    (phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, r_cab, r_boom,
-     r_stick) = np.broadcast_arrays(phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4,
-                                    rate['cabin'], rate['boom'], rate['stick'])
+    parts = (phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, rate['cabin'],
+             rate['boom'], rate['stick'])
+    if len({np.shape(p) for p in parts}) > 1:
+        parts = tuple(np.broadcast_arrays(*parts))
+    phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, r_cab, r_boom, r_stick = parts
     eps2 = phi + theta2
     eps23 = eps2 + theta3
     return ArmState(

@@ -69,13 +69,17 @@ def stamp_seconds(stamp: Time) -> float:
 def seconds_to_stamp(t: float, out: Time | None = None) -> Time:
     """Float seconds to a builtin_interfaces Time (nanoseconds rounded), into `out` if given."""
     stamp = Time() if out is None else out
+    stamp.sec, stamp.nanosec = _sec_nsec(t)
+    return stamp
+
+
+def _sec_nsec(t: float) -> tuple[int, int]:
+    """(sec, nanosec) of float seconds, nanoseconds rounded (a stamp's two fields)."""
     sec = math.floor(t)
     nsec = round((t - sec) * 1e9)
     if nsec >= 1_000_000_000:
         sec, nsec = sec + 1, nsec - 1_000_000_000
-    stamp.sec = int(sec)
-    stamp.nanosec = nsec
-    return stamp
+    return int(sec), nsec
 
 
 def _rclpy(msgtype: type) -> codec.Deserialize:
@@ -199,9 +203,8 @@ def encode_joint_state(t: float, position: Sequence[float], velocity: Sequence[f
     Byte for byte what `rclpy.serialization.serialize_message` makes of the same message
     (the tests check it), at a fraction of the cost of building the Python message.
     """
-    stamp = seconds_to_stamp(t)
     out = bytearray(_ENCAPSULATION)
-    out += _STAMP.pack(stamp.sec, stamp.nanosec) + _JOINT_PREFIX
+    out += _STAMP.pack(*_sec_nsec(t)) + _JOINT_PREFIX
     for values in (position, velocity, effort):
         out += _double_seq(values, len(out) - 4)
     return bytes(out)
