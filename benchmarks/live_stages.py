@@ -78,11 +78,13 @@ def _wrap(timers: dict[str, float], stage: str, target: str) -> Callable[[], Non
 
 
 def profile(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
-            bag: str | os.PathLike[str], block: int = 4, domain: int | None = None) -> dict:
+            bag: str | os.PathLike[str], block: int = 4,
+            domain: int | None = None) -> dict[str, Any]:
     """µs of CPU per sample by stage (and in all), the bag through the chained nodes in blocks of
     `block` samples."""
     import rclpy
     from rclpy.context import Context
+    from rclpy.utilities import try_shutdown
     from rosbags.rosbag2 import Reader
 
     from excavator_payload.live.processes import private_domain
@@ -105,8 +107,9 @@ def profile(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
         handlers = {e.topic: e.handler for e in ingest.mux.inputs if e.handler is not None}
         torque_pressures = next(e.handler for e in torque.mux.inputs if e.name == 'pressures')
         pressure_topic = next(e.topic for e in ingest.mux.inputs if e.name == 'pressures')
-        messages = []
-        with Reader(bag) as reader:
+        assert torque_pressures is not None
+        messages: list[tuple[Callable[[Any, float], None], bytes, float, bool]] = []
+        with Reader(Path(bag)) as reader:
             for conn, t_ns, raw in reader.messages():
                 if conn.topic in handlers:
                     pressures = conn.topic == pressure_topic
@@ -138,7 +141,7 @@ def profile(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     finally:
         for u in undo:
             u()
-        rclpy.try_shutdown(context=context)
+        try_shutdown(context=context)
     per = {stage: 1e6 * timers[stage] / samples for stage, _ in STAGES}
     per['node glue'] = 1e6 * total / samples - sum(per.values())
     bag_s = (messages[-1][2] - messages[0][2]) if messages else 0.0

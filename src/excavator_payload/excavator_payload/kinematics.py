@@ -322,10 +322,10 @@ def arm_state(machine: Machine, quats: Mapping[str, ArrayLike],
             theta_r = rocker_angle_from_bucket(linkage, machine.a3, theta4)
         else:
             theta_r = np.full(np.shape(theta4), np.nan)
-    parts = (phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, rate['cabin'],
-             rate['boom'], rate['stick'])
+    parts: list[FloatArray] = [phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4,
+                               rate['cabin'], rate['boom'], rate['stick']]
     if len({np.shape(p) for p in parts}) > 1:
-        parts = tuple(np.broadcast_arrays(*parts))
+        parts = list(np.broadcast_arrays(*parts))
     phi, roll, omega_s, theta2, theta3, theta4, theta_r, dtheta4, r_cab, r_boom, r_stick = parts
     eps2 = phi + theta2
     eps23 = eps2 + theta3
