@@ -318,6 +318,7 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
                'untouched_flagged': 0, 'published_flagged': 0, 'published_unflagged': 0,
                'not_published': 0, 'duplicated': 0}
     touched_errors: list[float] = []
+    untouched_not_ok: list[dict[str, Any]] = []
     errors, used = [], set()
     for lift in clean:
         mine = [k for k, r in enumerate(reports) if _matches(r, lift)]
@@ -334,6 +335,8 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
         touched = by_fault or by_restart
         if not mine:
             outcome['not_published' if touched else 'untouched_missed'] += 1
+            if not touched:
+                untouched_not_ok.append({**_rounded(lift), 'published': None})
             continue
         r = reports[mine[0]]
         flagged = r['partial'] or 'no_tare' in r['flags']
@@ -343,10 +346,11 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
             touched_errors.append(err)
             continue
         errors.append(err)
-        if flagged:
-            outcome['untouched_flagged'] += 1
-        elif abs(err) > 1.0:
-            outcome['untouched_off_1pct'] += 1
+        if flagged or abs(err) > 1.0:
+            outcome['untouched_flagged' if flagged else 'untouched_off_1pct'] += 1
+            untouched_not_ok.append({**_rounded(lift), 'published': {
+                'mass_kg': round(r['mass_kg'], 1), 'error_percent': round(err, 2),
+                'partial': r['partial'], 'flags': r['flags']}})
         else:
             outcome['published_once_within_1pct'] += 1
     phantoms = [round(r['start'], 1) for k, r in enumerate(reports) if k not in used]
@@ -360,6 +364,11 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
                 last[name] = now
                 stamp = array.header.stamp.sec + array.header.stamp.nanosec * 1e-9
                 timeline.append((round(stamp - t0, 1) if stamp > 0 else None, name, *now))
+    for bad in untouched_not_ok:  # what the nodes said meanwhile (the status changes)
+        a, b = bad['start'] - TOUCH_BEFORE_S, bad['end'] + TOUCH_AFTER_S
+        bad['status'] = sorted({f'{name} {level}: {message}'[:160]
+                                for t, name, level, message in timeline
+                                if t is not None and a <= t <= b and level != 'OK'})
     log = _log_figures(v['db'], session.reports)
     starts = [0.0] + [r['bag_s'] for r in restarts]
     lives = [[m for t, m, k in v['rss'] if k == n and t >= starts[n] + RSS_WARMUP_S]
@@ -377,16 +386,24 @@ def _figures(v: dict[str, Any]) -> dict[str, Any]:
         'restored_as_logged': sum(restored), 'restarts': restarts, 'truck_resets': v['resets'],
         'clean_lifts': len(clean), 'lifts': counts, 'outcome': outcome,
         'published': len(reports), 'phantoms': phantoms,
-        'untouched_error_percent': _abs_stats(errors),
+        'untouched_error_percent': _abs_stats(errors), 'untouched_not_ok': untouched_not_ok,
         'touched_published_error_percent': _abs_stats(touched_errors),
         'log': log, 'rss_mib': {'first': rss[0], 'end': rss[-1], 'growth': rss[-1] - rss[0],
-                                'process': longest, 'warmup_s': RSS_WARMUP_S},
+                                'process': longest, 'warmup_s': RSS_WARMUP_S,
+                                'series': [(round(t, 1), round(m, 2)) for t, m, k in v['rss']
+                                           if k == longest]},
         'alive': v['alive'], 'exit_codes': v['codes'], 'tracebacks': est.count('Traceback'),
         'status_changes': timeline,
         'last_status': {name.rsplit('/', 1)[-1]: {'level': level_name(st), 'message': st.message,
                                                   **key_values(st)}
                         for name, st in v['latest'].items()},
     }
+
+
+def _rounded(lift: dict[str, Any]) -> dict[str, Any]:
+    """A clean lift's times [s of bag] and mass, rounded for the figures."""
+    return {'start': round(lift['start'], 1), 'end': round(lift['end'], 1),
+            'clean_kg': round(lift['mass_kg'], 1)}
 
 
 def _restored(output: str) -> list[dict[str, Any]]:
@@ -462,6 +479,13 @@ def summary(fig: dict[str, Any]) -> str:
         f"RSS of the longest-running process after {fig['rss_mib']['warmup_s']:g} s of bag "
         f"{fig['rss_mib']['first']:.1f} -> {fig['rss_mib']['end']:.1f} MiB "
         f"({fig['rss_mib']['growth']:+.2f}); tracebacks {fig['tracebacks']}",
+        *(f"  untouched, not right: {b['start']:.1f}-{b['end']:.1f} s, {b['clean_kg']} kg: "
+          + ('missed' if b['published'] is None else
+             f"{b['published']['mass_kg']} kg ({b['published']['error_percent']:+.2f} %"
+             f"{', partial' if b['published']['partial'] else ''}"
+             f"{', ' + ', '.join(b['published']['flags']) if b['published']['flags'] else ''})")
+          + (f"; meanwhile {'; '.join(b['status'][:3])}" if b['status'] else '')
+          for b in fig['untouched_not_ok']),
     ])
 
 
