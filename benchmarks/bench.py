@@ -32,6 +32,7 @@ from typing import Any, overload
 import numpy as np
 
 import live_bench
+import live_stages
 import soak
 from excavator_payload.analytical import identify_analytical
 from excavator_payload.derivatives import SavitzkyGolay
@@ -273,10 +274,18 @@ def bench_live(params: Path, quick: bool) -> dict:
                                   duration_s=seconds)
     cpu_nodes = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=False,
                                duration_s=seconds)
+    log('live: latency and CPU at 10x (pipeline)')
+    lat10 = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty',
+                               duration_s=seconds, rate=SOAK_RATE)
+    cpu10 = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=True,
+                           duration_s=seconds, rate=SOAK_RATE)
     log('live: loss at 5x')
     lost = live_bench.loss(machine_path, params, ROOT / 'bags/cycles', rate=5.0)
+    log('live: CPU per stage (the chained nodes in this process, blocks of 4 and 40 samples)')
+    stages = {block: live_stages.profile(machine_path, params, ROOT / 'bags/cycles', block=block)
+              for block in (4, 40)}
     return {'latency': lat, 'cpu_pipeline': cpu_pipeline, 'cpu_three_nodes': cpu_nodes,
-            'loss_5x': lost}
+            'latency_10x': lat10, 'cpu_pipeline_10x': cpu10, 'loss_5x': lost, 'stages': stages}
 
 
 def bench_soak(params: Path, hours: float) -> dict:
@@ -333,7 +342,19 @@ def _live_rows(live: dict) -> list[tuple]:
              fmt(live['cpu_pipeline'].get('total_percent')), '≤ 10'),
             ('three nodes CPU at 1× [% of one core, sum]',
              fmt(live['cpu_three_nodes'].get('total_percent')), '≤ 15'),
+            ('latency pressure → mass at 10×, p99 [ms]',
+             fmt(live['latency_10x'].get('p99_ms')), '—'),
+            ('payload_pipeline CPU at 10× [% of one core]',
+             fmt(live['cpu_pipeline_10x'].get('total_percent')), '—'),
             ('messages lost at 5× replay', lost.get('lost_total'), '0')]
+
+
+def _stage_rows(live: dict) -> list[tuple]:
+    """µs per sample by stage at a 1× tick's block (4 samples) and a 10× one (40)."""
+    small, large = live['stages'][4], live['stages'][40]
+    rows = [(stage, fmt(us), fmt(large['us_per_sample'][stage]))
+            for stage, us in small['us_per_sample'].items()]
+    return rows + [('all', fmt(small['total_us_per_sample']), fmt(large['total_us_per_sample']))]
 
 
 def _offline_rows(speed: dict) -> list[tuple]:
@@ -408,7 +429,10 @@ def summarize(results: list[MachineResult], speed: dict[str, Any], live: dict | 
                             speed.get('offline_stages_us_per_sample', {}).items()]),
             '', '## Live, over DDS', '',
             markdown_table(('figure', 'value', 'target'), _live_rows(live)) if live
-            else '(not run: --no-live)', '', '## Soak, over DDS', '',
+            else '(not run: --no-live)', '',
+            '## Live CPU per stage [µs per sample] (benchmarks/live_stages.py)', '',
+            markdown_table(('stage', 'block of 4 (1×)', 'block of 40 (10×)'), _stage_rows(live))
+            if live else '(not run: --no-live)', '', '## Soak, over DDS', '',
             markdown_table(('figure', 'value', 'target'), _soak_rows(soak)) if soak
             else '(not run: --no-live or --soak-hours 0)', '', '## Every bag', '',
             markdown_table(('machine', 'bag', 'true [kg]', 'method', 'estimate [kg]', 'error [%]'),

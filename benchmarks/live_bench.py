@@ -92,9 +92,9 @@ def _replay(session: Session, bag: str | os.PathLike[str], rate: float, clock: b
 
 def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
             bag: str | os.PathLike[str], duration_s: float | None = 30.0,
-            domain: int | None = None, sim_time: bool = True) -> dict[str, Any]:
-    """Pressure message → next mass message, with payload_pipeline and the replay as child
-    processes.
+            domain: int | None = None, sim_time: bool = True, rate: float = 1.0) -> dict[str, Any]:
+    """Pressure message → next mass message, with payload_pipeline and the replay (at `rate` ×,
+    in sim time unless 1×) as child processes.
 
     Both ends are DDS reception times in this process (the rmw's received_timestamp,
     taken by its receive thread), of the pressure messages and of the mass messages.
@@ -119,12 +119,13 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
         session.start()
         clock = [] if sim_time else ['--no-clock']
         replay = subprocess.Popen([executable('excavator-payload'), 'replay', os.fspath(bag),
-                                   *clock, '--wait', str(START_TIMEOUT_S), '--quiet'],
+                                   *clock, '--rate', str(rate), '--wait', str(START_TIMEOUT_S),
+                                   '--quiet'],
                                   env=ros_env(domain), stdout=subprocess.DEVNULL,
                                   stderr=subprocess.PIPE, text=True)
         deadline = (time.monotonic() + START_TIMEOUT_S
                     + (duration_s if duration_s is not None else 1e9))
-        want = None if duration_s is None else int(duration_s * 200)
+        want = None if duration_s is None else int(duration_s * 200 * rate)
         while (replay.poll() is None and time.monotonic() < deadline
                and (want is None or len(pressures) < want)):
             time.sleep(0.1)
@@ -140,7 +141,7 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     figures = _latency_figures(np.array(sorted(pressures), dtype=np.int64),
                                np.array(sorted(masses), dtype=np.int64))
     return figures | {'load_average': (load0 + os.getloadavg()[0]) / 2, 'cores': os.cpu_count(),
-                      'sim_time': sim_time}
+                      'sim_time': sim_time, 'rate': rate}
 
 
 def _stop(replay: subprocess.Popen) -> None:
@@ -181,16 +182,18 @@ def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
 
 def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
         bag: str | os.PathLike[str], pipeline: bool = True, duration_s: float = 30.0,
-        domain: int | None = None) -> dict[str, Any]:
-    """CPU use (% of one core) of the pipeline or the three nodes while the bag plays at 1×."""
+        domain: int | None = None, rate: float = 1.0) -> dict[str, Any]:
+    """CPU use (% of one core) of the pipeline or the three nodes while the bag plays at `rate` ×
+    (in sim time, with /clock, unless 1×), from WARMUP_S until the bag ends or duration_s."""
     domain = private_domain(31 if pipeline else 41) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
-    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=False)
-    figures: dict[str, Any] = {'setup': PIPELINE if pipeline else 'three nodes', 'rate': 1.0}
+    sim = rate != 1.0
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=sim)
+    figures: dict[str, Any] = {'setup': PIPELINE if pipeline else 'three nodes', 'rate': rate}
     try:
         nodes.start()
         session.start()
-        replay = _replay(session, bag, 1.0, clock=False, nodes=nodes)
+        replay = _replay(session, bag, rate, clock=sim, nodes=nodes)
         player = threading.Thread(target=replay.play, daemon=True)
         player.start()
         time.sleep(WARMUP_S)
