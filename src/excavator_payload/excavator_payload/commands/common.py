@@ -1,9 +1,11 @@
 """What the offline verbs share: loading the machine and model, progress on stderr."""
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from excavator_payload.analytical import AnalyticalParameters, load_analytical
@@ -11,6 +13,19 @@ from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine, MachineError, load_machine
 from excavator_payload.model import PayloadModel, load_model
 from excavator_payload.yamlio import ParameterFileError, load_parameter_file
+
+
+def positive_int(expected: str) -> Callable[[str], int]:
+    """An argparse type: an integer ≥ 1; anything else is a usage error naming `expected`."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise argparse.ArgumentTypeError(f'not {expected}: {text!r}')
+        return n
+    return parse
 
 
 def machine_arg(path: str) -> Machine:

@@ -16,6 +16,7 @@ from excavator_payload.commands.common import (
     existing_bag,
     machine_arg,
     model_arg,
+    positive_int,
 )
 from excavator_payload.errors import UserError
 from excavator_payload.lifts import LiftConfig
@@ -50,21 +51,12 @@ def register(sub: argparse._SubParsersAction, help: str) -> None:
     p.add_argument('--no-tare', action='store_true',
                    help="report lifts gross: no carry-back tare after the dump (the "
                         "node's tare:=false)")
-    p.add_argument('--jobs', type=_jobs, default=1, metavar='N',
+    p.add_argument('--jobs', type=positive_int('a number of processes >= 1'), default=1,
+                   metavar='N',
                    help='weigh N bags at a time, in N processes (default 1); the output keeps '
                         'the order of the bags')
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
     p.set_defaults(run=run)
-
-
-def _jobs(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f'expected a number of processes >= 1, got {text!r}')
-    return n
 
 
 def run(args: argparse.Namespace) -> int:

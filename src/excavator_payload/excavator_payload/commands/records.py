@@ -46,7 +46,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from excavator_payload.commands.common import writable_file
+from excavator_payload.commands.common import positive_int, writable_file
 from excavator_payload.errors import UserError
 from excavator_payload.production import (
     LiftRecord,
@@ -87,16 +87,6 @@ def _day(text: str) -> dt.date:
     raise argparse.ArgumentTypeError(f'not a date YYYY-MM-DD: {text!r}')
 
 
-def _truck_number(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        n = 0
-    if n < 1:
-        raise argparse.ArgumentTypeError(f'not a truck number (1, 2, ...): {text!r}')
-    return n
-
-
 def _sha(text: str) -> str:
     t = text.strip().lower()
     if len(t) != 64 or any(c not in '0123456789abcdef' for c in t):
@@ -116,7 +106,8 @@ def register(sub: argparse._SubParsersAction, help: str) -> None:
     day.add_argument('--day', type=_day, metavar='YYYY-MM-DD',
                      help='only the lifts written on that day (local time) and their trucks')
     truck = argparse.ArgumentParser(add_help=False)
-    truck.add_argument('--truck', type=_truck_number, metavar='N', help='only truck N')
+    truck.add_argument('--truck', type=positive_int('a truck number (1, 2, ...)'), metavar='N',
+                       help='only truck N')
     rs = p.add_subparsers(dest='records_command', metavar='COMMAND')
     rs.required = True
 
