@@ -234,7 +234,7 @@ class LatestPairer:
         if not all(map(math.isfinite, values)):
             self._count(f'{name}.nonfinite')
             return
-        self._latest[name] = (float(t), values)
+        self.keep(name, float(t), values)
 
     def keep(self, name: str, t: float, values: tuple[float, ...]) -> None:
         """Keep an IMU sample already known finite: `values` (q xyzw, ω, f) received at t [s]."""

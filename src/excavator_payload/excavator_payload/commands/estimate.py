@@ -6,6 +6,7 @@ import functools
 import json
 import sys
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -98,12 +99,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+@dataclass(frozen=True)
 class _Job:
     """What weighs one bag: the machine, model, lift thresholds and second seed."""
 
-    def __init__(self, machine: Machine, model: PayloadModel, config: LiftConfig,
-                 analytical: AnalyticalParameters | None) -> None:
-        self.machine, self.model, self.config, self.analytical = machine, model, config, analytical
+    machine: Machine
+    model: PayloadModel
+    config: LiftConfig
+    analytical: AnalyticalParameters | None
 
     def weigh(self, path: Path) -> dict[str, Any]:
         record = load_record(self.machine, path, self.model.filter)
