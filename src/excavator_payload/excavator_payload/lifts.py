@@ -20,7 +20,9 @@ Phases (PayloadState's): `empty`, `digging`, `loaded`, `dumping`.
   never start one, whatever the model's bias. A dig during a lift (a top-up)
   starts its weighing afresh: the load that is dumped is the one weighed.
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
-  estimate. The lift is weighed over its samples up to `guard_s` before the
+  running estimate, over the blocks it is weighed on (from `contact_guard_s`
+  after the dig's last contact: the dig's tail, still reading high, would make
+  the settled reading pass for a dump). The lift is weighed over its samples up to `guard_s` before the
   fall and from `contact_guard_s` after the dig's last contact (the tip
   force fades over a fraction of a second after the rows stop disagreeing),
   its ends trimmed to where the short-window mass has settled within
@@ -676,14 +678,23 @@ class LiftDetector:
             self._topped_up, self._partial = topped, partial
             self.phase = 'loaded'
             self._lift = list(self._pending)
-            self._lift_sums = np.array([sum(b.yd[1] for b in self._lift),
-                                        sum(b.yy[1] for b in self._lift)])
+            weighed = [b for b in self._lift if self._past_contact(b)]
+            self._lift_sums = np.array([sum(b.yd[1] for b in weighed),
+                                        sum(b.yy[1] for b in weighed)])
             self._pending.clear()
+
+    def _past_contact(self, block: Block) -> bool:
+        """Whether the block is `contact_guard_s` past the dig's last contact: the lift's running
+        estimate, which the dump test compares with, counts only such blocks (those `_close`
+        weighs), so that the tail of the dig, while its tip force fades, cannot pass for a load
+        that the settled reading then seems to dump."""
+        return block.t0 >= self._contact_at + self.config.contact_guard_s
 
     def _step_lift(self, block: Block) -> Lift | None:
         cfg = self.config
         self._lift.append(block)
-        self._lift_sums += (block.yd[1], block.yy[1])
+        if self._past_contact(block):
+            self._lift_sums += (block.yd[1], block.yy[1])
         yd, yy = self._lift_sums
         current = yd / yy if yy > 0 else 0.0
         if self.mass_kg is not None and self.mass_kg >= cfg.dump_fraction * current:
@@ -768,7 +779,7 @@ class LiftDetector:
         n_short = max(cfg.blocks_for(cfg.short_s), 1)
         end = len(lift) - (n_short + cfg.blocks_for(cfg.guard_s) if trim_end else 0)
         body = lift[cfg.blocks_for(cfg.start_guard_s):max(end, 0)]
-        body = [b for b in body if b.t0 >= self._contact_at + cfg.contact_guard_s]
+        body = [b for b in body if self._past_contact(b)]
         if len(body) < n_short:
             return None
         yd = np.cumsum([0.0] + [b.yd[1] for b in body])

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from excavator_payload.bags import BagData, BagError, read_bag
-from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.derivatives import SavitzkyGolay, bridge
 from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine
 from excavator_payload.samples import (
@@ -61,7 +61,7 @@ def record_of(machine: Machine, bag: BagData, filt: SavitzkyGolay) -> Record:
                         f'{filt.length}')
     raw = raw_channels(machine, samples.quats, samples.gyros, samples.pressures)
     raw[~samples.valid] = np.nan
-    t = samples.t
+    t, raw, _ = bridge(samples.t, raw, filt.rate_hz)
     del samples  # the paired streams, as large as the bag's, are not needed by the filter
     return Record(path=Path(path), bag=bag, signals=arm_signals(machine, t, raw, filt), raw=raw)
 

@@ -125,6 +125,60 @@ def in_process(params_yaml: Path):
         nodes.close()
 
 
+def _lost_pressures(bag: Path) -> set[int]:
+    """Log times [ns] of the pressure messages a lossy link loses: one in 400, and four in a row in
+    the middle and near the start of every lift."""
+    with AnyReader([bag], default_typestore=TYPESTORE) as reader:
+        times = np.array([t for conn, t, _ in reader.messages() if conn.topic == Topics().pressures])
+    lost = set(times[::400].tolist())
+    for lift in load_truth(bag)['lifts']:
+        for at in (lift['start'] + 0.6, 0.5 * (lift['start'] + lift['end'])):
+            i = int(np.searchsorted(times, int(at * 1e9)))
+            lost.update(times[i:i + 4].tolist())
+    return lost
+
+
+def test_lost_pressure_messages_are_bridged_online_as_offline(params_yaml: Path, in_process: InProcess) -> None:
+    """A link that loses single pressure messages and runs of four (20 ms) inside every lift: the
+    holes are bridged, online as offline to rounding, and no lift is dropped, flagged partial or
+    moved beyond 0.2 % (without the bridge a run of four restarts the filter and drops the lift)."""
+    from dataclasses import replace
+
+    from excavator_payload.bags import read_bag
+    from excavator_payload.machine import load_machine
+    from excavator_payload.model import load_model
+    from excavator_payload.records import record_of
+    from excavator_payload.weighing import weigh_record
+
+    lost = _lost_pressures(CYCLES)
+    machine = load_machine(MACHINE)
+    model = load_model(params_yaml, machine.name)
+    bag = read_bag(CYCLES)
+    t_log = bag.pressures.t_log
+    at = np.clip(np.searchsorted(t_log, np.array(sorted(lost)) * 1e-9 - 1e-6), 0, len(t_log) - 1)
+    keep = np.ones(len(t_log), dtype=bool)
+    keep[at[np.abs(t_log[at] - np.array(sorted(lost)) * 1e-9) < 1e-6]] = False
+    assert np.count_nonzero(~keep) == len(lost)
+    lossy = replace(bag, pressures=replace(bag.pressures, t_log=bag.pressures.t_log[keep],
+                                           data=bag.pressures.data[keep]))
+    offline = weigh_record(machine, model, record_of(machine, lossy, model.filter)).lifts
+    nodes = InProcess(params_yaml, private_domain(62))
+    try:
+        with AnyReader([CYCLES], default_typestore=TYPESTORE) as reader:
+            for conn, t_ns, raw in reader.messages():
+                if not (conn.topic == Topics().pressures and t_ns in lost):
+                    nodes.feed(conn.topic, bytes(raw), t_ns * 1e-9)
+        bridged = nodes.estimator.samples_bridged
+        listed = dict(nodes.estimator.extra_status().values)['samples_bridged']
+    finally:
+        nodes.close()
+    assert bridged >= np.count_nonzero(~keep) - 2 and listed == str(bridged)
+    np.testing.assert_allclose(nodes.lifts, [lift.mass_kg for lift in offline], rtol=0, atol=0.01)
+    assert not any(lift.partial for lift in offline)
+    assert len(nodes.lifts) == len(in_process.lifts)
+    np.testing.assert_allclose(nodes.lifts, in_process.lifts, rtol=2e-3)
+
+
 def test_in_process_lifts_are_the_offline_lifts(in_process: InProcess, offline_lifts: list[float]) -> None:
     """The nodes run the offline code sample by sample: the same lifts, to rounding."""
     assert len(in_process.lifts) == len(offline_lifts)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from excavator_payload.derivatives import SavitzkyGolay
+from excavator_payload.derivatives import BRIDGE_S, SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.machine import load_machine
 from excavator_payload.records import load_record
@@ -23,10 +23,17 @@ def record():
     return load_record(MACHINE, BAGS / 'static_empty', SavitzkyGolay())
 
 
-def test_one_sample_per_pressure_message_at_its_log_time(record) -> None:
+def test_one_sample_per_pressure_message_at_its_log_time_and_short_holes_bridged(record) -> None:
     pressures = record.bag.pressures
-    assert len(record.signals) == len(pressures.t_log) == record.raw.shape[0]
-    assert np.array_equal(record.signals.t, pressures.t_log)
+    t = record.signals.t
+    assert len(record.signals) == record.raw.shape[0] >= len(pressures.t_log)
+    assert np.all(np.isin(pressures.t_log, t))
+    # the samples filled in lie in holes no longer than BRIDGE_S, at about the nominal period
+    filled = ~np.isin(t, pressures.t_log)
+    hole = np.searchsorted(pressures.t_log, t[filled])
+    assert np.all(pressures.t_log[hole] - pressures.t_log[hole - 1] <= BRIDGE_S)
+    at, spacing = np.flatnonzero(filled), np.diff(t)
+    assert np.all(spacing[at - 1] < 1.5 / 200.0) and np.all(spacing[at] < 1.5 / 200.0)
     assert record.duration_s == pytest.approx(pressures.t_log[-1] - pressures.t_log[0])
 
 

@@ -64,20 +64,23 @@ one log line; the node goes on weighing and publishing without it.
 
 Faults (each a WARN on /diagnostics naming it, see `faults.Faults`): a stamp
 equal to the previous one is skipped; one going back (a bag looped) restarts
-the stream; a gap of more than `GAP_FACTOR` periods restarts the filter and
-the short window; samples whose mean interval over the filter window is off
-the model's rate by more than `RATE_TOLERANCE` (a flood, a bag played at another
-rate without sim time) are invalid, and while valid input keeps that rate the
-status is ERROR naming the fix, with one log line; masses
-of samples over `MAX_MASS_DELAY_S` behind the newest input (a backlog worked
-off at once) are not published. A hole in the input times that the next samples
-fill (a stall of the sender: a player or driver that sends in one burst what
-fell due meanwhile) is not a gap: `timing.SampleTimes` spreads those samples
-over it. A lift in progress when its samples turn
-invalid (any of these, or invalid samples from upstream), or whose input stays
-silent for `LIFT_TIMEOUT_S`, is taken by the fault rule of `lifts`
-(`LiftDetector.interrupt`): published once flagged partial if its valid samples
-meet the stated uncertainty, else dropped, not guessed: `lifts_dropped` and
+the stream; a hole of up to `derivatives.BRIDGE_S` between two valid samples
+(lost messages) is bridged by interpolated samples as offline
+(`derivatives.bridge_pair`, counted as `samples_bridged`); a longer gap of
+more than `GAP_FACTOR` periods restarts the filter and the short window;
+samples whose mean interval over the filter window is off the model's rate
+by more than `RATE_TOLERANCE` (a flood, a bag played at another rate without
+sim time) are invalid, and while valid input keeps that rate the status is
+ERROR naming the fix, with one log line; masses of samples over
+`MAX_MASS_DELAY_S` behind the newest input (a backlog worked off at once) are
+not published. A hole in the input times that the next samples fill (a stall
+of the sender: a player or driver that sends in one burst what fell due
+meanwhile) is not a gap: `timing.SampleTimes` spreads those samples over it.
+A lift in progress when its samples turn invalid (any of these, or invalid
+samples from upstream), or whose input stays silent for `LIFT_TIMEOUT_S`, is
+taken by the fault rule of `lifts` (`LiftDetector.interrupt`): published once
+flagged partial if its valid samples meet the stated uncertainty, else dropped,
+not guessed: `lifts_dropped` and
 `fault lift_dropped` (the reason) on /diagnostics and a warning in the log;
 and no lift is taken up again until the bucket has read empty and digs.
 """
@@ -107,7 +110,7 @@ from std_srvs.srv import Trigger
 
 from excavator_payload import estimation, lifts, signals
 from excavator_payload.analytical import analytical_load_terms
-from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
+from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay, bridge_pair
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
 from excavator_payload.model import ROOT as MODEL_ROOT
@@ -274,6 +277,8 @@ class PayloadEstimator(PayloadNode):
         self.lifts_dropped = 0
         self.reason = ''
         self._last_stamp: float | None = None
+        self._last_x: np.ndarray | None = None
+        self.samples_bridged = 0
         self._stamps: deque[float] = deque(maxlen=self.model.filter.length)
         period = 1.0 / self.model.filter.rate_hz
         self.sample_times: SampleTimes[JointRows] = SampleTimes(period, GAP_FACTOR)
@@ -448,16 +453,25 @@ class PayloadEstimator(PayloadNode):
                                            np.array([p.velocity for p in pending]),
                                            np.array([p.effort[0:3] for p in pending]))
         times, outputs = self._ready_t, self._ready_x
+        rate = self.model.filter.rate_hz
         seg_t: list[float] = []
         seg_x: list[np.ndarray] = []
         for k, rows in enumerate(pending):
             t = rows.stamp
             if self._last_stamp is not None and t < self._last_stamp:  # a restart: filter first
                 self._filter(seg_t, seg_x, times, outputs)
+            if self._last_x is not None and self._last_stamp is not None:
+                filled_t, filled_x = bridge_pair(self._last_stamp, self._last_x, t, raw[k], rate)
+                for ti, xi in zip(filled_t.tolist(), filled_x, strict=True):
+                    self._checked(ti, xi, times, outputs)
+                    seg_t.append(ti)
+                    seg_x.append(xi)
+                self.samples_bridged += len(filled_t)
             x = self._checked(t, raw[k], times, outputs)
             if x is not None:
                 seg_t.append(t)
                 seg_x.append(x)
+                self._last_x = x
         self._filter(seg_t, seg_x, times, outputs)
         if len(times) >= self.process_every:
             self._process(times, outputs)
@@ -797,6 +811,7 @@ class PayloadEstimator(PayloadNode):
         ]
         values += [('input_stalls_evened_out', str(self.sample_times.stalls)),
                    ('input_gaps', str(self.sample_times.gaps)),
+                   ('samples_bridged', str(self.samples_bridged)),
                    ('truck_number', str(self.truck_number)),
                    ('production_log', str(self.production_path)),
                    ('production_log_open', 'true' if self.production is not None else 'false'),
