@@ -22,8 +22,8 @@ Phases (PayloadState's): `empty`, `digging`, `loaded`, `dumping`.
 - Dump: the short-window mass falls below `dump_fraction` of the lift's own
   running estimate, over the blocks it is weighed on (from `contact_guard_s`
   after the dig's last contact: the dig's tail, still reading high, would make
-  the settled reading pass for a dump). The lift is weighed over its samples up to `guard_s` before the
-  fall and from `contact_guard_s` after the dig's last contact (the tip
+  the settled reading pass for a dump). The lift is weighed over its samples
+  up to `guard_s` before the fall and from `contact_guard_s` after the dig's last contact (the tip
   force fades over a fraction of a second after the rows stop disagreeing),
   its ends trimmed to where the short-window mass has settled within
   `settle_fraction` of the lift's median (not the tail of the dig nor the
