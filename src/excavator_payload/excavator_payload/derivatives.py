@@ -68,63 +68,6 @@ class SavitzkyGolay:
         return out[:, 0] if squeeze else out
 
 
-BRIDGE_S = 0.05
-"""A hole in a stream up to this long between two valid samples (a lost datagram, a dropped CAN
-frame: ten samples at 200 Hz) is bridged, not a gap: `bridge` fills it at the nominal period."""
-
-
-def bridge(t: np.ndarray, x: np.ndarray, rate_hz: float,
-           max_s: float = BRIDGE_S) -> tuple[np.ndarray, np.ndarray, int]:
-    """The samples t (N,), x (N, k) with every hole of 1.5 periods up to `max_s` between two
-    finite samples filled by samples at the nominal period, linearly interpolated; and how many
-    were filled in.
-
-    Without it one lost sample shifts every later sample's place in the fixed-length windows
-    (the filter's taps assume the nominal period, the lift detector's blocks count samples), and
-    a few lost in a row are a gap that restarts the filter and drops the lift in progress. The
-    arm's signals change little over 50 ms beside the filter's 0.25 s window; a hole between
-    invalid samples, or longer, stays a gap. Offline over a record and in the node per sample
-    pair, with the same arithmetic (`_fill`), so both see the same samples.
-    """
-    t = np.asarray(t, dtype=float)
-    if t.shape[0] < 2:
-        return t, x, 0
-    dt = np.diff(t)
-    n = np.rint(dt * rate_hz).astype(np.int64) - 1
-    finite = np.all(np.isfinite(x), axis=1)
-    holes = np.flatnonzero((n >= 1) & (dt <= max_s) & finite[:-1] & finite[1:])
-    if holes.size == 0:
-        return t, x, 0
-    t_parts, x_parts, lo = [], [], 0
-    for i in holes.tolist():
-        ti, xi = _fill(float(t[i]), float(t[i + 1]), x[i], x[i + 1], int(n[i]))
-        t_parts += [t[lo:i + 1], ti]
-        x_parts += [x[lo:i + 1], xi]
-        lo = i + 1
-    t_parts.append(t[lo:])
-    x_parts.append(x[lo:])
-    return np.concatenate(t_parts), np.concatenate(x_parts), int(n[holes].sum())
-
-
-def _fill(t_a: float, t_b: float, x_a: np.ndarray, x_b: np.ndarray,
-          n: int) -> tuple[np.ndarray, np.ndarray]:
-    """n samples evenly spaced strictly between (t_a, x_a) and (t_b, x_b), linearly
-    interpolated."""
-    f = np.arange(1, n + 1, dtype=float) / (n + 1)
-    return t_a + (t_b - t_a) * f, x_a + (x_b - x_a) * f[:, None]
-
-
-def bridge_pair(t_a: float, x_a: np.ndarray, t_b: float, x_b: np.ndarray, rate_hz: float,
-                max_s: float = BRIDGE_S) -> tuple[np.ndarray, np.ndarray]:
-    """Streaming `bridge`: the samples to insert between the last sample (t_a, x_a) and the next
-    (t_b, x_b); none if it is no hole to bridge."""
-    dt = t_b - t_a
-    n = int(np.rint(dt * rate_hz)) - 1
-    if n < 1 or dt > max_s or not (np.all(np.isfinite(x_a)) and np.all(np.isfinite(x_b))):
-        return np.empty(0), np.empty((0, x_b.shape[0]))
-    return _fill(t_a, t_b, x_a, x_b, n)
-
-
 def segments(t: np.ndarray, rate_hz: float) -> list[tuple[int, int]]:
     """[lo, hi) index ranges of t without a gap longer than GAP_FACTOR periods."""
     t = np.asarray(t, dtype=float)

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from excavator_payload.bags import BagData, BagError, read_bag
-from excavator_payload.derivatives import SavitzkyGolay, bridge
+from excavator_payload.bridging import bridge
+from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.machine import Machine
 from excavator_payload.samples import (

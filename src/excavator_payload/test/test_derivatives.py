@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from excavator_payload.derivatives import (BRIDGE_S, GAP_FACTOR, SavitzkyGolay, StreamingSavitzkyGolay, bridge,
-                                           bridge_pair, segments, smoothing_spline)
+from excavator_payload.derivatives import (GAP_FACTOR, SavitzkyGolay, StreamingSavitzkyGolay, segments,
+                                           smoothing_spline)
 
 RATE = 200.0
 
@@ -204,48 +204,3 @@ def test_a_block_at_once_gives_what_sample_by_sample_gives(seed: int) -> None:
     nan_rows = [i for i, e in enumerate(expected) if e is not None and np.isnan(e[:, 2]).any()]
     assert nan_rows == list(range(100, 151)), 'the NaN spoils exactly the windows that hold it'
 
-
-def test_bridge_fills_short_holes_at_the_nominal_period_and_leaves_gaps():
-    dt = 1.0 / RATE
-    t_full = np.arange(400) * dt
-    x_full = np.column_stack([np.sin(2 * t_full), 3.0 + t_full])
-    lost = np.zeros(400, dtype=bool)
-    lost[[50, 120, 121, 122, 123]] = True  # one sample, four in a row: bridged
-    lost[200:215] = True  # 75 ms: a gap
-    lost[300] = True  # next to an invalid sample: a gap
-    x_full[301] = np.nan
-    t, x = t_full[~lost], x_full[~lost]
-    tb, xb, filled = bridge(t, x, RATE)
-    assert filled == 5
-    back = np.isin(np.round(tb / dt).astype(int), [50, 120, 121, 122, 123])
-    np.testing.assert_allclose(tb[back], t_full[[50, 120, 121, 122, 123]], atol=1e-12)
-    np.testing.assert_allclose(xb[back][:, 1], x_full[[50, 120, 121, 122, 123], 1], atol=1e-12)  # linear: exact
-    # linear interpolation's error bound max|x''| h² / 8 over the hole h (5 periods at most here)
-    np.testing.assert_allclose(xb[back][:, 0], x_full[[50, 120, 121, 122, 123], 0], atol=4.0 * (5 * dt) ** 2 / 8)
-    assert np.max(np.diff(tb[tb < 0.99])) < 1.5 * dt  # no hole before the gap
-    assert np.any(np.diff(tb) > BRIDGE_S) and np.any(np.diff(tb) > 1.5 * dt)
-    assert len(tb) == len(t) + 5 and np.all(np.diff(tb) > 0)
-    same_t, same_x, none = bridge(t_full, x_full, RATE)
-    assert none == 0 and same_t is t_full
-
-
-@pytest.mark.parametrize('seed', [0, 1])
-def test_bridge_pair_streams_what_bridge_does(seed: int) -> None:
-    rng = np.random.default_rng(seed)
-    dt = 1.0 / RATE
-    keep = rng.random(2000) > 0.05
-    keep[rng.integers(0, 2000, 5)] = False
-    t = (np.arange(2000) * dt)[keep]
-    x = rng.normal(size=(len(t), 3))
-    x[rng.integers(0, len(t), 10)] = np.nan
-    tb, xb, filled = bridge(t, x, RATE)
-    out_t, out_x = [t[0]], [x[0]]
-    for k in range(1, len(t)):
-        ti, xi = bridge_pair(t[k - 1], x[k - 1], t[k], x[k], RATE)
-        out_t += ti.tolist()
-        out_x += list(xi)
-        out_t.append(t[k])
-        out_x.append(x[k])
-    assert filled > 0 and len(out_t) == len(tb)
-    np.testing.assert_array_equal(np.array(out_t), tb)
-    np.testing.assert_array_equal(np.array(out_x), xb)

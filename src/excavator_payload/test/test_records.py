@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from excavator_payload.derivatives import BRIDGE_S, SavitzkyGolay
+from excavator_payload.bridging import BRIDGE_S
+from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.machine import load_machine
 from excavator_payload.records import load_record

@@ -64,9 +64,9 @@ one log line; the node goes on weighing and publishing without it.
 
 Faults (each a WARN on /diagnostics naming it, see `faults.Faults`): a stamp
 equal to the previous one is skipped; one going back (a bag looped) restarts
-the stream; a hole of up to `derivatives.BRIDGE_S` between two valid samples
-(lost messages) is bridged by interpolated samples as offline
-(`derivatives.bridge_pair`, counted as `samples_bridged`); a longer gap of
+the stream; samples missing in a hole of up to `bridging.BRIDGE_S` between two
+valid samples (lost messages) are filled in by interpolation as offline
+(`bridging.StreamingBridge`, counted as `samples_bridged`); a longer gap of
 more than `GAP_FACTOR` periods restarts the filter and the short window;
 samples whose mean interval over the filter window is off the model's rate
 by more than `RATE_TOLERANCE` (a flood, a bag played at another rate without
@@ -110,7 +110,8 @@ from std_srvs.srv import Trigger
 
 from excavator_payload import estimation, lifts, signals
 from excavator_payload.analytical import analytical_load_terms
-from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay, bridge_pair
+from excavator_payload.bridging import StreamingBridge
+from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
 from excavator_payload.model import ROOT as MODEL_ROOT
@@ -277,8 +278,7 @@ class PayloadEstimator(PayloadNode):
         self.lifts_dropped = 0
         self.reason = ''
         self._last_stamp: float | None = None
-        self._last_x: np.ndarray | None = None
-        self.samples_bridged = 0
+        self.bridge = StreamingBridge(self.model.filter.rate_hz)
         self._stamps: deque[float] = deque(maxlen=self.model.filter.length)
         period = 1.0 / self.model.filter.rate_hz
         self.sample_times: SampleTimes[JointRows] = SampleTimes(period, GAP_FACTOR)
@@ -453,30 +453,27 @@ class PayloadEstimator(PayloadNode):
                                            np.array([p.velocity for p in pending]),
                                            np.array([p.effort[0:3] for p in pending]))
         times, outputs = self._ready_t, self._ready_x
-        rate = self.model.filter.rate_hz
         seg_t: list[float] = []
         seg_x: list[np.ndarray] = []
         for k, rows in enumerate(pending):
-            t = rows.stamp
-            if self._last_stamp is not None and t < self._last_stamp:  # a restart: filter first
-                self._filter(seg_t, seg_x, times, outputs)
-            if self._last_x is not None and self._last_stamp is not None:
-                filled_t, filled_x = bridge_pair(self._last_stamp, self._last_x, t, raw[k], rate)
-                for ti, xi in zip(filled_t.tolist(), filled_x, strict=True):
-                    self._checked(ti, xi, times, outputs)
-                    seg_t.append(ti)
-                    seg_x.append(xi)
-                self.samples_bridged += len(filled_t)
-            x = self._checked(t, raw[k], times, outputs)
-            if x is not None:
-                seg_t.append(t)
-                seg_x.append(x)
-                self._last_x = x
+            self._take(self.bridge.push(rows.stamp, raw[k]), seg_t, seg_x)
         self._filter(seg_t, seg_x, times, outputs)
         if len(times) >= self.process_every:
             self._process(times, outputs)
             times.clear()
             outputs.clear()
+
+    def _take(self, released: list[tuple[float, np.ndarray]], seg_t: list[float],
+              seg_x: list[np.ndarray]) -> None:
+        """Check the samples the bridge released and collect them for the filter."""
+        times, outputs = self._ready_t, self._ready_x
+        for t, raw in released:
+            if self._last_stamp is not None and t < self._last_stamp:  # a restart: filter first
+                self._filter(seg_t, seg_x, times, outputs)
+            x = self._checked(t, raw, times, outputs)
+            if x is not None:
+                seg_t.append(t)
+                seg_x.append(x)
 
     def _filter(self, seg_t: list[float], seg_x: list[np.ndarray], times: list,
                 outputs: list) -> None:
@@ -494,12 +491,19 @@ class PayloadEstimator(PayloadNode):
         seg_x.clear()
 
     def _flush_idle(self) -> None:
-        """Process the samples held for an unfinished block if no input came since the last
-        tick."""
-        if self._inputs_seen == self._inputs_at_flush and self._ready_t:
-            self._process(self._ready_t, self._ready_x)
-            self._ready_t.clear()
-            self._ready_x.clear()
+        """Process the samples held for a hole (the bridge) and for an unfinished block if no
+        input came since the last tick."""
+        if self._inputs_seen == self._inputs_at_flush:
+            released = self.bridge.flush()
+            if released:
+                seg_t: list[float] = []
+                seg_x: list[np.ndarray] = []
+                self._take(released, seg_t, seg_x)
+                self._filter(seg_t, seg_x, self._ready_t, self._ready_x)
+            if self._ready_t:
+                self._process(self._ready_t, self._ready_x)
+                self._ready_t.clear()
+                self._ready_x.clear()
         self._inputs_at_flush = self._inputs_seen
 
     def _checked(self, t: float, x: np.ndarray, times: list, outputs: list) -> np.ndarray | None:
@@ -811,7 +815,7 @@ class PayloadEstimator(PayloadNode):
         ]
         values += [('input_stalls_evened_out', str(self.sample_times.stalls)),
                    ('input_gaps', str(self.sample_times.gaps)),
-                   ('samples_bridged', str(self.samples_bridged)),
+                   ('samples_bridged', str(self.bridge.filled)),
                    ('truck_number', str(self.truck_number)),
                    ('production_log', str(self.production_path)),
                    ('production_log_open', 'true' if self.production is not None else 'false'),
