@@ -1,29 +1,30 @@
 """Lost samples bridged: a hole in the sample sequence filled at the nominal period.
 
-A pressure message lost on the way (a datagram, a CAN frame, a /clock message
-whose sample then repeats a time and is skipped) leaves a hole. The derivative
-filter's taps and the lift detector's blocks count samples, so without a
-bridge one lost sample shifts every later sample's place in those windows
-(measured: one message in 1000 lost moved 2 of 188 lifts of an hour by 1.2 %
-and 2.2 %), and four in a row (20 ms) are a gap that restarts the filter and
-drops the lift in progress.
+Pressure messages lost on the way (datagrams, CAN frames, /clock messages
+whose samples then repeat a time and are skipped) leave a hole. A hole longer
+than `derivatives.GAP_FACTOR` periods is a gap: it restarts the derivative
+filter and drops the lift in progress (measured: four samples lost in a row,
+20 ms, inside every lift of the cycles bag dropped every lift). Bridged, it
+costs the lift nothing measurable: the missing samples are filled in, spread
+evenly over the hole and linearly interpolated (the arm's signals change
+little in 50 ms beside the filter's 0.25 s window).
 
-Times alone do not say that a sample is missing: live under sim time each
+Times alone do not say how many samples are missing: live under sim time each
 sample's time is the /clock published before it, which carries the player's
-lateness times the rate, so one late message shows a hole that the next one
-closes. The rule counts instead. The phase φ_i = t_i − i·P (P the nominal
-period, i the sample's place in the sequence) rises by n·P for good where n
-samples are missing. At an interval of at least `HOLE_PERIODS` periods, the
-median phase of the `SIDE` samples after it less that of the `SIDE` before it,
-in whole periods, is the number missing (at most what the interval holds): a
-late message, or a stall of up to two periods caught up in a burst, moves
-fewer than half of either median's samples and counts nothing. A hole of up to
-`BRIDGE_S` between finite samples gets that many samples, spread evenly over it
-and linearly interpolated (the arm's signals change little in 50 ms beside the
-filter's 0.25 s window); a longer one, or one beside an invalid sample, stays a
-gap. The same rule runs over a record offline (`bridge`) and sample by sample
-live (`StreamingBridge`, which holds the `SIDE` samples after a hole: at most
-that many periods of latency, and only there), on the samples each sees.
+lateness times the rate. The rule counts instead. The phase φ_i = t_i − i·P
+(P the nominal period, i the sample's place in the sequence) rises by n·P for
+good where n samples are missing. At a hole of more than `HOLE_PERIODS`
+periods, the median phase of the `SIDE` samples after it less that of the
+`SIDE` before it, in whole periods, is the number missing (at most what the
+interval holds, and only if the step is within `MARGIN` of a whole number); a
+hole of up to `BRIDGE_S` between finite samples gets them, a longer one, or one
+beside an invalid sample, stays a gap. Shorter holes (one or two samples) are
+left as they are, online as offline: a sender's lateness that steps by a
+period looks the same as one lost sample, and a bridge that guessed wrong live
+would part the online samples from the offline ones. The same rule runs over a
+record offline (`bridge`) and sample by sample live (`StreamingBridge`, which
+holds the `SIDE` samples after a hole: that many periods of latency, only
+there), on the samples each sees.
 """
 from __future__ import annotations
 
@@ -32,12 +33,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from excavator_payload.derivatives import GAP_FACTOR
+
 BRIDGE_S = 0.05
 """The longest hole bridged [s] (ten samples at 200 Hz)."""
-HOLE_PERIODS = 1.5
-"""An interval of at least this many periods may hide missing samples."""
-SIDE = 5
+HOLE_PERIODS = GAP_FACTOR
+"""A hole of more than this many periods (a gap otherwise) is bridged."""
+SIDE = 7
 """Samples on each side of a hole whose median phases count what is missing."""
+MARGIN = 0.35
+"""A phase step farther than this many periods from a whole number is no clear count: nothing
+is filled in (a loss shows a clean step; a sender's jitter and stalls seldom do)."""
 
 
 def missing(before: np.ndarray, after: np.ndarray, interval_s: float, period_s: float) -> int:
@@ -48,7 +54,10 @@ def missing(before: np.ndarray, after: np.ndarray, interval_s: float, period_s: 
         return 0
     phase_before = np.median(before - np.arange(1 - before.size, 1) * period_s)
     phase_after = np.median(after - np.arange(1, after.size + 1) * period_s)
-    counted = int(np.rint((phase_after - phase_before) / period_s))
+    step = (phase_after - phase_before) / period_s
+    counted = int(np.rint(step))
+    if abs(step - counted) > MARGIN:
+        return 0
     return max(0, min(counted, int(np.rint(interval_s / period_s)) - 1))
 
 
@@ -60,9 +69,11 @@ def _fill(t_a: float, t_b: float, x_a: np.ndarray, x_b: np.ndarray,
     return t_a + (t_b - t_a) * f, x_a + (x_b - x_a) * f[:, None]
 
 
-def _bridgeable(interval_s: float, period_s: float, x_a: np.ndarray, x_b: np.ndarray,
+def _bridgeable(interval_s: float, rate_hz: float, x_a: np.ndarray, x_b: np.ndarray,
                 max_s: float) -> bool:
-    return bool(HOLE_PERIODS * period_s <= interval_s <= max_s
+    """A hole the nodes would take for a gap (the same test as theirs), not too long, between
+    finite samples."""
+    return bool(HOLE_PERIODS / rate_hz < interval_s <= max_s
                 and np.all(np.isfinite(x_a)) and np.all(np.isfinite(x_b)))
 
 
@@ -76,13 +87,13 @@ def bridge(t: np.ndarray, x: np.ndarray, rate_hz: float,
     if t.shape[0] < 2:
         return t, x, 0
     dt = np.diff(t)
-    candidates = np.flatnonzero((dt >= HOLE_PERIODS * period) & (dt <= max_s))
+    candidates = np.flatnonzero((dt > HOLE_PERIODS / rate_hz) & (dt <= max_s))
     if candidates.size == 0:
         return t, x, 0
     back = np.flatnonzero(dt < 0.0) + 1
     t_parts, x_parts, lo, filled = [], [], 0, 0
     for i in candidates.tolist():
-        if not _bridgeable(float(dt[i]), period, x[i], x[i + 1], max_s):
+        if not _bridgeable(float(dt[i]), rate_hz, x[i], x[i + 1], max_s):
             continue
         since = int(back[np.searchsorted(back, i, side='right') - 1]) if back.size and \
             back[0] <= i else 0
@@ -127,7 +138,8 @@ class StreamingBridge:
         while self._held:
             t, x = self._held[0]
             last = self._last
-            if last is not None and _bridgeable(t - last[0], period, last[1], x, self.max_s):
+            if last is not None and _bridgeable(t - last[0], self.rate_hz, last[1], x,
+                                                self.max_s):
                 if len(self._held) < SIDE and not final:
                     break
                 after = np.array([h[0] for h in self._held[:SIDE]])
@@ -151,4 +163,4 @@ class StreamingBridge:
         self._held = []
 
 
-__all__ = ['BRIDGE_S', 'HOLE_PERIODS', 'SIDE', 'StreamingBridge', 'bridge', 'missing']
+__all__ = ['BRIDGE_S', 'HOLE_PERIODS', 'MARGIN', 'SIDE', 'StreamingBridge', 'bridge', 'missing']

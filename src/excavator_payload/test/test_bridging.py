@@ -19,24 +19,25 @@ def _stream(n: int = 400) -> tuple[np.ndarray, np.ndarray]:
     return t, np.column_stack([np.sin(2 * t), 3.0 + t])
 
 
-def test_lost_samples_are_filled_at_their_times_and_longer_gaps_are_left() -> None:
+def test_samples_lost_in_a_row_are_filled_at_their_times_and_the_rest_left() -> None:
     t_full, x_full = _stream()
     lost = np.zeros(len(t_full), dtype=bool)
-    lost[[50, 120, 121, 122, 123]] = True  # one sample, four in a row: bridged
+    lost[120:124] = True  # four in a row (20 ms): bridged
+    lost[50] = True  # one: left as it is (as a sender's lateness looks)
     lost[200:215] = True  # 75 ms: a gap
-    lost[300] = True  # beside an invalid sample: a gap
-    x_full[301] = np.nan
+    lost[300:304] = True  # beside an invalid sample: a gap
+    x_full[304] = np.nan
     t, x = t_full[~lost], x_full[~lost]
     tb, xb, filled = bridge(t, x, RATE)
-    assert filled == 5 and len(tb) == len(t) + 5 and np.all(np.diff(tb) > 0)
-    back = [50, 120, 121, 122, 123]
+    assert filled == 4 and len(tb) == len(t) + 4 and np.all(np.diff(tb) > 0)
+    back = [120, 121, 122, 123]
     at = np.searchsorted(tb, t_full[back] - 1e-9)
     np.testing.assert_allclose(tb[at], t_full[back], atol=1e-12)
     np.testing.assert_allclose(xb[at, 1], x_full[back, 1], atol=1e-12)  # linear: exact
     # linear interpolation's error bound max|x''| h² / 8 over the hole h (5 periods here)
     np.testing.assert_allclose(xb[at, 0], x_full[back, 0], atol=4.0 * (5 * P) ** 2 / 8)
-    assert np.max(np.diff(tb[tb < 0.99])) < 1.5 * P  # no hole left before the gap
-    assert np.diff(tb).max() > BRIDGE_S and np.count_nonzero(np.diff(tb) > 1.5 * P) == 2
+    holes = np.diff(tb) > 1.5 * P
+    assert np.count_nonzero(holes) == 3 and np.diff(tb).max() > BRIDGE_S
     same_t, _, none = bridge(t_full, x_full, RATE)
     assert none == 0 and same_t is t_full
 
@@ -44,16 +45,15 @@ def test_lost_samples_are_filled_at_their_times_and_longer_gaps_are_left() -> No
 def test_a_late_message_and_a_stall_caught_up_are_not_missing_samples() -> None:
     t, x = _stream()
     jittered = t.copy()
-    jittered[100] += 0.8 * P  # one late message: a hole of 1.8 periods, closed by the next
-    jittered[200:202] += np.array([2.0, 1.0]) * P  # a stall of two periods, caught up in a burst
-    jittered[300] -= 0.7 * P  # an early one: the hole comes after it
+    jittered[100] += 2.5 * P  # one message late: a hole of 3.5 periods, closed by the next
+    jittered[200:203] += np.array([3.0, 2.0, 1.0]) * P  # a stall of three periods, then a burst
     tb, _, filled = bridge(jittered, x, RATE)
     assert filled == 0 and tb is jittered
-    # ...and the same late message beside a sample really lost: only that one is filled in
+    # ...and four samples really lost beside that late message: only they are filled in
     lost = np.ones(len(t), dtype=bool)
-    lost[250] = False
+    lost[250:254] = False
     tb, _, filled = bridge(jittered[lost], x[lost], RATE)
-    assert filled == 1 and np.isclose(tb[np.searchsorted(tb, t[250] - 1e-9)], t[250])
+    assert filled == 4 and np.allclose(tb[np.searchsorted(tb, t[250:254] - 1e-9)], t[250:254])
 
 
 @pytest.mark.parametrize('seed', [0, 1, 2])
@@ -82,9 +82,9 @@ def test_streaming_releases_what_bridge_gives(seed: int) -> None:
 
 def test_streaming_holds_only_after_a_hole() -> None:
     live = StreamingBridge(RATE)
-    t, x = _stream(20)
+    t, x = _stream(30)
     assert [len(live.push(float(t[k]), x[k])) for k in range(10)] == [1] * 10
-    # a hole: the next SIDE samples are held, then released with the one filled in
-    counts = [len(live.push(float(t[k]), x[k])) for k in range(11, 11 + SIDE)]
-    assert counts == [0] * (SIDE - 1) + [SIDE + 1] and live.filled == 1
+    # a hole of four: the next SIDE samples are held, then released with the four filled in
+    counts = [len(live.push(float(t[k]), x[k])) for k in range(14, 14 + SIDE)]
+    assert counts == [0] * (SIDE - 1) + [SIDE + 4] and live.filled == 4
     assert live.flush() == []

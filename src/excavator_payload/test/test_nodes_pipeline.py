@@ -125,22 +125,22 @@ def in_process(params_yaml: Path):
         nodes.close()
 
 
-def _lost_pressures(bag: Path) -> set[int]:
+def _lost_pressures(bag: Path) -> tuple[set[int], set[int]]:
     """Log times [ns] of the pressure messages a lossy link loses: one in 400, and four in a row in
-    the middle and near the start of every lift."""
+    the middle and near the start of every lift (those)."""
     with AnyReader([bag], default_typestore=TYPESTORE) as reader:
         times = np.array([t for conn, t, _ in reader.messages() if conn.topic == Topics().pressures])
-    lost = set(times[::400].tolist())
+    runs: set[int] = set()
     for lift in load_truth(bag)['lifts']:
         for at in (lift['start'] + 0.6, 0.5 * (lift['start'] + lift['end'])):
             i = int(np.searchsorted(times, int(at * 1e9)))
-            lost.update(times[i:i + 4].tolist())
-    return lost
+            runs.update(times[i:i + 4].tolist())
+    return set(times[::400].tolist()) | runs, runs
 
 
 def test_lost_pressure_messages_are_bridged_online_as_offline(params_yaml: Path, in_process: InProcess) -> None:
     """A link that loses single pressure messages and runs of four (20 ms) inside every lift: the
-    holes are bridged, online as offline to rounding, and no lift is dropped, flagged partial or
+    runs are bridged (single losses are left, see `bridging`), online as offline to rounding, and no lift is dropped, flagged partial or
     moved beyond 0.5 % (measured: 0.36 % at most, for four samples interpolated 0.6 s into a
     lift, at the dig's end; without the bridge a run of four restarts the filter and drops the
     lift)."""
@@ -152,7 +152,7 @@ def test_lost_pressure_messages_are_bridged_online_as_offline(params_yaml: Path,
     from excavator_payload.records import record_of
     from excavator_payload.weighing import weigh_record
 
-    lost = _lost_pressures(CYCLES)
+    lost, runs = _lost_pressures(CYCLES)
     machine = load_machine(MACHINE)
     model = load_model(params_yaml, machine.name)
     bag = read_bag(CYCLES)
@@ -174,7 +174,7 @@ def test_lost_pressure_messages_are_bridged_online_as_offline(params_yaml: Path,
         listed = dict(nodes.estimator.extra_status().values)['samples_bridged']
     finally:
         nodes.close()
-    assert bridged >= np.count_nonzero(~keep) - 2 and listed == str(bridged)
+    assert len(runs) <= bridged < len(lost) and listed == str(bridged)
     np.testing.assert_allclose(nodes.lifts, [lift.mass_kg for lift in offline], rtol=0, atol=0.01)
     assert not any(lift.partial for lift in offline)
     assert len(nodes.lifts) == len(in_process.lifts)
