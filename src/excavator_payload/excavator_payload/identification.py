@@ -25,6 +25,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -95,9 +96,15 @@ class Identification:
     full: Fit
     static_test_mape: np.ndarray
     tau23_test_mape: list[tuple[str, float]]
-    velocity_rmse: dict[str, np.ndarray]
+    dynamic: Sequence[Record] = field(default=(), repr=False, compare=False)
     warnings: list[str] = field(default_factory=list)
     slew_lift_error_kg: dict[float, float] = field(default_factory=dict)
+
+    @cached_property
+    def velocity_rmse(self) -> dict[str, np.ndarray]:
+        """Table 4 on the dynamic records (`velocity_rmse`), computed when first asked for: only
+        the report shows it, and its smoothing splines cost more than the whole fit."""
+        return velocity_rmse(self.dynamic)
 
 
 def weighted_lstsq(a: np.ndarray, b: np.ndarray,
@@ -571,5 +578,5 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     )
     return Identification(model=model, static=static_fit, tau23=tau23, full=full,
                           static_test_mape=static_mape(static_fit, poses, test),
-                          tau23_test_mape=tau23_test, velocity_rmse=velocity_rmse(dynamic),
+                          tau23_test_mape=tau23_test, dynamic=tuple(dynamic),
                           warnings=warnings, slew_lift_error_kg=slew_error)
