@@ -131,6 +131,21 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     return x, std, cond, resid
 
 
+def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The residual b − Ax of min ‖Ax − b‖, from the normal equations of the column-scaled A.
+
+    A tenth of `weighted_lstsq`'s SVD for a tall A, accurate to about cond²·ε relative (cond of
+    the scaled A: 10–600 in the friction-shape search, whose fits differ by 1e-2 in cost): for
+    ranking fits, not for parameters.
+    """
+    scale = np.linalg.norm(a, axis=0)
+    scale[scale == 0] = 1.0
+    a = a / scale
+    x = np.linalg.lstsq(a.T @ a, a.T @ b, rcond=None)[0]
+    resid: np.ndarray = b - a @ x
+    return resid
+
+
 # --- static poses -----------------------------------------------------------------------------
 
 
@@ -406,7 +421,7 @@ def fit_friction_shape(data: DynamicData,
 
     def cost(shape: FrictionShape) -> float:
         a = np.concatenate([data.y[rows], data.friction(shape, rows)], axis=2)
-        _, _, _, resid = weighted_lstsq(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
+        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
     return min(grid, key=cost)
