@@ -290,21 +290,27 @@ class Rests:
 
     def terms(self, a: np.ndarray, q: np.ndarray,
               b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3)."""
+        """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
+
+        Each rest's sums over its samples by np.bincount: the samples in order, as np.add.at
+        adds them, in less time.
+        """
         k_total = self.count
-        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros((k_total, k_total)),
+        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros(k_total * k_total),
                          np.zeros(k_total))
         for k in range(3):
             held = self.index[:, k] >= 0
+            rest = self.index[held, k]
             qs = q[held] * self.amplitude[held, :, k]
-            np.add.at(ats, self.index[held, k], np.einsum('mrp,mr->mp', a[held], qs))
-            np.add.at(stb, self.index[held, k], np.sum(qs * b[held], axis=1))
+            ats += np.column_stack([np.bincount(rest, column, k_total)
+                                    for column in np.einsum('mrp,mr->pm', a[held], qs)])
+            stb += np.bincount(rest, np.sum(qs * b[held], axis=1), k_total)
             for j in range(3):
                 both = held & (self.index[:, j] >= 0)
-                np.add.at(sts, (self.index[both, k], self.index[both, j]),
-                          np.sum(q[both] * self.amplitude[both, :, k]
-                                 * self.amplitude[both, :, j], axis=1))
-        return ats.T, sts, stb
+                sts += np.bincount(self.index[both, k] * k_total + self.index[both, j],
+                                   np.sum(q[both] * self.amplitude[both, :, k]
+                                          * self.amplitude[both, :, j], axis=1), k_total ** 2)
+        return ats.T, sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
@@ -328,6 +334,49 @@ def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
     return Rests(out, amplitude)
 
 
+@dataclass(frozen=True)
+class Information:
+    """What the data rows say about θ, the rests integrated out (`posterior`): the information
+    AᵀD⁻¹A and AᵀD⁻¹b, and the rests' part (Woodbury's) that comes off both, None without rests."""
+
+    ata: np.ndarray
+    atb: np.ndarray
+    rests_ata: np.ndarray | None = None
+    rests_atb: np.ndarray | None = None
+
+
+def information(a: np.ndarray, b: np.ndarray, q: np.ndarray,
+                rests: Rests | None = None) -> Information:
+    """The data's `Information` of rows a (M,3,P)·θ = b (M,3) of inverse noise variance q (M,3)."""
+    p = a.shape[-1]
+    sw = np.sqrt(q)
+    aw = (a * sw[:, :, None]).reshape(-1, p)
+    bw = (b * sw).reshape(-1)
+    if rests is None or not rests.count:
+        return Information(aw.T @ aw, aw.T @ bw)
+    ats, sts, stb = rests.terms(a, q, b)
+    z = np.eye(rests.count) + sts
+    return Information(aw.T @ aw, aw.T @ bw, ats @ np.linalg.solve(z, ats.T),
+                       ats @ np.linalg.solve(z, stb))
+
+
+def gaussian(data: Information, prior: Prior,
+             relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """`posterior` from the data's information: the mean, the covariance (P,P) and the condition
+    number of the column-scaled information matrix."""
+    pa, pb = prior.weighted(relax)
+    info = data.ata + pa.T @ pa
+    rhs = data.atb + pa.T @ pb
+    if data.rests_ata is not None and data.rests_atb is not None:
+        info -= data.rests_ata
+        rhs -= data.rests_atb
+    scale = np.sqrt(np.diag(info))
+    values, vectors = np.linalg.eigh(info / np.outer(scale, scale))
+    values = np.maximum(values, values.max() * 1e-15)
+    cov = (vectors / values) @ vectors.T / np.outer(scale, scale)
+    return cov @ rhs, cov, float(values.max() / values.min())
+
+
 def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior,
               rests: Rests | None = None,
               relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
@@ -338,31 +387,21 @@ def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior,
     Returns the mean, the covariance (P,P) and the condition number of the column-scaled
     information matrix. `relax` widens every prior σ by that factor.
     """
-    p = a.shape[-1]
-    sw = np.sqrt(q)
-    aw = (a * sw[:, :, None]).reshape(-1, p)
-    bw = (b * sw).reshape(-1)
-    pa, pb = prior.weighted(relax)
-    info = aw.T @ aw + pa.T @ pa
-    rhs = aw.T @ bw + pa.T @ pb
-    if rests is not None and rests.count:
-        ats, sts, stb = rests.terms(a, q, b)
-        z = np.eye(rests.count) + sts
-        info -= ats @ np.linalg.solve(z, ats.T)
-        rhs -= ats @ np.linalg.solve(z, stb)
-    scale = np.sqrt(np.diag(info))
-    values, vectors = np.linalg.eigh(info / np.outer(scale, scale))
-    values = np.maximum(values, values.max() * 1e-15)
-    cov = (vectors / values) @ vectors.T / np.outer(scale, scale)
-    return cov @ rhs, cov, float(values.max() / values.min())
+    return gaussian(information(a, b, q, rests), prior, relax)
 
 
 def data_share(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests: Rests | None,
                cov: np.ndarray) -> np.ndarray:
     """Per parameter, its posterior variance over its variance with every prior relaxed tenfold:
     near 1 where the data decide it, near 0 where the prior does."""
-    _, relaxed, _ = posterior(a, b, q, prior, rests, relax=10.0)
-    return np.diag(cov) / np.diag(relaxed)
+    return share_of(information(a, b, q, rests), prior, cov)
+
+
+def share_of(data: Information, prior: Prior, cov: np.ndarray) -> np.ndarray:
+    """`data_share` from the data's information."""
+    _, relaxed, _ = gaussian(data, prior, relax=10.0)
+    share: np.ndarray = np.diag(cov) / np.diag(relaxed)
+    return share
 
 
 def provenance_of(share: np.ndarray) -> list[str]:
@@ -448,10 +487,11 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         q = 1.0 / (d * spacing)
         rests = find_rests(noise.resting(data.ldot), data.bag_index, rows, effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
-        x, cov, cond = posterior(a, b, q, prior, rests)
+        info = information(a, b, q, rests)
+        x, cov, cond = gaussian(info, prior)
         estimate = dict(zip(names, x, strict=True))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
-    share = data_share(a, b, q, prior, rests, cov)
+    share = share_of(info, prior, cov)
     cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), q, rests, cov, prior,
                          data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
     provenance = dict(zip(names, provenance_of(share), strict=True))
