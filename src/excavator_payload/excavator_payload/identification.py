@@ -138,10 +138,10 @@ def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     the scaled A: 10–600 in the friction-shape search, whose fits differ by 1e-2 in cost): for
     ranking fits, not for parameters.
     """
-    scale = np.linalg.norm(a, axis=0)
+    gram = a.T @ a
+    scale = np.sqrt(np.diag(gram))
     scale[scale == 0] = 1.0
-    a = a / scale
-    x = np.linalg.lstsq(a.T @ a, a.T @ b, rcond=None)[0]
+    x = np.linalg.lstsq(gram / np.outer(scale, scale), (a.T @ b) / scale, rcond=None)[0] / scale
     resid: np.ndarray = b - a @ x
     return resid
 
@@ -216,17 +216,26 @@ class DynamicData:
     jac: np.ndarray
     ldot: np.ndarray
     history: tuple[tuple[np.ndarray, np.ndarray], ...]
+    _directions: dict[float, np.ndarray] = field(default_factory=dict, init=False, repr=False,
+                                                 compare=False)
+
+    def directions(self, v_move: float) -> np.ndarray:
+        """(N,3) each cylinder's last clear motion (estimation.motion_directions over each bag's
+        samples), once per v_move: the friction-shape search asks for a few, many times."""
+        if v_move not in self._directions:
+            self._directions[v_move] = np.concatenate(
+                [motion_directions(ldot, v_move)[keep] for ldot, keep in self.history])
+        return self._directions[v_move]
 
     def friction(self, shape: FrictionShape, rows: np.ndarray | None = None) -> np.ndarray:
         """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
         `rows`, of those samples only (computed there alone: all but the last motion's direction
         is per sample)."""
-        directions = np.concatenate([motion_directions(ldot, shape.v_stribeck)[keep]
-                                     for ldot, keep in self.history])
         pick = slice(None) if rows is None else rows
         jac, ldot = self.jac[pick], self.ldot[pick]
         return np.concatenate([friction_regressor(jac, ldot, shape),
-                               rest_friction_regressor(jac, ldot, directions[pick],
+                               rest_friction_regressor(jac, ldot,
+                                                       self.directions(shape.v_stribeck)[pick],
                                                        shape.v_eps)], axis=2)
 
 
