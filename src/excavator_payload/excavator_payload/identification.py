@@ -116,7 +116,7 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     One thin SVD of the column-scaled, weighted matrix gives all three.
     """
     sw = np.ones(len(b)) if w is None else np.sqrt(w)
-    aw = a * sw[:, None]
+    aw = a if w is None else a * sw[:, None]
     scale = np.linalg.norm(aw, axis=0)
     scale[scale == 0] = 1.0
     u, sv, vt = np.linalg.svd(aw / scale, full_matrices=False)
@@ -442,10 +442,9 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
             held = rests.index[:, k] >= 0
             whitened[held] -= (q[held] * rests.amplitude[held, :, k]
                                * u[rests.index[held, k]][:, None])
-    score = np.einsum('mrp,mr->mp', a, whitened)
     _, inverse = np.unique(clusters, return_inverse=True)
-    sums = np.zeros((inverse.max() + 1, a.shape[-1]))
-    np.add.at(sums, inverse, score)
+    sums = np.column_stack([np.bincount(inverse, column, inverse.max() + 1)
+                            for column in np.einsum('mrp,mr->pm', a, whitened)])
     robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
     return robust
 
@@ -501,10 +500,10 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         estimate = dict(zip(names, x, strict=True))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
     share = share_of(info, prior, cov)
-    cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), q, rests, cov, prior,
+    resid = b - np.einsum('mrp,p->mr', a, x)
+    cov = cluster_robust(a, resid, q, rests, cov, prior,
                          data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
     provenance = dict(zip(names, provenance_of(share), strict=True))
-    resid = b - np.einsum('mrp,p->mr', a, x)
     rms = np.sqrt(np.mean(resid ** 2, axis=0))
     std = np.sqrt(np.diag(cov))
     from_prior = [n for n in PARAM_NAMES if provenance[n] == 'prior']
