@@ -135,8 +135,8 @@ def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The residual b − Ax of min ‖Ax − b‖, from the normal equations of the column-scaled A.
 
     A tenth of `weighted_lstsq`'s SVD for a tall A, accurate to about cond²·ε relative (cond of
-    the scaled A: 10–600 in the friction-shape search, whose fits differ by 1e-2 in cost): for
-    ranking fits, not for parameters.
+    the scaled A: 10–700 in the friction-shape search, whose costs then agree with the SVD's to
+    4e-10 while the shapes' differ by 4e-3 or more): for ranking fits, not for parameters.
     """
     gram = a.T @ a
     scale = np.sqrt(np.diag(gram))
