@@ -25,6 +25,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -95,9 +96,15 @@ class Identification:
     full: Fit
     static_test_mape: np.ndarray
     tau23_test_mape: list[tuple[str, float]]
-    velocity_rmse: dict[str, np.ndarray]
+    dynamic: Sequence[Record] = field(default=(), repr=False, compare=False)
     warnings: list[str] = field(default_factory=list)
     slew_lift_error_kg: dict[float, float] = field(default_factory=dict)
+
+    @cached_property
+    def velocity_rmse(self) -> dict[str, np.ndarray]:
+        """Table 4 on the dynamic records (`velocity_rmse`), computed when first asked for: only
+        the report shows it, and its smoothing splines cost more than the whole fit."""
+        return velocity_rmse(self.dynamic)
 
 
 def weighted_lstsq(a: np.ndarray, b: np.ndarray,
@@ -109,7 +116,7 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     One thin SVD of the column-scaled, weighted matrix gives all three.
     """
     sw = np.ones(len(b)) if w is None else np.sqrt(w)
-    aw = a * sw[:, None]
+    aw = a if w is None else a * sw[:, None]
     scale = np.linalg.norm(aw, axis=0)
     scale[scale == 0] = 1.0
     u, sv, vt = np.linalg.svd(aw / scale, full_matrices=False)
@@ -122,6 +129,21 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float('inf')
     std = np.sqrt(np.sum((vt.T * inv) ** 2, axis=1) * sigma2) / scale
     return x, std, cond, resid
+
+
+def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The residual b − Ax of min ‖Ax − b‖, from the normal equations of the column-scaled A.
+
+    A tenth of `weighted_lstsq`'s SVD for a tall A, accurate to about cond²·ε relative (cond of
+    the scaled A: 10–700 in the friction-shape search, whose costs then agree with the SVD's to
+    4e-10 while the shapes' differ by 4e-3 or more): for ranking fits, not for parameters.
+    """
+    gram = a.T @ a
+    scale = np.sqrt(np.diag(gram))
+    scale[scale == 0] = 1.0
+    x = np.linalg.lstsq(gram / np.outer(scale, scale), (a.T @ b) / scale, rcond=None)[0] / scale
+    resid: np.ndarray = b - a @ x
+    return resid
 
 
 # --- static poses -----------------------------------------------------------------------------
@@ -194,17 +216,26 @@ class DynamicData:
     jac: np.ndarray
     ldot: np.ndarray
     history: tuple[tuple[np.ndarray, np.ndarray], ...]
+    _directions: dict[float, np.ndarray] = field(default_factory=dict, init=False, repr=False,
+                                                 compare=False)
+
+    def directions(self, v_move: float) -> np.ndarray:
+        """(N,3) each cylinder's last clear motion (estimation.motion_directions over each bag's
+        samples), once per v_move: the friction-shape search asks for a few, many times."""
+        if v_move not in self._directions:
+            self._directions[v_move] = np.concatenate(
+                [motion_directions(ldot, v_move)[keep] for ldot, keep in self.history])
+        return self._directions[v_move]
 
     def friction(self, shape: FrictionShape, rows: np.ndarray | None = None) -> np.ndarray:
         """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
         `rows`, of those samples only (computed there alone: all but the last motion's direction
         is per sample)."""
-        directions = np.concatenate([motion_directions(ldot, shape.v_stribeck)[keep]
-                                     for ldot, keep in self.history])
         pick = slice(None) if rows is None else rows
         jac, ldot = self.jac[pick], self.ldot[pick]
         return np.concatenate([friction_regressor(jac, ldot, shape),
-                               rest_friction_regressor(jac, ldot, directions[pick],
+                               rest_friction_regressor(jac, ldot,
+                                                       self.directions(shape.v_stribeck)[pick],
                                                        shape.v_eps)], axis=2)
 
 
@@ -268,21 +299,27 @@ class Rests:
 
     def terms(self, a: np.ndarray, q: np.ndarray,
               b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3)."""
+        """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
+
+        Each rest's sums over its samples by np.bincount: the samples in order, as np.add.at
+        adds them, in less time.
+        """
         k_total = self.count
-        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros((k_total, k_total)),
+        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros(k_total * k_total),
                          np.zeros(k_total))
         for k in range(3):
             held = self.index[:, k] >= 0
+            rest = self.index[held, k]
             qs = q[held] * self.amplitude[held, :, k]
-            np.add.at(ats, self.index[held, k], np.einsum('mrp,mr->mp', a[held], qs))
-            np.add.at(stb, self.index[held, k], np.sum(qs * b[held], axis=1))
+            ats += np.column_stack([np.bincount(rest, column, k_total)
+                                    for column in np.einsum('mrp,mr->pm', a[held], qs)])
+            stb += np.bincount(rest, np.sum(qs * b[held], axis=1), k_total)
             for j in range(3):
                 both = held & (self.index[:, j] >= 0)
-                np.add.at(sts, (self.index[both, k], self.index[both, j]),
-                          np.sum(q[both] * self.amplitude[both, :, k]
-                                 * self.amplitude[both, :, j], axis=1))
-        return ats.T, sts, stb
+                sts += np.bincount(self.index[both, k] * k_total + self.index[both, j],
+                                   np.sum(q[both] * self.amplitude[both, :, k]
+                                          * self.amplitude[both, :, j], axis=1), k_total ** 2)
+        return ats.T, sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
@@ -306,6 +343,49 @@ def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
     return Rests(out, amplitude)
 
 
+@dataclass(frozen=True)
+class Information:
+    """What the data rows say about θ, the rests integrated out (`posterior`): the information
+    AᵀD⁻¹A and AᵀD⁻¹b, and the rests' part (Woodbury's) that comes off both, None without rests."""
+
+    ata: np.ndarray
+    atb: np.ndarray
+    rests_ata: np.ndarray | None = None
+    rests_atb: np.ndarray | None = None
+
+
+def information(a: np.ndarray, b: np.ndarray, q: np.ndarray,
+                rests: Rests | None = None) -> Information:
+    """The data's `Information` of rows a (M,3,P)·θ = b (M,3) of inverse noise variance q (M,3)."""
+    p = a.shape[-1]
+    sw = np.sqrt(q)
+    aw = (a * sw[:, :, None]).reshape(-1, p)
+    bw = (b * sw).reshape(-1)
+    if rests is None or not rests.count:
+        return Information(aw.T @ aw, aw.T @ bw)
+    ats, sts, stb = rests.terms(a, q, b)
+    z = np.eye(rests.count) + sts
+    return Information(aw.T @ aw, aw.T @ bw, ats @ np.linalg.solve(z, ats.T),
+                       ats @ np.linalg.solve(z, stb))
+
+
+def gaussian(data: Information, prior: Prior,
+             relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """`posterior` from the data's information: the mean, the covariance (P,P) and the condition
+    number of the column-scaled information matrix."""
+    pa, pb = prior.weighted(relax)
+    info = data.ata + pa.T @ pa
+    rhs = data.atb + pa.T @ pb
+    if data.rests_ata is not None and data.rests_atb is not None:
+        info -= data.rests_ata
+        rhs -= data.rests_atb
+    scale = np.sqrt(np.diag(info))
+    values, vectors = np.linalg.eigh(info / np.outer(scale, scale))
+    values = np.maximum(values, values.max() * 1e-15)
+    cov = (vectors / values) @ vectors.T / np.outer(scale, scale)
+    return cov @ rhs, cov, float(values.max() / values.min())
+
+
 def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior,
               rests: Rests | None = None,
               relax: float = 1.0) -> tuple[np.ndarray, np.ndarray, float]:
@@ -316,31 +396,21 @@ def posterior(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior,
     Returns the mean, the covariance (P,P) and the condition number of the column-scaled
     information matrix. `relax` widens every prior σ by that factor.
     """
-    p = a.shape[-1]
-    sw = np.sqrt(q)
-    aw = (a * sw[:, :, None]).reshape(-1, p)
-    bw = (b * sw).reshape(-1)
-    pa, pb = prior.weighted(relax)
-    info = aw.T @ aw + pa.T @ pa
-    rhs = aw.T @ bw + pa.T @ pb
-    if rests is not None and rests.count:
-        ats, sts, stb = rests.terms(a, q, b)
-        z = np.eye(rests.count) + sts
-        info -= ats @ np.linalg.solve(z, ats.T)
-        rhs -= ats @ np.linalg.solve(z, stb)
-    scale = np.sqrt(np.diag(info))
-    values, vectors = np.linalg.eigh(info / np.outer(scale, scale))
-    values = np.maximum(values, values.max() * 1e-15)
-    cov = (vectors / values) @ vectors.T / np.outer(scale, scale)
-    return cov @ rhs, cov, float(values.max() / values.min())
+    return gaussian(information(a, b, q, rests), prior, relax)
 
 
 def data_share(a: np.ndarray, b: np.ndarray, q: np.ndarray, prior: Prior, rests: Rests | None,
                cov: np.ndarray) -> np.ndarray:
     """Per parameter, its posterior variance over its variance with every prior relaxed tenfold:
     near 1 where the data decide it, near 0 where the prior does."""
-    _, relaxed, _ = posterior(a, b, q, prior, rests, relax=10.0)
-    return np.diag(cov) / np.diag(relaxed)
+    return share_of(information(a, b, q, rests), prior, cov)
+
+
+def share_of(data: Information, prior: Prior, cov: np.ndarray) -> np.ndarray:
+    """`data_share` from the data's information."""
+    _, relaxed, _ = gaussian(data, prior, relax=10.0)
+    share: np.ndarray = np.diag(cov) / np.diag(relaxed)
+    return share
 
 
 def provenance_of(share: np.ndarray) -> list[str]:
@@ -372,10 +442,9 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
             held = rests.index[:, k] >= 0
             whitened[held] -= (q[held] * rests.amplitude[held, :, k]
                                * u[rests.index[held, k]][:, None])
-    score = np.einsum('mrp,mr->mp', a, whitened)
     _, inverse = np.unique(clusters, return_inverse=True)
-    sums = np.zeros((inverse.max() + 1, a.shape[-1]))
-    np.add.at(sums, inverse, score)
+    sums = np.column_stack([np.bincount(inverse, column, inverse.max() + 1)
+                            for column in np.einsum('mrp,mr->pm', a, whitened)])
     robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
     return robust
 
@@ -399,7 +468,7 @@ def fit_friction_shape(data: DynamicData,
 
     def cost(shape: FrictionShape) -> float:
         a = np.concatenate([data.y[rows], data.friction(shape, rows)], axis=2)
-        _, _, _, resid = weighted_lstsq(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
+        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
     return min(grid, key=cost)
@@ -426,14 +495,15 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         q = 1.0 / (d * spacing)
         rests = find_rests(noise.resting(data.ldot), data.bag_index, rows, effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
-        x, cov, cond = posterior(a, b, q, prior, rests)
+        info = information(a, b, q, rests)
+        x, cov, cond = gaussian(info, prior)
         estimate = dict(zip(names, x, strict=True))
         noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
-    share = data_share(a, b, q, prior, rests, cov)
-    cov = cluster_robust(a, b - np.einsum('mrp,p->mr', a, x), q, rests, cov, prior,
+    share = share_of(info, prior, cov)
+    resid = b - np.einsum('mrp,p->mr', a, x)
+    cov = cluster_robust(a, resid, q, rests, cov, prior,
                          data.bag_index[rows] * n + rows // max(int(CLUSTER_S * rate_hz), 1))
     provenance = dict(zip(names, provenance_of(share), strict=True))
-    resid = b - np.einsum('mrp,p->mr', a, x)
     rms = np.sqrt(np.mean(resid ** 2, axis=0))
     std = np.sqrt(np.diag(cov))
     from_prior = [n for n in PARAM_NAMES if provenance[n] == 'prior']
@@ -571,5 +641,5 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
     )
     return Identification(model=model, static=static_fit, tau23=tau23, full=full,
                           static_test_mape=static_mape(static_fit, poses, test),
-                          tau23_test_mape=tau23_test, velocity_rmse=velocity_rmse(dynamic),
+                          tau23_test_mape=tau23_test, dynamic=tuple(dynamic),
                           warnings=warnings, slew_lift_error_kg=slew_error)
