@@ -80,7 +80,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -449,7 +449,8 @@ class LiftDetector:
     contact: bool = False
     _short: deque[Block] = field(default_factory=deque, repr=False)
     _lift: list[Block] = field(default_factory=list, repr=False)
-    _lift_sums: Array = field(default_factory=lambda: np.zeros(2), repr=False)
+    _lift_yd: float = field(default=0.0, repr=False)
+    _lift_yy: float = field(default=0.0, repr=False)
     _above_since: float | None = field(default=None, repr=False)
     _pending: list[Block] = field(default_factory=list, repr=False)
     _armed_until: float = field(default=-math.inf, repr=False)
@@ -517,7 +518,7 @@ class LiftDetector:
 
     def _clear_lift(self) -> None:
         self._lift.clear()
-        self._lift_sums = np.zeros(2)
+        self._lift_yd = self._lift_yy = 0.0
         self._topped_up = False
 
     def step(self, block: Block) -> Lift | None:
@@ -537,22 +538,26 @@ class LiftDetector:
         """Blocks in the short window."""
         return max(self.config.blocks_for(self.config.short_s), 1)
 
-    def _advance(self, block: Block, yd: Array, yy: Array, sd: Array) -> Lift | None:
+    def _advance(self, block: Block, yd: Array | Sequence[float], yy: Array | Sequence[float],
+                 sd: Array | Sequence[float]) -> Lift | None:
         """`step` of a valid block, given the short window's sums of yd, yy and sd (the window:
-        the block and the valid blocks before it since the last fault, `short_blocks` at most)."""
+        the block and the valid blocks before it since the last fault, `short_blocks` at most),
+        as arrays or lists; worked in Python floats (the same IEEE operations as numpy's
+        scalars, a tenth of their cost a block)."""
         cfg = self.config
         if self._fault_at is not None:
             if self.phase == 'digging':
                 self._armed_until += block.t0 - self._fault_at
             self._fault_at = None
-        m34 = yd[0] / yy[0] if yy[0] > 0 else np.nan
-        m23 = yd[1] / yy[1] if yy[1] > 0 else np.nan
-        s34 = sd[0] / yy[0] if yy[0] > 0 else 0.0
-        s23 = sd[1] / yy[1] if yy[1] > 0 else 0.0
+        yd34, yd23, yy34, yy23 = float(yd[0]), float(yd[1]), float(yy[0]), float(yy[1])
+        m34 = yd34 / yy34 if yy34 > 0 else math.nan
+        m23 = yd23 / yy23 if yy23 > 0 else math.nan
+        s34 = float(sd[0]) / yy34 if yy34 > 0 else 0.0
+        s23 = float(sd[1]) / yy23 if yy23 > 0 else 0.0
         allowed = max(cfg.contact_kg, cfg.contact_sigmas * math.hypot(s34, s23))
-        self.contact = bool(np.isfinite(m34) and np.isfinite(m23) and abs(m23 - m34) > allowed)
-        self.mass_kg = None if self.contact or not np.isfinite(m23) else float(m23)
-        self.sigma_kg = None if self.mass_kg is None else float(s23)
+        self.contact = math.isfinite(m34) and math.isfinite(m23) and abs(m23 - m34) > allowed
+        self.mass_kg = None if self.contact or not math.isfinite(m23) else m23
+        self.sigma_kg = None if self.mass_kg is None else s23
         if self._carrying and self.mass_kg is not None and self.mass_kg < cfg.on_kg:
             self._carrying = False
         if self._remnant:
@@ -679,8 +684,8 @@ class LiftDetector:
             self.phase = 'loaded'
             self._lift = list(self._pending)
             weighed = [b for b in self._lift if self._past_contact(b)]
-            self._lift_sums = np.array([sum(b.yd[1] for b in weighed),
-                                        sum(b.yy[1] for b in weighed)])
+            self._lift_yd = sum((float(b.yd[1]) for b in weighed), 0.0)
+            self._lift_yy = sum((float(b.yy[1]) for b in weighed), 0.0)
             self._pending.clear()
 
     def _past_contact(self, block: Block) -> bool:
@@ -694,8 +699,9 @@ class LiftDetector:
         cfg = self.config
         self._lift.append(block)
         if self._past_contact(block):
-            self._lift_sums += (block.yd[1], block.yy[1])
-        yd, yy = self._lift_sums
+            self._lift_yd += float(block.yd[1])
+            self._lift_yy += float(block.yy[1])
+        yd, yy = self._lift_yd, self._lift_yy
         current = yd / yy if yy > 0 else 0.0
         if self.mass_kg is not None and self.mass_kg >= cfg.dump_fraction * current:
             return None
@@ -819,7 +825,7 @@ def detect_in_parts(parts: Iterable[list[Block]], config: LiftConfig = LiftConfi
     reach = det.short_blocks - 1
     for part in parts:
         body = before + part
-        yd, yy, sd = window_sums(body, det.short_blocks)
+        yd, yy, sd = (x.tolist() for x in window_sums(body, det.short_blocks))
         for k in range(len(before), len(body)):
             b = body[k]
             lift = det._advance(b, yd[k], yy[k], sd[k]) if b.valid else det.step(b)
