@@ -244,30 +244,36 @@ def block_parts(t: Array, terms: LoadTerms) -> Iterator[list[Block]]:
 
 def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
     """The blocks of whole blocks of samples: the sums of Block, each a reduction over the block's
-    samples (the outer products' as one matrix product per block)."""
+    samples (the outer products' as one matrix product per block). Invalid samples count as zero
+    (resting as 1); terms without random effects give their sums as zeros."""
     n = len(t)
     if n == 0:
         return []
     nb = n // BLOCK
     valid = terms.valid
-    mask = valid[:, None]
+    everywhere = bool(valid.all())
+
+    def kept(x: Array, fill: float = 0.0) -> Array:
+        """x at the valid samples, `fill` at the others; C-contiguous, as np.where makes it, so
+        that the sums below run in the same order whichever it is."""
+        if everywhere:
+            return np.ascontiguousarray(x)
+        return np.where(valid if x.ndim == 1 else valid[:, None], x, fill)
 
     def per_block(x: Array) -> Array:
         return x.reshape((nb, BLOCK) + x.shape[1:])
 
-    d = per_block(np.where(mask, terms.dtau[:, 1:], 0.0))
-    y = per_block(np.where(mask, terms.y[:, 1:], 0.0))
+    d = per_block(kept(terms.dtau[:, 1:]))
+    y = per_block(kept(terms.y[:, 1:]))
     yd = np.sum(d * y, axis=1)
     yy = np.sum(y * y, axis=1)
     sd = np.zeros_like(yd) if terms.var is None else np.sum(
-        np.abs(y) * per_block(np.sqrt(np.where(mask, terms.var[:, 1:], 0.0))), axis=1)
+        np.abs(y) * per_block(np.sqrt(kept(terms.var[:, 1:]))), axis=1)
     wv = terms.weight_var
-    q = np.where(valid, 1.0 / (np.ones(n) if wv is None else wv), 0.0)
-    e = np.sqrt(np.where(valid, terms.noise, 0.0)) if terms.noise is not None else np.zeros(n)
-    sk = (np.where(mask, terms.effects, 0.0) if terms.effects is not None
-          else np.zeros((n, N_EFFECTS)))
+    q = kept(1.0 / (np.ones(n) if wv is None else wv))
+    e = np.sqrt(kept(terms.noise)) if terms.noise is not None else np.zeros(n)
     y23, d23 = y[:, :, 1].reshape(-1), d[:, :, 1].reshape(-1)
-    qy, qs = q * y23, q[:, None] * sk
+    qy = q * y23
 
     def total(x: Array) -> Array:
         sums: Array = per_block(x).sum(axis=1)
@@ -279,19 +285,29 @@ def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
         return prod
 
     a, b = total(qy * d23), total(qy * y23)
-    u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
-    gram = outer(qs, sk)
-    qye, qse = qy * e, qs * e[:, None]
-    r0, rk = total(qye), total(qse)
-    w0, w1, w2 = total(qye * qye), total(qye[:, None] * qse), outer(qse, qse)
+    qye = qy * e
+    r0, w0 = total(qye), total(qye * qye)
+    hp = None if terms.h is None else kept(terms.h)
+    hy = np.zeros((nb, 2)) if hp is None else total(qy[:, None] * hp)
+    if terms.effects is None:
+        u, v, rk, w1 = (np.zeros((nb, N_EFFECTS)) for _ in range(4))
+        gram, w2 = np.zeros((nb, N_EFFECTS, N_EFFECTS)), np.zeros((nb, N_EFFECTS, N_EFFECTS))
+        hs = np.zeros((nb, N_EFFECTS, 2))
+        qs = np.zeros((n, N_EFFECTS))
+    else:
+        sk = kept(terms.effects)
+        qs = q[:, None] * sk
+        u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
+        gram = outer(qs, sk)
+        qse = qs * e[:, None]
+        rk, w1, w2 = total(qse), total(qye[:, None] * qse), outer(qse, qse)
+        hs = outer(qs, np.zeros((n, 2)) if hp is None else hp)
     if terms.g is None:
         gy = gs = None
     else:
-        g = np.where(mask, terms.g, 0.0)
+        g = kept(terms.g)
         gy, gs = outer(qy[:, None], g)[:, 0, :], outer(qs, g)
-    hp = np.zeros((n, 2)) if terms.h is None else np.where(mask, terms.h, 0.0)
-    hy, hs = total(qy[:, None] * hp), outer(qs, hp)
-    resting = np.zeros((n, 3)) if terms.resting is None else np.where(mask, terms.resting, 1.0)
+    resting = np.zeros((n, 3)) if terms.resting is None else kept(terms.resting, 1.0)
     slid = per_block(resting).min(axis=1) < SLIDING
     tt = t.reshape(nb, BLOCK)
     allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
