@@ -38,7 +38,6 @@ from excavator_payload.dynamics import (
     W1,
     W2,
     ArmGeometry,
-    decouple,
     decoupled_torques,
     point_mass_delta,
     regressor,
@@ -46,7 +45,7 @@ from excavator_payload.dynamics import (
 from excavator_payload.friction import TERMS, friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
-from excavator_payload.noise import DECOUPLING, N_EFFECTS
+from excavator_payload.noise import DECOUPLING, N_EFFECTS, zero_nan
 from excavator_payload.signals import ArmSignals
 
 TAU23 = 2
@@ -61,15 +60,15 @@ def motion_directions(ldot: np.ndarray, v_move: float,
                       initial: np.ndarray | None = None) -> np.ndarray:
     """(N,3) sign of each cylinder's last clear motion (|ℓ̇| > v_move), carried through rests; 0
     before any."""
-    ldot = np.nan_to_num(np.asarray(ldot, dtype=float))
+    ldot = zero_nan(ldot)
     n = ldot.shape[0]
     init = np.zeros(3) if initial is None else np.asarray(initial, dtype=float)
-    out = np.empty((n, 3))
-    for k in range(3):
-        moving = np.abs(ldot[:, k]) > v_move
-        idx = np.where(moving, np.arange(n), -1)
-        last = np.maximum.accumulate(idx) if n else idx
-        out[:, k] = np.where(last >= 0, np.sign(ldot[np.maximum(last, 0), k]), init[k])
+    if n == 0:
+        return np.empty((0, 3))
+    idx = np.where(np.abs(ldot) > v_move, np.arange(n)[:, None], -1)
+    last = np.maximum.accumulate(idx, axis=0)
+    signs = np.sign(np.take_along_axis(ldot, np.maximum(last, 0), axis=0))
+    out: np.ndarray = np.where(last >= 0, signs, init)
     return out
 
 
@@ -77,14 +76,14 @@ def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.nd
                             v_hold: float) -> np.ndarray:
     """(N,3,3) columns of the friction held at rest, h_j·sign_j·exp(−(ℓ̇/v_hold)²), mapped to the
     rows."""
-    weight = np.exp(-(np.nan_to_num(ldot) / v_hold) ** 2)
+    weight = np.exp(-(zero_nan(ldot) / v_hold) ** 2)
     joint = jac * directions * weight
-    n = joint.shape[0]
-    out = np.zeros((n, 3, 3))
-    for k in range(3):
-        column = np.zeros((n, 3))
-        column[:, k] = joint[:, k]
-        out[:, :, k] = decouple(column)
+    out = np.zeros((joint.shape[0], 3, 3))
+    out[:, 0, 2] = joint[:, 2]
+    out[:, 1, 1] = joint[:, 1]
+    out[:, 1, 2] = 0.0 - joint[:, 2]
+    out[:, 2, 0] = joint[:, 0]
+    out[:, 2, 1] = 0.0 - joint[:, 1]
     return out
 
 
@@ -223,9 +222,9 @@ extrapolated."""
 def extrapolation_variance(model: PayloadModel, jac: np.ndarray, ldot: np.ndarray) -> np.ndarray:
     """(N,3) the rows' extra variance where a rod moves faster than model.speed_range [N²·m²]."""
     viscous = model.friction.reshape(3, -1)[:, TERMS.index('viscous')]
-    excess = np.maximum(np.abs(np.nan_to_num(ldot)) - model.speed_range, 0.0)
+    excess = np.maximum(np.abs(zero_nan(ldot)) - model.speed_range, 0.0)
     force = EXTRAPOLATION * np.abs(viscous) * excess
-    lever = (np.nan_to_num(jac) * force)[:, None, :] * DECOUPLING[None, :, :]
+    lever = (zero_nan(jac) * force)[:, None, :] * DECOUPLING[None, :, :]
     var: np.ndarray = lever**2 @ np.ones(3)
     return var
 

@@ -59,6 +59,17 @@ SLIDING = 0.1
 boundaries)."""
 
 
+def zero_nan(x: Array) -> Array:
+    """np.nan_to_num(x) as floats: x itself when it is all finite (a tenth of the cost on the few
+    samples a node's call holds), a copy with NaN as 0 and ±inf as the largest floats
+    otherwise."""
+    x = np.asarray(x, dtype=float)
+    if np.isfinite(x).all():
+        return x
+    out: Array = np.nan_to_num(x)
+    return out
+
+
 @dataclass(frozen=True)
 class NoiseModel:
     """Coefficients (3, N_FEATURES) per row, the rows' residual correlation times [s] and v_hold
@@ -68,6 +79,10 @@ class NoiseModel:
     correlation_s: Array
     v_hold: float = 0.008
     form: Array = field(default_factory=lambda: np.zeros((3, 3)))
+    _held_scale: Array = field(init=False, repr=False, compare=False)
+    """√c of the held forces (1, 3, 3), the amplitudes' scale (formed once, not per call)."""
+    _form_scale: Array = field(init=False, repr=False, compare=False)
+    """√form (1, 3, 3), the curves' misfit amplitudes' scale."""
 
     def __post_init__(self) -> None:
         c = np.asarray(self.coefficients, dtype=float).reshape(3, N_FEATURES)
@@ -81,16 +96,18 @@ class NoiseModel:
         object.__setattr__(self, 'form', form)
         object.__setattr__(self, 'correlation_s',
                            np.asarray(self.correlation_s, dtype=float).reshape(3))
+        object.__setattr__(self, '_held_scale', np.sqrt(c[None, :, HELD]))
+        object.__setattr__(self, '_form_scale', np.sqrt(form[None, :, :]))
 
     def resting(self, ldot: Array) -> Array:
         """h (N,3) per cylinder."""
-        h: Array = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / self.v_hold) ** 2)
+        h: Array = np.exp(-(zero_nan(ldot) / self.v_hold) ** 2)
         return h
 
     def parts(self, jac: Array, ldot: Array) -> tuple[Array, Array]:
         """The independent variance d (N,3) per row and the random effects' amplitudes s (N,3 rows,
         N_EFFECTS): the three cylinders' held forces, then their curves' misfit."""
-        lever = np.nan_to_num(np.asarray(jac, dtype=float))[:, None, :] * DECOUPLING[None, :, :]
+        lever = zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :]
         h = self.resting(ldot)[:, None, :]
         c = self.coefficients
         slide = 1.0 - h
@@ -98,8 +115,8 @@ class NoiseModel:
                                                          + c[None, :, 7:10] * (4.0 * h * slide)),
                                         axis=2), 1e-12)
         out = np.empty(lever.shape[:2] + (N_EFFECTS,))
-        out[:, :, :3] = np.sqrt(c[None, :, HELD]) * h * lever
-        out[:, :, 3:] = np.sqrt(self.form[None, :, :]) * slide * lever
+        out[:, :, :3] = self._held_scale * h * lever
+        out[:, :, 3:] = self._form_scale * slide * lever
         return d, out
 
     def variance(self, jac: Array, ldot: Array) -> Array:
