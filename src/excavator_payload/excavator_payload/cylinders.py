@@ -116,13 +116,13 @@ def length_jacobians(machine: Machine, theta: ArrayLike) -> FloatArray:
         assert machine.linkage is not None
         angles[2], ratio = rocker_and_ratio(machine.linkage, machine.a3, t[..., 2])
     out = np.empty(t.shape)
-    for k, (name, angle) in enumerate(zip(CYLINDERS, angles, strict=True)):
-        g = pin_geometry(machine, name)
-        arm = rotate(angle, g.rod_end)
-        q = g.pivot + arm
-        with np.errstate(invalid='ignore', divide='ignore'):
+    with np.errstate(invalid='ignore', divide='ignore'):
+        for k, (name, angle) in enumerate(zip(CYLINDERS, angles, strict=True)):
+            g = pin_geometry(machine, name)
+            arm = rotate(angle, g.rod_end)
+            q = g.pivot + arm
             dl = cross2(arm, q - g.base) / np.hypot(q[..., 0] - g.base[0], q[..., 1] - g.base[1])
-        out[..., k] = dl * ratio if g.on_rocker and ratio is not None else dl
+            out[..., k] = dl * ratio if g.on_rocker and ratio is not None else dl
     return out
 
 

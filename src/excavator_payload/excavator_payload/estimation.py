@@ -171,6 +171,8 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     if directions is None:
         directions = record_directions(sig, shape.v_stribeck)
     n = len(sig)
+    if n <= CHUNK:
+        return _valid_terms(sig, _load_terms(machine, model, sig.finite(), directions))
     p = model.theta.shape[0]
     out = {name: np.empty((n,) + tail) for name, tail in (
         ('dtau', (3,)), ('y', (3,)), ('var', (3,)), ('weight_var', ()), ('noise', ()),
@@ -180,8 +182,12 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
         for name, value in _load_terms(machine, model, sig.take(part).finite(),
                                        directions[part]).items():
             out[name][part] = value
-    valid = sig.valid & np.all(np.isfinite(out['dtau']), axis=1) & np.all(np.isfinite(out['y']),
-                                                                          axis=1)
+    return _valid_terms(sig, out)
+
+
+def _valid_terms(sig: ArmSignals, out: dict[str, np.ndarray]) -> LoadTerms:
+    """LoadTerms of _load_terms' arrays, valid where the signals are and Δτ and y finite."""
+    valid = sig.valid & np.isfinite(out['dtau']).all(axis=1) & np.isfinite(out['y']).all(axis=1)
     return LoadTerms(valid=valid, **out)
 
 
@@ -207,10 +213,12 @@ def _load_terms(machine: Machine, model: PayloadModel, clean: ArmSignals,
     d = d + extrapolation_variance(model, clean.jac, clean.ldot)
     flat = rows.reshape(-1, rows.shape[2])
     pvar = np.sum((flat @ model.covariance) * flat, axis=1).reshape(-1, 3)
-    return {'dtau': dtau, 'y': point[:, :, 0], 'var': d + np.sum(effects * effects, axis=2) + pvar,
-            'weight_var': d[:, TAU23] + pvar[:, TAU23], 'noise': d[:, TAU23],
-            'effects': effects[:, TAU23, :], 'resting': model.noise.resting(clean.ldot),
-            'g': rows[:, TAU23, :], 'h': point[:, TAU23, 1:]}
+    c = np.ascontiguousarray
+    return {'dtau': dtau, 'y': c(point[:, :, 0]),
+            'var': d + np.sum(effects * effects, axis=2) + pvar,
+            'weight_var': d[:, TAU23] + pvar[:, TAU23], 'noise': c(d[:, TAU23]),
+            'effects': c(effects[:, TAU23, :]), 'resting': model.noise.resting(clean.ldot),
+            'g': c(rows[:, TAU23, :]), 'h': c(point[:, TAU23, 1:])}
 
 
 EXTRAPOLATION = 0.1

@@ -125,15 +125,11 @@ def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarra
     gyros (rates.py)."""
     eps = value[:, EPS]
     phi = value[:, PHI]
-    theta = np.column_stack([eps[:, 0] - phi, eps[:, 1] - eps[:, 0], eps[:, 2] - eps[:, 1]])
-    elevation_rate = rate[:, EPS]
-    dtheta = np.column_stack([elevation_rate[:, 0] - rate[:, PHI],
-                              elevation_rate[:, 1] - elevation_rate[:, 0],
-                              elevation_rate[:, 2] - elevation_rate[:, 1]])
-    valid = np.all(np.isfinite(value), axis=1) & np.all(np.isfinite(rate), axis=1)
+    theta = _differences(phi, eps)
+    dtheta = _differences(rate[:, PHI], rate[:, EPS])
+    valid = np.isfinite(value).all(axis=1) & np.isfinite(rate).all(axis=1)
     if bias is not None:
-        links = np.column_stack([value[:, CABIN_RATE], value[:, GYRO]])
-        dtheta = fused(np.diff(links, axis=1), dtheta, valid, bias)
+        dtheta = fused(_differences(value[:, CABIN_RATE], value[:, GYRO]), dtheta, valid, bias)
     deps = value[:, CABIN_RATE][:, None] + np.cumsum(dtheta, axis=1)
     theta_ok = np.where(valid[:, None], theta, 0.0)
     jac = cylinders.length_jacobians(machine, theta_ok)
@@ -144,6 +140,15 @@ def assemble(machine: Machine, t: np.ndarray, value: np.ndarray, rate: np.ndarra
     return ArmSignals(t=np.asarray(t, dtype=float), motion=motion, theta=theta,
                       dtheta=dtheta, jac=jac, ldot=jac * dtheta, tau=tau, tau_dec=decouple(tau),
                       gyro_rates=value[:, GYRO], valid=valid)
+
+
+def _differences(base: np.ndarray, links: np.ndarray) -> np.ndarray:
+    """(N,3) the joints' differences [x1 − base, x2 − x1, x3 − x2] of three links' angles or rates
+    (N,3) on a base (N,): from the cabin's, the joint angles θ or rates θ̇."""
+    out = np.empty(links.shape)
+    out[:, 0] = links[:, 0] - base
+    np.subtract(links[:, 1:], links[:, :-1], out=out[:, 1:])
+    return out
 
 
 def arm_signals(machine: Machine, t: np.ndarray, raw: np.ndarray,
