@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,21 @@ METHODS = ('static', 'windowed', 'moving', 'all')
 
 
 def geometry(machine: Machine) -> ArmGeometry:
-    return ArmGeometry(a2=machine.a2, a3=machine.a3, slew_offset=machine.slew_offset)
+    return _geometry(machine.a2, machine.a3, machine.slew_offset)
+
+
+@lru_cache(maxsize=16)
+def _geometry(a2: float, a3: float, slew_offset: float) -> ArmGeometry:
+    """The (frozen) ArmGeometry of these lengths [m], checked once, not at every call."""
+    return ArmGeometry(a2=a2, a3=a3, slew_offset=slew_offset)
+
+
+@lru_cache(maxsize=16)
+def _point_columns(geom: ArmGeometry, point: tuple[float, float]) -> np.ndarray:
+    """(P, 3) dπ/dM̂ of a point load at `point` and its derivatives in x and z (read-only)."""
+    out = np.stack([point_mass_delta(geom, point), *load_point_derivatives(point)], axis=1)
+    out.flags.writeable = False
+    return out
 
 
 def motion_directions(ldot: np.ndarray, v_move: float,
@@ -207,8 +222,7 @@ def _load_terms(machine: Machine, model: PayloadModel, clean: ArmSignals,
                            rest_friction_regressor(clean.jac, clean.ldot, directions,
                                                    shape.v_eps)], axis=2)
     dtau = clean.tau_dec - rows @ model.theta
-    point = rows[:, :, :N_PARAMS] @ np.stack([point_mass_delta(geom, model.load_point),
-                                              *load_point_derivatives(model.load_point)], axis=1)
+    point = rows[:, :, :N_PARAMS] @ _point_columns(geom, tuple(model.load_point))
     d, effects = model.noise.parts(clean.jac, clean.ldot)
     d = d + extrapolation_variance(model, clean.jac, clean.ldot)
     flat = rows.reshape(-1, rows.shape[2])
