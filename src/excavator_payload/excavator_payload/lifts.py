@@ -82,6 +82,7 @@ import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -129,11 +130,11 @@ class LiftConfig:
         """The default thresholds scaled to a machine's empty bucket mass [kg]."""
         return replace(LiftConfig(load_scale_kg=float(bucket_mass_empty)), **changes)  # type: ignore[arg-type]
 
-    @property
+    @cached_property
     def on_kg(self) -> float:
         return self.on_fraction * self.load_scale_kg
 
-    @property
+    @cached_property
     def contact_kg(self) -> float:
         return self.contact_fraction * self.load_scale_kg
 

@@ -64,7 +64,9 @@ class GyroBias:
         difference = np.asarray(difference, dtype=float)
         valid = np.asarray(valid, dtype=bool) & np.all(np.isfinite(difference), axis=1)
         out = np.empty(difference.shape)
-        x = np.column_stack([difference[valid], np.ones(int(valid.sum()))])
+        x = np.empty((int(np.count_nonzero(valid)), 4))
+        x[:, :3] = difference[valid]
+        x[:, 3] = 1.0
         if len(x):
             y, self._state = exponential_mean(x, self._state, self.alpha)
             means = y[:, :3] / y[:, 3:4]
