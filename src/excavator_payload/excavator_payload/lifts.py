@@ -324,8 +324,6 @@ def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
     allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
     source = {'yd': yd, 'yy': yy, 'sd': sd, 'u': u, 'v': v, 'gram': gram, 'rk': rk, 'w1': w1,
               'w2': w2, 'hy': hy, 'hs': hs, 'slid': slid}
-    if gy is not None and gs is not None:
-        source.update(gy=gy, gs=gs)
     columns = (tt[:, 0].tolist(), tt[:, -1].tolist(), allok.tolist(), a.tolist(), b.tolist(),
                r0.tolist(), w0.tolist(), [None] * nb if gy is None else gy,
                [None] * nb if gs is None else gs, [(source, k) for k in range(nb)])
@@ -346,31 +344,6 @@ def _block(values: tuple[Any, ...]) -> Block:
     return block
 
 
-def _stacked(body: Sequence[Block], name: str) -> Array:
-    """np.array([getattr(b, name) for b in body]), a run of blocks cut from the same sums
-    (`_blocks`) at a time: a slice of their array, no view of each block's row."""
-    pieces: list[Array] = []
-    src: dict[str, Array] | None = None
-    lo = hi = 0
-    for blk in body:
-        at = blk.__dict__.get('_source')
-        if at is not None and at[0] is src and at[1] == hi:
-            hi += 1
-            continue
-        if src is not None:
-            pieces.append(src[name][lo:hi])
-        if at is None or name not in at[0]:
-            src = None
-            pieces.append(np.asarray(getattr(blk, name))[None])
-        else:
-            src, lo, hi = at[0], at[1], at[1] + 1
-    if src is not None:
-        pieces.append(src[name][lo:hi])
-    if not pieces:
-        return np.array([])
-    return pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
-
-
 @dataclass(frozen=True)
 class Weighing:
     """A least-squares mass over blocks and what its uncertainty needs."""
@@ -388,7 +361,7 @@ def _effects(body: list[Block]) -> tuple[NDArray[np.int64], int]:
     new one after every slide; its friction curve's misfit is one for the whole weighing. Numbered
     in the order they first appear, block by block."""
     nb = len(body)
-    slid = _stacked(body, 'slid').astype(np.int64).reshape(nb, 3)
+    slid = np.array([b.slid for b in body], dtype=np.int64).reshape(nb, 3)
     rests = np.zeros((nb, N_EFFECTS), dtype=np.int64)
     rests[:, :3] = np.cumsum(slid, axis=0)
     key = (np.arange(N_EFFECTS) * (nb + 2))[None, :] + rests
@@ -405,7 +378,7 @@ def _noise_var(body: list[Block], zs: Array, den: float, correlation_s: float) -
     from their sums at the blocks' centres. zs (nb, N_EFFECTS): z at each block's effects."""
     r0 = np.array([blk.r0 for blk in body])
     w0 = np.array([blk.w0 for blk in body])
-    rk, w1, w2 = (_stacked(body, f) for f in ('rk', 'w1', 'w2'))
+    rk, w1, w2 = (np.array([getattr(blk, f) for blk in body]) for f in ('rk', 'w1', 'w2'))
     sums = (r0 - np.sum(zs * rk, axis=1)) / den
     squares = (w0 - 2.0 * np.sum(zs * w1, axis=1)
                + np.einsum('bk,bkj,bj->b', zs, w2, zs)) / den ** 2
@@ -437,11 +410,11 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     a = sum(blk.a for blk in body)
     b = sum(blk.b for blk in body)
     flat = ids.reshape(-1)
-    np.add.at(big_u, flat, _stacked(body, 'u').reshape(-1))
-    np.add.at(big_v, flat, _stacked(body, 'v').reshape(-1))
+    np.add.at(big_u, flat, np.array([blk.u for blk in body]).reshape(-1))
+    np.add.at(big_v, flat, np.array([blk.v for blk in body]).reshape(-1))
     rows = np.repeat(ids, N_EFFECTS, axis=1).reshape(-1)
     cols = np.tile(ids, (1, N_EFFECTS)).reshape(-1)
-    np.add.at(gram, (rows, cols), _stacked(body, 'gram').reshape(-1))
+    np.add.at(gram, (rows, cols), np.array([blk.gram for blk in body]).reshape(-1))
     z: np.ndarray = np.linalg.solve(np.eye(k) + gram, big_u) if k else np.zeros(0)
     den = b - float(big_u @ z)
     if den <= 0.0 or b <= 0.0:
@@ -451,12 +424,14 @@ def weigh(body: list[Block], unc: Uncertainty) -> Weighing | None:
     random_var = _noise_var(body, zs, den, unc.correlation_s)
     random_var += float(np.sum(((big_u - gram @ z) / den) ** 2))
     sensitivity = None
-    if all(blk.gy is not None and blk.gs is not None for blk in body):
-        gy: Array = np.sum(_stacked(body, 'gy'), axis=0)
-        gz = np.einsum('bk,bkp->p', zs, _stacked(body, 'gs'))
+    gys = [blk.gy for blk in body if blk.gy is not None]
+    gss = [blk.gs for blk in body if blk.gs is not None]
+    if len(gys) == len(gss) == len(body):
+        gy: Array = np.sum(gys, axis=0)
+        gz = np.einsum('bk,bkp->p', zs, np.array(gss))
         sensitivity = (gy - gz) / den
-    hy = np.sum(_stacked(body, 'hy'), axis=0)
-    hz = np.einsum('bk,bkp->p', zs, _stacked(body, 'hs')) if k else 0.0
+    hy = np.sum([blk.hy for blk in body], axis=0)
+    hz = np.einsum('bk,bkp->p', zs, np.array([blk.hs for blk in body])) if k else 0.0
     return Weighing(mass, random_var, sensitivity, (hy - hz) / den, body[0].t0, body[-1].t1)
 
 
@@ -901,8 +876,8 @@ def window_sums(body: list[Block], length: int) -> tuple[Array, Array, Array]:
     if nb == 0:
         empty = np.zeros((0, 2))
         return empty, empty, empty
-    x = np.stack([_stacked(body, 'yd'), _stacked(body, 'yy'), _stacked(body, 'sd')],
-                 axis=1).reshape(nb, 3, -1)
+    x = np.stack([np.array([b.yd for b in body]), np.array([b.yy for b in body]),
+                  np.array([b.sd for b in body])], axis=1).reshape(nb, 3, -1)
     valid = np.array([b.valid for b in body], dtype=bool)
     index = np.arange(nb)
     run_start = np.maximum.accumulate(np.where(valid, -1, index)) + 1
