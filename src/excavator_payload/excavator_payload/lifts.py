@@ -81,7 +81,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 from typing import Any
 
@@ -222,16 +222,6 @@ class Block:
     hs: Array = field(default_factory=lambda: np.zeros((N_EFFECTS, 2)))
     slid: Array = field(default_factory=lambda: np.ones(3, dtype=bool))
 
-    def __getattr__(self, name: str) -> Any:
-        """A field of a block cut from a record's sums (`_blocks`): its row of their arrays, read
-        when first asked and kept."""
-        source = self.__dict__.get('_source')
-        if source is None or name not in source[0]:
-            raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
-        value = source[0][name][source[1]]
-        self.__dict__[name] = value
-        return value
-
 
 BLOCKS_AT_ONCE = 2048
 """Blocks whose sums `blocks` forms at a time: its temporaries stay this size, whatever the
@@ -322,25 +312,20 @@ def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
     slid = per_block(resting).min(axis=1) < SLIDING
     tt = t.reshape(nb, BLOCK)
     allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
-    source = {'yd': yd, 'yy': yy, 'sd': sd, 'u': u, 'v': v, 'gram': gram, 'rk': rk, 'w1': w1,
-              'w2': w2, 'hy': hy, 'hs': hs, 'slid': slid}
-    columns = (tt[:, 0].tolist(), tt[:, -1].tolist(), allok.tolist(), a.tolist(), b.tolist(),
-               r0.tolist(), w0.tolist(), [None] * nb if gy is None else gy,
-               [None] * nb if gs is None else gs, [(source, k) for k in range(nb)])
+    columns = (tt[:, 0].tolist(), tt[:, -1].tolist(), yd, yy, allok.tolist(), sd, a.tolist(),
+               b.tolist(), u, v, gram, r0.tolist(), rk, w0.tolist(), w1, w2,
+               [None] * nb if gy is None else gy, [None] * nb if gs is None else gs, hy, hs, slid)
     return [_block(values) for values in zip(*columns, strict=True)]
 
 
-_EAGER = ('t0', 't1', 'valid', 'a', 'b', 'r0', 'w0', 'gy', 'gs', '_source')
-"""What `_block` sets of a block: the scalars and the fields with a class-level default (which
-Block.__getattr__ could not stand in for); the other arrays come from its source when asked."""
+_BLOCK_FIELDS = tuple(f.name for f in fields(Block))
 
 
 def _block(values: tuple[Any, ...]) -> Block:
-    """A Block of `_EAGER`'s values without its frozen __init__ (one object.__setattr__ per
-    field) nor a view of each of its arrays (most of the cost of cutting a long record into
-    blocks, of which the detector keeps only those of lifts and tares)."""
+    """Block(*values) without its frozen __init__ (one object.__setattr__ per field: most of the
+    cost of cutting a long record into blocks)."""
     block = object.__new__(Block)
-    block.__dict__.update(zip(_EAGER, values, strict=True))
+    block.__dict__.update(zip(_BLOCK_FIELDS, values, strict=True))
     return block
 
 
