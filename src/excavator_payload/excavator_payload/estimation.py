@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -38,7 +39,6 @@ from excavator_payload.dynamics import (
     W1,
     W2,
     ArmGeometry,
-    decouple,
     decoupled_torques,
     point_mass_delta,
     regressor,
@@ -46,7 +46,7 @@ from excavator_payload.dynamics import (
 from excavator_payload.friction import TERMS, friction_regressor
 from excavator_payload.machine import Machine
 from excavator_payload.model import PayloadModel
-from excavator_payload.noise import DECOUPLING, N_EFFECTS
+from excavator_payload.noise import DECOUPLING, N_EFFECTS, zero_nan
 from excavator_payload.signals import ArmSignals
 
 TAU23 = 2
@@ -54,22 +54,36 @@ METHODS = ('static', 'windowed', 'moving', 'all')
 
 
 def geometry(machine: Machine) -> ArmGeometry:
-    return ArmGeometry(a2=machine.a2, a3=machine.a3, slew_offset=machine.slew_offset)
+    return _geometry(machine.a2, machine.a3, machine.slew_offset)
+
+
+@lru_cache(maxsize=16)
+def _geometry(a2: float, a3: float, slew_offset: float) -> ArmGeometry:
+    """The (frozen) ArmGeometry of these lengths [m], checked once, not at every call."""
+    return ArmGeometry(a2=a2, a3=a3, slew_offset=slew_offset)
+
+
+@lru_cache(maxsize=16)
+def _point_columns(geom: ArmGeometry, point: tuple[float, float]) -> np.ndarray:
+    """(P, 3) dπ/dM̂ of a point load at `point` and its derivatives in x and z (read-only)."""
+    out = np.stack([point_mass_delta(geom, point), *load_point_derivatives(point)], axis=1)
+    out.flags.writeable = False
+    return out
 
 
 def motion_directions(ldot: np.ndarray, v_move: float,
                       initial: np.ndarray | None = None) -> np.ndarray:
     """(N,3) sign of each cylinder's last clear motion (|ℓ̇| > v_move), carried through rests; 0
     before any."""
-    ldot = np.nan_to_num(np.asarray(ldot, dtype=float))
+    ldot = zero_nan(ldot)
     n = ldot.shape[0]
     init = np.zeros(3) if initial is None else np.asarray(initial, dtype=float)
-    out = np.empty((n, 3))
-    for k in range(3):
-        moving = np.abs(ldot[:, k]) > v_move
-        idx = np.where(moving, np.arange(n), -1)
-        last = np.maximum.accumulate(idx) if n else idx
-        out[:, k] = np.where(last >= 0, np.sign(ldot[np.maximum(last, 0), k]), init[k])
+    if n == 0:
+        return np.empty((0, 3))
+    idx = np.where(np.abs(ldot) > v_move, np.arange(n)[:, None], -1)
+    last = np.maximum.accumulate(idx, axis=0)
+    signs = np.sign(np.take_along_axis(ldot, np.maximum(last, 0), axis=0))
+    out: np.ndarray = np.where(last >= 0, signs, init)
     return out
 
 
@@ -77,14 +91,14 @@ def rest_friction_regressor(jac: np.ndarray, ldot: np.ndarray, directions: np.nd
                             v_hold: float) -> np.ndarray:
     """(N,3,3) columns of the friction held at rest, h_j·sign_j·exp(−(ℓ̇/v_hold)²), mapped to the
     rows."""
-    weight = np.exp(-(np.nan_to_num(ldot) / v_hold) ** 2)
+    weight = np.exp(-(zero_nan(ldot) / v_hold) ** 2)
     joint = jac * directions * weight
-    n = joint.shape[0]
-    out = np.zeros((n, 3, 3))
-    for k in range(3):
-        column = np.zeros((n, 3))
-        column[:, k] = joint[:, k]
-        out[:, :, k] = decouple(column)
+    out = np.zeros((joint.shape[0], 3, 3))
+    out[:, 0, 2] = joint[:, 2]
+    out[:, 1, 1] = joint[:, 1]
+    out[:, 1, 2] = 0.0 - joint[:, 2]
+    out[:, 2, 0] = joint[:, 0]
+    out[:, 2, 1] = 0.0 - joint[:, 1]
     return out
 
 
@@ -172,6 +186,8 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
     if directions is None:
         directions = record_directions(sig, shape.v_stribeck)
     n = len(sig)
+    if n <= CHUNK:
+        return _valid_terms(sig, _load_terms(machine, model, sig.finite(), directions))
     p = model.theta.shape[0]
     out = {name: np.empty((n,) + tail) for name, tail in (
         ('dtau', (3,)), ('y', (3,)), ('var', (3,)), ('weight_var', ()), ('noise', ()),
@@ -181,8 +197,12 @@ def load_terms(machine: Machine, model: PayloadModel, sig: ArmSignals,
         for name, value in _load_terms(machine, model, sig.take(part).finite(),
                                        directions[part]).items():
             out[name][part] = value
-    valid = sig.valid & np.all(np.isfinite(out['dtau']), axis=1) & np.all(np.isfinite(out['y']),
-                                                                          axis=1)
+    return _valid_terms(sig, out)
+
+
+def _valid_terms(sig: ArmSignals, out: dict[str, np.ndarray]) -> LoadTerms:
+    """LoadTerms of _load_terms' arrays, valid where the signals are and Δτ and y finite."""
+    valid = sig.valid & np.isfinite(out['dtau']).all(axis=1) & np.isfinite(out['y']).all(axis=1)
     return LoadTerms(valid=valid, **out)
 
 
@@ -202,16 +222,17 @@ def _load_terms(machine: Machine, model: PayloadModel, clean: ArmSignals,
                            rest_friction_regressor(clean.jac, clean.ldot, directions,
                                                    shape.v_eps)], axis=2)
     dtau = clean.tau_dec - rows @ model.theta
-    point = rows[:, :, :N_PARAMS] @ np.stack([point_mass_delta(geom, model.load_point),
-                                              *load_point_derivatives(model.load_point)], axis=1)
+    point = rows[:, :, :N_PARAMS] @ _point_columns(geom, tuple(model.load_point))
     d, effects = model.noise.parts(clean.jac, clean.ldot)
     d = d + extrapolation_variance(model, clean.jac, clean.ldot)
     flat = rows.reshape(-1, rows.shape[2])
     pvar = np.sum((flat @ model.covariance) * flat, axis=1).reshape(-1, 3)
-    return {'dtau': dtau, 'y': point[:, :, 0], 'var': d + np.sum(effects * effects, axis=2) + pvar,
-            'weight_var': d[:, TAU23] + pvar[:, TAU23], 'noise': d[:, TAU23],
-            'effects': effects[:, TAU23, :], 'resting': model.noise.resting(clean.ldot),
-            'g': rows[:, TAU23, :], 'h': point[:, TAU23, 1:]}
+    c = np.ascontiguousarray
+    return {'dtau': dtau, 'y': c(point[:, :, 0]),
+            'var': d + np.sum(effects * effects, axis=2) + pvar,
+            'weight_var': d[:, TAU23] + pvar[:, TAU23], 'noise': c(d[:, TAU23]),
+            'effects': c(effects[:, TAU23, :]), 'resting': model.noise.resting(clean.ldot),
+            'g': c(rows[:, TAU23, :]), 'h': c(point[:, TAU23, 1:])}
 
 
 EXTRAPOLATION = 0.1
@@ -223,9 +244,9 @@ extrapolated."""
 def extrapolation_variance(model: PayloadModel, jac: np.ndarray, ldot: np.ndarray) -> np.ndarray:
     """(N,3) the rows' extra variance where a rod moves faster than model.speed_range [N²·m²]."""
     viscous = model.friction.reshape(3, -1)[:, TERMS.index('viscous')]
-    excess = np.maximum(np.abs(np.nan_to_num(ldot)) - model.speed_range, 0.0)
+    excess = np.maximum(np.abs(zero_nan(ldot)) - model.speed_range, 0.0)
     force = EXTRAPOLATION * np.abs(viscous) * excess
-    lever = (np.nan_to_num(jac) * force)[:, None, :] * DECOUPLING[None, :, :]
+    lever = (zero_nan(jac) * force)[:, None, :] * DECOUPLING[None, :, :]
     var: np.ndarray = lever**2 @ np.ones(3)
     return var
 

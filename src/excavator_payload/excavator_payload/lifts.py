@@ -80,8 +80,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -129,11 +130,11 @@ class LiftConfig:
         """The default thresholds scaled to a machine's empty bucket mass [kg]."""
         return replace(LiftConfig(load_scale_kg=float(bucket_mass_empty)), **changes)  # type: ignore[arg-type]
 
-    @property
+    @cached_property
     def on_kg(self) -> float:
         return self.on_fraction * self.load_scale_kg
 
-    @property
+    @cached_property
     def contact_kg(self) -> float:
         return self.contact_fraction * self.load_scale_kg
 
@@ -244,30 +245,36 @@ def block_parts(t: Array, terms: LoadTerms) -> Iterator[list[Block]]:
 
 def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
     """The blocks of whole blocks of samples: the sums of Block, each a reduction over the block's
-    samples (the outer products' as one matrix product per block)."""
+    samples (the outer products' as one matrix product per block). Invalid samples count as zero
+    (resting as 1); terms without random effects give their sums as zeros."""
     n = len(t)
     if n == 0:
         return []
     nb = n // BLOCK
     valid = terms.valid
-    mask = valid[:, None]
+    everywhere = bool(valid.all())
+
+    def kept(x: Array, fill: float = 0.0) -> Array:
+        """x at the valid samples, `fill` at the others; C-contiguous, as np.where makes it, so
+        that the sums below run in the same order whichever it is."""
+        if everywhere:
+            return np.ascontiguousarray(x)
+        return np.where(valid if x.ndim == 1 else valid[:, None], x, fill)
 
     def per_block(x: Array) -> Array:
         return x.reshape((nb, BLOCK) + x.shape[1:])
 
-    d = per_block(np.where(mask, terms.dtau[:, 1:], 0.0))
-    y = per_block(np.where(mask, terms.y[:, 1:], 0.0))
+    d = per_block(kept(terms.dtau[:, 1:]))
+    y = per_block(kept(terms.y[:, 1:]))
     yd = np.sum(d * y, axis=1)
     yy = np.sum(y * y, axis=1)
     sd = np.zeros_like(yd) if terms.var is None else np.sum(
-        np.abs(y) * per_block(np.sqrt(np.where(mask, terms.var[:, 1:], 0.0))), axis=1)
+        np.abs(y) * per_block(np.sqrt(kept(terms.var[:, 1:]))), axis=1)
     wv = terms.weight_var
-    q = np.where(valid, 1.0 / (np.ones(n) if wv is None else wv), 0.0)
-    e = np.sqrt(np.where(valid, terms.noise, 0.0)) if terms.noise is not None else np.zeros(n)
-    sk = (np.where(mask, terms.effects, 0.0) if terms.effects is not None
-          else np.zeros((n, N_EFFECTS)))
+    q = kept(1.0 / (np.ones(n) if wv is None else wv))
+    e = np.sqrt(kept(terms.noise)) if terms.noise is not None else np.zeros(n)
     y23, d23 = y[:, :, 1].reshape(-1), d[:, :, 1].reshape(-1)
-    qy, qs = q * y23, q[:, None] * sk
+    qy = q * y23
 
     def total(x: Array) -> Array:
         sums: Array = per_block(x).sum(axis=1)
@@ -279,19 +286,29 @@ def _blocks(t: Array, terms: LoadTerms) -> list[Block]:
         return prod
 
     a, b = total(qy * d23), total(qy * y23)
-    u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
-    gram = outer(qs, sk)
-    qye, qse = qy * e, qs * e[:, None]
-    r0, rk = total(qye), total(qse)
-    w0, w1, w2 = total(qye * qye), total(qye[:, None] * qse), outer(qse, qse)
+    qye = qy * e
+    r0, w0 = total(qye), total(qye * qye)
+    hp = None if terms.h is None else kept(terms.h)
+    hy = np.zeros((nb, 2)) if hp is None else total(qy[:, None] * hp)
+    if terms.effects is None:
+        u, v, rk, w1 = (np.zeros((nb, N_EFFECTS)) for _ in range(4))
+        gram, w2 = np.zeros((nb, N_EFFECTS, N_EFFECTS)), np.zeros((nb, N_EFFECTS, N_EFFECTS))
+        hs = np.zeros((nb, N_EFFECTS, 2))
+        qs = np.zeros((n, N_EFFECTS))
+    else:
+        sk = kept(terms.effects)
+        qs = q[:, None] * sk
+        u, v = total(qs * y23[:, None]), total(qs * d23[:, None])
+        gram = outer(qs, sk)
+        qse = qs * e[:, None]
+        rk, w1, w2 = total(qse), total(qye[:, None] * qse), outer(qse, qse)
+        hs = outer(qs, np.zeros((n, 2)) if hp is None else hp)
     if terms.g is None:
         gy = gs = None
     else:
-        g = np.where(mask, terms.g, 0.0)
+        g = kept(terms.g)
         gy, gs = outer(qy[:, None], g)[:, 0, :], outer(qs, g)
-    hp = np.zeros((n, 2)) if terms.h is None else np.where(mask, terms.h, 0.0)
-    hy, hs = total(qy[:, None] * hp), outer(qs, hp)
-    resting = np.zeros((n, 3)) if terms.resting is None else np.where(mask, terms.resting, 1.0)
+    resting = np.zeros((n, 3)) if terms.resting is None else kept(terms.resting, 1.0)
     slid = per_block(resting).min(axis=1) < SLIDING
     tt = t.reshape(nb, BLOCK)
     allok: np.ndarray = np.all(valid.reshape(nb, BLOCK), axis=1)
@@ -449,7 +466,8 @@ class LiftDetector:
     contact: bool = False
     _short: deque[Block] = field(default_factory=deque, repr=False)
     _lift: list[Block] = field(default_factory=list, repr=False)
-    _lift_sums: Array = field(default_factory=lambda: np.zeros(2), repr=False)
+    _lift_yd: float = field(default=0.0, repr=False)
+    _lift_yy: float = field(default=0.0, repr=False)
     _above_since: float | None = field(default=None, repr=False)
     _pending: list[Block] = field(default_factory=list, repr=False)
     _armed_until: float = field(default=-math.inf, repr=False)
@@ -517,7 +535,7 @@ class LiftDetector:
 
     def _clear_lift(self) -> None:
         self._lift.clear()
-        self._lift_sums = np.zeros(2)
+        self._lift_yd = self._lift_yy = 0.0
         self._topped_up = False
 
     def step(self, block: Block) -> Lift | None:
@@ -537,22 +555,26 @@ class LiftDetector:
         """Blocks in the short window."""
         return max(self.config.blocks_for(self.config.short_s), 1)
 
-    def _advance(self, block: Block, yd: Array, yy: Array, sd: Array) -> Lift | None:
+    def _advance(self, block: Block, yd: Array | Sequence[float], yy: Array | Sequence[float],
+                 sd: Array | Sequence[float]) -> Lift | None:
         """`step` of a valid block, given the short window's sums of yd, yy and sd (the window:
-        the block and the valid blocks before it since the last fault, `short_blocks` at most)."""
+        the block and the valid blocks before it since the last fault, `short_blocks` at most),
+        as arrays or lists; worked in Python floats (the same IEEE operations as numpy's
+        scalars, a tenth of their cost a block)."""
         cfg = self.config
         if self._fault_at is not None:
             if self.phase == 'digging':
                 self._armed_until += block.t0 - self._fault_at
             self._fault_at = None
-        m34 = yd[0] / yy[0] if yy[0] > 0 else np.nan
-        m23 = yd[1] / yy[1] if yy[1] > 0 else np.nan
-        s34 = sd[0] / yy[0] if yy[0] > 0 else 0.0
-        s23 = sd[1] / yy[1] if yy[1] > 0 else 0.0
+        yd34, yd23, yy34, yy23 = float(yd[0]), float(yd[1]), float(yy[0]), float(yy[1])
+        m34 = yd34 / yy34 if yy34 > 0 else math.nan
+        m23 = yd23 / yy23 if yy23 > 0 else math.nan
+        s34 = float(sd[0]) / yy34 if yy34 > 0 else 0.0
+        s23 = float(sd[1]) / yy23 if yy23 > 0 else 0.0
         allowed = max(cfg.contact_kg, cfg.contact_sigmas * math.hypot(s34, s23))
-        self.contact = bool(np.isfinite(m34) and np.isfinite(m23) and abs(m23 - m34) > allowed)
-        self.mass_kg = None if self.contact or not np.isfinite(m23) else float(m23)
-        self.sigma_kg = None if self.mass_kg is None else float(s23)
+        self.contact = math.isfinite(m34) and math.isfinite(m23) and abs(m23 - m34) > allowed
+        self.mass_kg = None if self.contact or not math.isfinite(m23) else m23
+        self.sigma_kg = None if self.mass_kg is None else s23
         if self._carrying and self.mass_kg is not None and self.mass_kg < cfg.on_kg:
             self._carrying = False
         if self._remnant:
@@ -679,8 +701,8 @@ class LiftDetector:
             self.phase = 'loaded'
             self._lift = list(self._pending)
             weighed = [b for b in self._lift if self._past_contact(b)]
-            self._lift_sums = np.array([sum(b.yd[1] for b in weighed),
-                                        sum(b.yy[1] for b in weighed)])
+            self._lift_yd = sum((float(b.yd[1]) for b in weighed), 0.0)
+            self._lift_yy = sum((float(b.yy[1]) for b in weighed), 0.0)
             self._pending.clear()
 
     def _past_contact(self, block: Block) -> bool:
@@ -694,8 +716,9 @@ class LiftDetector:
         cfg = self.config
         self._lift.append(block)
         if self._past_contact(block):
-            self._lift_sums += (block.yd[1], block.yy[1])
-        yd, yy = self._lift_sums
+            self._lift_yd += float(block.yd[1])
+            self._lift_yy += float(block.yy[1])
+        yd, yy = self._lift_yd, self._lift_yy
         current = yd / yy if yy > 0 else 0.0
         if self.mass_kg is not None and self.mass_kg >= cfg.dump_fraction * current:
             return None
@@ -819,7 +842,7 @@ def detect_in_parts(parts: Iterable[list[Block]], config: LiftConfig = LiftConfi
     reach = det.short_blocks - 1
     for part in parts:
         body = before + part
-        yd, yy, sd = window_sums(body, det.short_blocks)
+        yd, yy, sd = (x.tolist() for x in window_sums(body, det.short_blocks))
         for k in range(len(before), len(body)):
             b = body[k]
             lift = det._advance(b, yd[k], yy[k], sd[k]) if b.valid else det.step(b)
