@@ -95,8 +95,8 @@ def bridge(t: np.ndarray, x: np.ndarray, rate_hz: float,
     for i in candidates.tolist():
         if not _bridgeable(float(dt[i]), rate_hz, x[i], x[i + 1], max_s):
             continue
-        since = int(back[np.searchsorted(back, i, side='right') - 1]) if back.size and \
-            back[0] <= i else 0
+        went_back = int(np.searchsorted(back, i, side='right'))
+        since = int(back[went_back - 1]) if went_back else 0
         n = missing(t[max(i - SIDE + 1, since):i + 1], t[i + 1:i + 1 + SIDE], float(dt[i]),
                     period)
         if n == 0:
@@ -155,12 +155,6 @@ class StreamingBridge:
             self._last = (t, x)
             out.append((t, x))
         return out
-
-    def reset(self) -> None:
-        """Forget the stream (nothing may be held: call after flushing)."""
-        self._before.clear()
-        self._last = None
-        self._held = []
 
 
 __all__ = ['BRIDGE_S', 'HOLE_PERIODS', 'MARGIN', 'SIDE', 'StreamingBridge', 'bridge', 'missing']
