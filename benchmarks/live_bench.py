@@ -250,13 +250,18 @@ def _loss_figures(sent: dict[str, int], latest: dict, rate: float,
                  ('topics.joint_torques', 'torque_computation', 'payload_estimator'))
     for name, src, dst in hop_names:
         topic = absolute(OUR_TOPICS[name])
-        pub = int(kv.get(src, {}).get(f'published {topic}', 0))
+        values = kv.get(src, {})
+        pub = int(values.get(f'handed_over {topic}', values.get(f'published {topic}', 0)))
         got = int(kv.get(dst, {}).get(f'received {topic}', 0))
         hops[topic] = {'published': pub, 'received': got, 'lost': pub - got}
     pressures = absolute(INPUT_TOPICS['topics.pressures'])
-    torque_pressures = int(kv.get('torque_computation', {}).get(f'received {pressures}', 0))
     lost = sum(v['lost'] for v in inputs.values()) + sum(v['lost'] for v in hops.values())
-    lost += sent.get(pressures, 0) - torque_pressures
+    # the torque node takes the pressures itself when it runs alone (in the pipeline the ingest
+    # hands them over with the joint states)
+    taken = kv.get('torque_computation', {}).get(f'received {pressures}')
+    torque_pressures = None if taken is None else int(taken)
+    if torque_pressures is not None:
+        lost += sent.get(pressures, 0) - torque_pressures
     return {'rate': rate, 'replay_s': played_s, 'inputs': inputs, 'hops': hops,
             'torque_pressures_received': torque_pressures, 'lost_total': lost,
             'bad': {name: {k: v for k, v in values.items() if k.startswith('bad ')}

@@ -1,10 +1,11 @@
 """Where the live pipeline's CPU goes: µs per sample and stage, the three nodes in this process.
 
 The three node classes of `payload_pipeline` run in this process on a private ROS
-domain, chained as the pipeline chains them (the internal hops over DDS); the bag's
-raw messages are handed to the ingest's input handlers in log-time order, and every
-`block` pressure messages the ingest processes what it holds and the others take
-theirs, as one tick of the pipeline's executor does (4 samples at 1×, 20 ms of 200 Hz;
+domain, chained as the pipeline chains them (each hands its block to the next in
+process; the intermediate topics have no listener, so nothing goes out on them); the
+bag's raw messages are handed to the ingest's input handlers in log-time order, and
+every `block` pressure messages the ingest processes what it holds and hands it on,
+as one tick of the pipeline's executor does (4 samples at 1×, 20 ms of 200 Hz;
 about 40 at 10×). The core functions each stage calls are wrapped with a timer; what
 no stage holds (input multiplexing, per-sample loops, bookkeeping) is `node glue`.
 DDS reception of the five inputs is not in it (`live_bench.cpu` measures the whole).
@@ -104,35 +105,25 @@ def profile(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
         ingest = SensorIngest(context=context)
         torque = TorqueComputation(chained=True, context=context)
         estimator = PayloadEstimator(chained=True, context=context)
+        ingest.downstream, torque.downstream = torque, estimator
         handlers = {e.topic: e.handler for e in ingest.mux.inputs if e.handler is not None}
-        torque_pressures = next(e.handler for e in torque.mux.inputs if e.name == 'pressures')
         pressure_topic = next(e.topic for e in ingest.mux.inputs if e.name == 'pressures')
-        assert torque_pressures is not None
         messages: list[tuple[Callable[[Any, float], None], bytes, float, bool]] = []
         with Reader(Path(bag)) as reader:
             for conn, t_ns, raw in reader.messages():
                 if conn.topic in handlers:
                     pressures = conn.topic == pressure_topic
                     messages.append((handlers[conn.topic], bytes(raw), t_ns * 1e-9, pressures))
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and not ingest.output.get_subscription_count():
-            time.sleep(0.05)
-        time.sleep(0.5)  # the hops' readers matched both ways
         timers.clear()
         samples = 0
         c0 = time.process_time()
         for handler, raw, t, pressures in messages:
             handler(raw, t)
             if pressures:
-                torque_pressures(raw, t)
                 samples += 1
                 if samples % block == 0:
                     ingest.on_batch()
-                    torque.mux.poll()
-                    estimator.mux.poll()
         ingest.on_batch()
-        torque.mux.poll()
-        estimator.mux.poll()
         total = time.process_time() - c0
         masses = estimator.health.published[estimator.resolve_topic_name(
             estimator.topics['mass'])]

@@ -10,6 +10,7 @@ exit 1 when a node cannot start, a quiet exit on Ctrl-C.
 from __future__ import annotations
 
 import gc
+import itertools
 import re
 import sys
 import time
@@ -31,6 +32,7 @@ from rclpy.utilities import try_shutdown
 
 from excavator_payload.errors import UserError, one_line
 from excavator_payload.machine import Machine
+from excavator_payload.nodes.chain import JointBlock
 from excavator_payload.nodes.diagnostics import Extra, Health
 from excavator_payload.nodes.inputs import InputMux, ReceiveClock
 from excavator_payload.nodes.params import (
@@ -75,9 +77,10 @@ class PayloadNode(Node):
     """Base of the three nodes; subclasses declare parameters (`setup`) and inputs and outputs
     (`connect`).
 
-    chained: the node's input from the node before it in the pipeline does not wake the
-    executor; a `LeanExecutor` takes it after every callback instead (one process only,
-    where a publish reaches the next node's reader at once).
+    chained: the node takes its input from the node before it in the pipeline in process
+    (`receive`, a `chain.JointBlock` per tick) instead of subscribing to that node's topic; a
+    node with a `downstream` hands its output on (`hand_over`) and publishes it only while
+    something else listens (`listened`). See `nodes/chain.py`.
     """
 
     def __init__(self, name: str, chained: bool = False, **kwargs: Any) -> None:
@@ -85,6 +88,7 @@ class PayloadNode(Node):
             kwargs.pop('parameter_overrides', None) or [])
         super().__init__(name, parameter_overrides=overrides, **kwargs)
         self.chained = chained
+        self.downstream: PayloadNode | None = None
         self._resolved: dict[str, str] = {}
         try:
             self.machine: Machine = declare_machine(self)
@@ -104,7 +108,7 @@ class PayloadNode(Node):
                              extra=self.extra_status)
         self.mux = InputMux(self, ReceiveClock(sim and self.receive_times),
                             self._batch, self.health)
-        if sim and self.receive_times:
+        if sim and self.receive_times and not chained:
             self.mux.add_clock(CLOCK_QOS)
             self.health.before_clock = lambda: self.mux.before_clock
         self.connect()
@@ -134,6 +138,29 @@ class PayloadNode(Node):
     def on_batch(self) -> None:
         """Process what the input handlers collected."""
 
+    def on_block(self, block: JointBlock) -> None:
+        """Collect a block handed over by the node before this one (chained)."""
+        raise NotImplementedError(f'{self.get_name()} takes no block')
+
+    def receive(self, block: JointBlock) -> None:
+        """A block from the node before this one in the pipeline: counted on the linked input,
+        collected (`on_block`) and processed (`on_batch`)."""
+        self.mux.linked_received(len(block))
+        self.health.guarded('input', self.on_block, block)
+        self._batch()
+
+    def hand_over(self, topic: str, block: JointBlock) -> None:
+        """Give this tick's output, which the node publishes on `topic` when `listened`, to the
+        next node of the pipeline, if there is one."""
+        if self.downstream is not None and len(block):
+            self.count_published(topic, len(block), handed_over=True)
+            self.downstream.receive(block)
+
+    def listened(self, publisher: Any) -> bool:
+        """Whether to publish on an intermediate topic: always, unless the output is handed over
+        in process; then while some subscription outside this process listens."""
+        return self.downstream is None or publisher.get_subscription_count() > 0
+
     def extra_status(self) -> Extra:
         return Extra()
 
@@ -147,12 +174,13 @@ class PayloadNode(Node):
         return self.create_publisher(msg_type, topic, qos,
                                      event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
 
-    def count_published(self, topic: str, n: int = 1) -> None:
-        """Count n messages published on `topic`, under its fully qualified name."""
+    def count_published(self, topic: str, n: int = 1, handed_over: bool = False) -> None:
+        """Count n messages published on `topic` (or samples handed over in process for it),
+        under its fully qualified name."""
         name = self._resolved.get(topic)
         if name is None:
             name = self._resolved[topic] = self.resolve_topic_name(topic)
-        self.health.published[name] += n
+        (self.health.handed_over if handed_over else self.health.published)[name] += n
 
     def _batch(self) -> None:
         self.health.guarded('processing', self.on_batch)
@@ -190,16 +218,13 @@ class LeanExecutor(SingleThreadedExecutor):
     that period. `ticking`: nodes whose inputs wake nothing and are taken every
     `PayloadNode.tick_s` instead (the sensor ingest: a block of the samples that
     arrived meanwhile per pass, one wake-up per tick instead of one per pressure
-    message). `chain`: nodes whose inputs are taken after every callback or tick
-    (see `PayloadNode`).
+    message).
     """
 
     FULL_SPIN_S = 0.1
 
-    def __init__(self, chain: Sequence[PayloadNode] = (), ticking: Sequence[PayloadNode] = (),
-                 **kwargs: Any) -> None:
+    def __init__(self, ticking: Sequence[PayloadNode] = (), **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.chain = list(chain)
         self.ticking = list(ticking)
         self._next_full = 0.0
         self._next_tick = 0.0
@@ -227,8 +252,6 @@ class LeanExecutor(SingleThreadedExecutor):
                 self._next_tick = now + tick
             for node in self.ticking:
                 node.mux.poll()
-        for node in self.chain:
-            node.mux.poll()
 
     def _wait_data(self, wait_s: float) -> None:
         if not self._subs:
@@ -265,7 +288,8 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
               chained: bool = False) -> int:
     """Start the nodes in one executor and spin; exit 1 with one line if one cannot start.
 
-    chained: the nodes form a pipeline in this order (see `LeanExecutor.chain`).
+    chained: the nodes form a pipeline in this order, each handing its output to the next in
+    process (see `PayloadNode`).
     """
     argv = list(sys.argv if args is None else args)
     try:
@@ -285,7 +309,9 @@ def run_nodes(prog: str, factories: Sequence[NodeFactory], args: Sequence[str] |
             nodes.append(factory(chained=chained and k > 0) if chained else factory())
         executor.ticking = [n for n in nodes if isinstance(n, PayloadNode) and n.tick_s > 0]
         if chained:
-            executor.chain = [n for n in nodes[1:] if isinstance(n, PayloadNode)]
+            for before, after in itertools.pairwise(nodes):
+                if isinstance(before, PayloadNode) and isinstance(after, PayloadNode):
+                    before.downstream = after
             _share_time_source(nodes[0], nodes[1:])
         for node in nodes:
             executor.add_node(node)

@@ -58,6 +58,8 @@ class Health:
     before_clock: Callable[[], int] | None = None
     bad: Counter = field(default_factory=Counter)
     published: Counter = field(default_factory=Counter)
+    handed_over: Counter = field(default_factory=Counter)
+    """Samples handed over in process per output topic (`payload_pipeline`)."""
     errors: int = 0
     last_error: str = ''
     _reported_bad: int = 0
@@ -98,6 +100,8 @@ class Health:
         values.append(('stale', ', '.join(stale)))
         for topic, n in sorted(self.published.items()):
             values.append((f'published {topic}', str(n)))
+        for topic, n in sorted(self.handed_over.items()):
+            values.append((f'handed_over {topic}', str(n)))
         total_bad = sum(self.bad.values())
         values.append(('bad_messages', str(total_bad)))
         values.extend((f'bad {reason}', str(n)) for reason, n in sorted(self.bad.items()))
@@ -141,7 +145,10 @@ class Health:
 
 
 def _publishers(entry: object) -> int:
-    """How many publishers the input's subscription has matched (-1 if unknown)."""
+    """How many publishers the input's subscription has matched (-1 if unknown; 1 for an input
+    handed over in process)."""
+    if getattr(entry, 'linked', False):
+        return 1
     try:
         return int(entry.subscription.get_publisher_count())  # type: ignore[attr-defined]
     except Exception:  # noqa: BLE001 - destroyed or not a subscription

@@ -182,6 +182,8 @@ class _Input:
     received: int = 0
     last_wall: float | None = None
     window_count: int = 0
+    linked: bool = False
+    """Handed over in process by the node before (no subscription: `InputMux.link`)."""
 
 
 @dataclass
@@ -221,6 +223,20 @@ class InputMux:
         """Follow /clock for ReceiveClock (only with use_sim_time)."""
         self._subscribe(_Input('clock', CLOCK_TOPIC, None, -1), Clock, qos, True, False)
 
+    def link(self, name: str, topic: str) -> None:
+        """The input the node before this one in the pipeline hands over in process (it would
+        publish it on `topic`): counted and watched for silence as a subscription is."""
+        self.inputs.append(_Input(name, self.node.resolve_topic_name(topic), _no_handler, 1,
+                                  linked=True))
+
+    def linked_received(self, n: int) -> None:
+        """n samples came on the linked input."""
+        for entry in self.inputs:
+            if entry.linked:
+                entry.received += n
+                entry.window_count += n
+                entry.last_wall = time.monotonic()
+
     def _subscribe(self, entry: _Input, msg_type: type, qos: QoSProfile, raw: bool,
                    wakes: bool) -> None:
         index = len(self.inputs)
@@ -252,7 +268,7 @@ class InputMux:
         self._held = []
         first = [] if index is None else [(index, msg, info)]
         for k, m, inf in first + [(k, m, inf) for k, e in enumerate(self.inputs)
-                                  for m, inf in drain(e.subscription)]:
+                                  if not e.linked for m, inf in drain(e.subscription)]:
             entry = self.inputs[k]
             entry.received += 1
             entry.window_count += 1
@@ -305,6 +321,10 @@ class InputMux:
     def data_inputs(self) -> list[_Input]:
         """The inputs other than /clock."""
         return [e for e in self.inputs if e.handler is not None]
+
+
+def _no_handler(_msg: Any, _t: float) -> None:
+    """The handler of a linked input: its blocks go to `PayloadNode.on_block` instead."""
 
 
 def _stamp(info: Any, key: str) -> int:

@@ -115,6 +115,7 @@ from excavator_payload.derivatives import GAP_FACTOR, StreamingSavitzkyGolay
 from excavator_payload.estimation import LoadTerms
 from excavator_payload.lifts import Uncertainty, model_uncertainty
 from excavator_payload.model import ROOT as MODEL_ROOT
+from excavator_payload.nodes.chain import JointBlock
 from excavator_payload.nodes.common import RESET_SERVICE, PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (
     JointRows,
@@ -390,8 +391,11 @@ class PayloadEstimator(PayloadNode):
         return model_uncertainty(self.model)
 
     def connect(self) -> None:
-        self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS,
-                     self._on_torques, raw=True, wakes=not self.chained)
+        if self.chained:
+            self.mux.link('joint_torques', self.topics['joint_torques'])
+        else:
+            self.mux.add('joint_torques', JointState, self.topics['joint_torques'], STREAM_QOS,
+                         self._on_torques, raw=True)
         self.mass_pub = self.publisher(Float64, self.topics['mass'], MASS_QOS)
         self.lift_pub = self.publisher(Float64, self.topics['lift'], LIFT_QOS)
         self.total_pub = self.publisher(Float64, self.topics['truck_total'], TOTAL_QOS)
@@ -437,7 +441,16 @@ class PayloadEstimator(PayloadNode):
         self._publish_total()
 
     def _on_torques(self, raw: bytes, _t: float) -> None:
-        rows = checked_rows(decode_joint_state(raw), need_effort=True)
+        self._accept(checked_rows(decode_joint_state(raw), need_effort=True))
+
+    def on_block(self, block: JointBlock) -> None:
+        assert block.effort is not None
+        for t, p, v, e in zip(block.t.tolist(), block.position.tolist(),
+                              block.velocity.tolist(), block.effort.tolist(), strict=True):
+            self._accept(JointRows(t, tuple(p), tuple(v), tuple(e)))
+
+    def _accept(self, rows: JointRows) -> None:
+        """One joint-torque sample, through `SampleTimes` into the pending ones."""
         if not rows_finite(rows):
             self.invalid_inputs += 1
         for t, held in self.sample_times.push(rows.stamp, rows):

@@ -4,7 +4,8 @@ Subscribes the contract's five topics (sensor-data QoS, taken serialized and
 decoded in `conversions`), pairs them with `samples.LatestPairer` (each
 pressure message is a sample, its receive time the sample time, each IMU's
 latest message received before it), runs `kinematics.arm_state` and
-publishes `sensor_msgs/JointState` on `topics.joint_states` with
+publishes `sensor_msgs/JointState` on `topics.joint_states` (in `payload_pipeline`
+it hands them to the torque node in process: `nodes/chain.py`) with
 header.stamp = that receive time, names `conversions.JOINT_NAMES`, position
 [θ2, θ3, θ4, φ, ρ, 0], velocity [θ̇2, θ̇3, θ̇4, ε̇_cabin, 0, ω_s] (gyro based),
 no effort. Bad messages (NaN/inf, zero or non-unit quaternion, pressures not
@@ -36,6 +37,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import kinematics
+from excavator_payload.nodes.chain import JointBlock
 from excavator_payload.nodes.common import PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (
     decode_imu,
@@ -157,10 +159,12 @@ class SensorIngest(PayloadNode):
             pos[np.array(invalid)] = np.nan
             vel[np.array(invalid)] = np.nan
         topic = self.topics['joint_states']
-        for k in range(len(rows)):
-            self.output.publish(encode_joint_state(float(samples.t[k]), pos[k].tolist(),
-                                                   vel[k].tolist()))
-            self.count_published(topic)
+        if self.listened(self.output):
+            t, p, v = samples.t.tolist(), pos.tolist(), vel.tolist()
+            for k in range(len(rows)):
+                self.output.publish(encode_joint_state(t[k], p[k], v[k]))
+            self.count_published(topic, len(rows))
+        self.hand_over(topic, JointBlock(samples.t, pos, vel, pressures=samples.pressures))
 
     def extra_status(self) -> Extra:
         extra = self.faults.extra([('samples_before_all_imus', str(self.waiting)),

@@ -6,7 +6,10 @@ receive time (on the same ROS time base) is nearest the joint state's stamp,
 i.e. the latest pressure message at that instant. `cylinders.joint_torques`
 gives the torques; the JointState goes out on `topics.joint_torques` with the
 same header, names, position and velocity and effort [τ2, τ3, τ4, 0, 0, 0]
-(NaN where the angles are unknown: an invalid sample downstream).
+(NaN where the angles are unknown: an invalid sample downstream). In
+`payload_pipeline` the ingest hands it the joint states with the pressures each
+was paired with, and it hands the torques to the estimator, in process
+(`nodes/chain.py`).
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from excavator_payload import cylinders
+from excavator_payload.nodes.chain import JointBlock
 from excavator_payload.nodes.common import PayloadNode, run_nodes
 from excavator_payload.nodes.conversions import (
     BadMessage,
@@ -52,13 +56,17 @@ class TorqueComputation(PayloadNode):
         self._times: list[float] = []
         self._values: list[tuple[float, ...]] = []
         self._pending: list[tuple[JointRows, tuple[float, ...]]] = []
+        self._blocks: list[JointBlock] = []
         self.faults = Faults()
 
     def connect(self) -> None:
-        self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS,
-                     self._on_pressure, raw=True, priority=0, clocked=True, wakes=False)
-        self.mux.add('joint_states', JointState, self.topics['joint_states'], STREAM_QOS,
-                     self._on_joint_state, raw=True, priority=1, wakes=not self.chained)
+        if self.chained:
+            self.mux.link('joint_states', self.topics['joint_states'])
+        else:
+            self.mux.add('pressures', Float64MultiArray, self.topics['pressures'], SENSOR_QOS,
+                         self._on_pressure, raw=True, priority=0, clocked=True, wakes=False)
+            self.mux.add('joint_states', JointState, self.topics['joint_states'], STREAM_QOS,
+                         self._on_joint_state, raw=True, priority=1)
         self.output = self.publisher(JointState, self.topics['joint_torques'], STREAM_QOS)
 
     def _on_pressure(self, raw: bytes, t: float) -> None:
@@ -97,19 +105,36 @@ class TorqueComputation(PayloadNode):
                     best, best_dt = self._values[j], dt
         return best
 
+    def on_block(self, block: JointBlock) -> None:
+        self._blocks.append(block)
+
     def on_batch(self) -> None:
-        if not self._pending:
-            return
-        pending, self._pending = self._pending, []
-        theta = np.array([rows.position[0:3] for rows, _ in pending])
+        if self._pending:
+            pending, self._pending = self._pending, []
+            self._blocks.append(JointBlock(
+                np.array([rows.stamp for rows, _ in pending]),
+                np.array([rows.position for rows, _ in pending]),
+                np.array([rows.velocity for rows, _ in pending]),
+                pressures=np.array([p for _, p in pending])))
+        for block in self._blocks:
+            self._torques(block)
+        self._blocks.clear()
+
+    def _torques(self, block: JointBlock) -> None:
+        """τ2, τ3, τ4 of a block's samples, published (when `listened`) and handed on."""
+        assert block.pressures is not None
         with np.errstate(invalid='ignore', divide='ignore'):
-            tau = cylinders.joint_torques(self.machine, theta, np.array([p for _, p in pending]))
+            tau = cylinders.joint_torques(self.machine, block.position[:, 0:3], block.pressures)
+        effort = np.zeros_like(block.position)
+        effort[:, 0:3] = tau
         topic = self.topics['joint_torques']
-        for k, (rows, _) in enumerate(pending):
-            effort = (float(tau[k, 0]), float(tau[k, 1]), float(tau[k, 2]), 0.0, 0.0, 0.0)
-            self.output.publish(encode_joint_state(rows.stamp, rows.position,
-                                                   rows.velocity, effort))
-            self.count_published(topic)
+        if self.listened(self.output):
+            t, p, v, e = (block.t.tolist(), block.position.tolist(), block.velocity.tolist(),
+                          effort.tolist())
+            for k in range(len(block)):
+                self.output.publish(encode_joint_state(t[k], p[k], v[k], e[k]))
+            self.count_published(topic, len(block))
+        self.hand_over(topic, JointBlock(block.t, block.position, block.velocity, effort=effort))
 
     def extra_status(self) -> Extra:
         return self.faults.extra([])
