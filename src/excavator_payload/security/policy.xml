@@ -117,8 +117,9 @@
     </enclave>
 
     <!-- payload_pipeline: the three nodes above in one process, so one identity with the three
-         profiles (kept identical to the enclaves above; the test checks both against the
-         running executables) -->
+         profiles: those of the enclaves above less what the nodes hand each other in process
+         (the torque node and the estimator subscribe to nothing; their /clock is the
+         ingest's); the test checks both against the running executables -->
     <enclave path="/excavator_payload/payload_pipeline">
       <profiles>
         <profile ns="/" node="sensor_ingest">
@@ -146,11 +147,6 @@
           </services>
         </profile>
         <profile ns="/" node="torque_computation">
-          <topics subscribe="ALLOW">
-            <topic>excavator/hydraulics/pressures</topic>
-            <topic>excavator/payload/joint_states</topic>
-            <topic>/clock</topic>
-          </topics>
           <topics publish="ALLOW">
             <topic>excavator/payload/joint_torques</topic>
             <topic>/diagnostics</topic>
@@ -167,10 +163,6 @@
           </services>
         </profile>
         <profile ns="/" node="payload_estimator">
-          <topics subscribe="ALLOW">
-            <topic>excavator/payload/joint_torques</topic>
-            <topic>/clock</topic>
-          </topics>
           <topics publish="ALLOW">
             <topic>excavator/payload/mass</topic>
             <topic>excavator/payload/lift</topic>

@@ -29,12 +29,12 @@ class _Node:
     mux: _Mux = field(default_factory=_Mux)
 
 
-def test_a_ticking_node_is_polled_once_per_tick_and_the_chain_after_it() -> None:
+def test_a_ticking_node_is_polled_once_per_tick() -> None:
     context = Context()
     rclpy.init(context=context, domain_id=private_domain(97))
     try:
-        source, chained = _Node(0.02), _Node(0.0)
-        executor = LeanExecutor(context=context, ticking=[source], chain=[chained])  # type: ignore[list-item]
+        source = _Node(0.02)
+        executor = LeanExecutor(context=context, ticking=[source])  # type: ignore[list-item]
         spins = 0
         start = time.monotonic()
         while time.monotonic() - start < 1.0:
@@ -48,4 +48,3 @@ def test_a_ticking_node_is_polled_once_per_tick_and_the_chain_after_it() -> None
     gaps = [b - a for a, b in zip(ticks, ticks[1:])]
     assert min(gaps) >= 0.015, 'never two polls within one tick'
     assert spins <= 3 * len(ticks) + 30, f'{spins} spins for {len(ticks)} ticks: the executor spins'
-    assert len(chained.mux.polls) >= len(ticks), 'the chain is polled after every tick'

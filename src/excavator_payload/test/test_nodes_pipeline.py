@@ -19,7 +19,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.context import Context
 from rosbags.highlevel import AnyReader
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -33,7 +33,7 @@ from excavator_payload.nodes.common import RESET_SERVICE
 from excavator_payload.nodes.conversions import BadMessage
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.payload_estimator import PayloadEstimator
-from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, SENSOR_QOS, TOTAL_QOS
+from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, SENSOR_QOS, STREAM_QOS, TOTAL_QOS
 from excavator_payload.live.replay import BagReplay
 from excavator_payload.nodes.sensor_ingest import SensorIngest
 from excavator_payload.nodes.torque_computation import TorqueComputation
@@ -442,6 +442,54 @@ def test_diagnostics_carry_each_node(run: dict) -> None:
     assert estimator['lifts'] == str(len(run['lifts'])) and estimator['truck_total_kg'] == '0.0'
     assert run['masses'] > 0.5 * run['sent'][Topics().pressures]
     assert run['alive'] and all(code == 0 for code in run['exit_codes'])
+
+
+def test_the_pipeline_hands_its_samples_over_in_process(pipeline_run: dict) -> None:
+    """In payload_pipeline every sample goes from node to node in process, none lost, and nothing goes
+    out on the intermediate topics while nobody outside listens to them."""
+    values = {name: key_values(pipeline_run['diagnostics'][f'excavator_payload/{name}']) for name in NODE_NAMES}
+    samples = pipeline_run['received'][Topics().pressures]
+    for topic, src, dst in (('/excavator/payload/joint_states', 'sensor_ingest', 'torque_computation'),
+                            ('/excavator/payload/joint_torques', 'torque_computation', 'payload_estimator')):
+        assert values[src][f'handed_over {topic}'] == values[dst][f'received {topic}'] == str(samples), topic
+        assert f'published {topic}' not in values[src], values[src]
+    assert f'received {Topics().pressures}' not in values['torque_computation']
+
+
+def test_the_pipeline_publishes_its_intermediate_topics_to_a_listener(params_yaml: Path) -> None:
+    """With a subscriber on joint_states and joint_torques, payload_pipeline publishes every sample on
+    both, as the separate nodes do: one message per pressure message, in order, the torques' stamps
+    and joint rows those of the joint states."""
+    domain = private_domain(95)
+    listener = Listener(domain)
+    got: dict[str, list[JointState]] = {'states': [], 'torques': []}
+    listener.node.create_subscription(JointState, '/excavator/payload/joint_states', got['states'].append,
+                                      STREAM_QOS)
+    listener.node.create_subscription(JointState, '/excavator/payload/joint_torques', got['torques'].append,
+                                      STREAM_QOS)
+    nodes = NodeProcesses(MACHINE, params_yaml, domain, pipeline=True, sim_time=True)
+    try:
+        nodes.start()
+        assert listener.wait_for_nodes(NODE_NAMES), nodes.output()
+        replay = BagReplay(listener.node, BAGS / 'static_empty', RATE)
+        assert replay.wait_for_subscribers(30.0), nodes.output()
+        sent = dict(replay.play())
+        listener.wait_settled(sent[Topics().pressures])
+        values = key_values(listener.latest['excavator_payload/sensor_ingest'])
+        assert nodes.alive(), nodes.output()
+    finally:
+        nodes.close()
+        listener.close()
+    n = int(values[f'received {Topics().pressures}'])
+    assert n > 0.99 * sent[Topics().pressures]
+    states, torques = got['states'], got['torques']
+    assert len(states) == len(torques) == n == int(values['published /excavator/payload/joint_states'])
+    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
+    assert all(stamp(a) < stamp(b) for a, b in zip(states, states[1:]))
+    for a, b in zip(states, torques, strict=True):
+        assert stamp(a) == stamp(b) and list(a.position) == list(b.position) and list(a.velocity) == list(b.velocity)
+    effort = np.array([m.effort for m in torques[len(torques) // 2:]])
+    assert effort.shape[1] == 6 and np.isfinite(effort[:, :3]).all() and (effort[:, 3:] == 0.0).all()
 
 
 def test_no_message_lost_at_5x(params_yaml: Path) -> None:
