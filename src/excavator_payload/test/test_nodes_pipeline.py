@@ -30,7 +30,7 @@ from excavator_payload.bags import TYPESTORE, Topics
 from excavator_payload.live.processes import NodeProcesses, executable, private_domain, ros_env
 from excavator_payload.live.session import Session
 from excavator_payload.nodes.common import RESET_SERVICE
-from excavator_payload.nodes.conversions import BadMessage
+from excavator_payload.nodes.conversions import BadMessage, decode_joint_state
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.payload_estimator import PayloadEstimator
 from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, SENSOR_QOS, STREAM_QOS, TOTAL_QOS
@@ -458,36 +458,42 @@ def test_the_pipeline_hands_its_samples_over_in_process(pipeline_run: dict) -> N
 
 def test_the_pipeline_publishes_its_intermediate_topics_to_a_listener(params_yaml: Path) -> None:
     """With a subscriber on joint_states and joint_torques, payload_pipeline publishes every sample on
-    both, as the separate nodes do: one message per pressure message, in order, the torques' stamps
-    and joint rows those of the joint states."""
+    both, as the separate nodes do: one message per pressure message, in order, each torque message
+    with the stamp and joint rows of its joint state. (What the nodes published is counted on their
+    /diagnostics; this listener shares its process with the player and may miss a few at 4x.)"""
     domain = private_domain(95)
     listener = Listener(domain)
-    got: dict[str, list[JointState]] = {'states': [], 'torques': []}
-    listener.node.create_subscription(JointState, '/excavator/payload/joint_states', got['states'].append,
-                                      STREAM_QOS)
-    listener.node.create_subscription(JointState, '/excavator/payload/joint_torques', got['torques'].append,
-                                      STREAM_QOS)
+    got: dict[str, list[bytes]] = {'states': [], 'torques': []}
+    subs = [listener.node.create_subscription(JointState, f'/excavator/payload/{topic}', got[key].append,
+                                              STREAM_QOS, raw=True)
+            for topic, key in (('joint_states', 'states'), ('joint_torques', 'torques'))]
     nodes = NodeProcesses(MACHINE, params_yaml, domain, pipeline=True, sim_time=True)
     try:
         nodes.start()
         assert listener.wait_for_nodes(NODE_NAMES), nodes.output()
+        end = time.monotonic() + 30
+        while not all(sub.get_publisher_count() for sub in subs) and time.monotonic() < end:
+            time.sleep(0.05)
+        time.sleep(1.0)  # matched both ways
         replay = BagReplay(listener.node, BAGS / 'static_empty', RATE)
         assert replay.wait_for_subscribers(30.0), nodes.output()
         sent = dict(replay.play())
         listener.wait_settled(sent[Topics().pressures])
-        values = key_values(listener.latest['excavator_payload/sensor_ingest'])
+        values = {name: key_values(listener.latest[f'excavator_payload/{name}']) for name in NODE_NAMES}
         assert nodes.alive(), nodes.output()
     finally:
         nodes.close()
         listener.close()
-    n = int(values[f'received {Topics().pressures}'])
+    n = int(values['sensor_ingest'][f'received {Topics().pressures}'])
     assert n > 0.99 * sent[Topics().pressures]
-    states, torques = got['states'], got['torques']
-    assert len(states) == len(torques) == n == int(values['published /excavator/payload/joint_states'])
-    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731
-    assert all(stamp(a) < stamp(b) for a, b in zip(states, states[1:]))
-    for a, b in zip(states, torques, strict=True):
-        assert stamp(a) == stamp(b) and list(a.position) == list(b.position) and list(a.velocity) == list(b.velocity)
+    assert values['sensor_ingest']['published /excavator/payload/joint_states'] == str(n)
+    assert values['torque_computation']['published /excavator/payload/joint_torques'] == str(n)
+    states = {m.stamp: m for m in map(decode_joint_state, got['states'])}
+    torques = [decode_joint_state(raw) for raw in got['torques']]
+    assert min(len(states), len(torques)) > 0.99 * n
+    assert list(states) == sorted(states) and all(m.stamp in states for m in torques)
+    rows = lambda ms: np.array([(m.stamp, *m.position, *m.velocity) for m in ms])  # noqa: E731
+    np.testing.assert_array_equal(rows(states[m.stamp] for m in torques), rows(torques))  # NaN too
     effort = np.array([m.effort for m in torques[len(torques) // 2:]])
     assert effort.shape[1] == 6 and np.isfinite(effort[:, :3]).all() and (effort[:, 3:] == 0.0).all()
 
