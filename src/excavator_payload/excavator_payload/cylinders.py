@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .kinematics import FloatArray, cross2, rocker_and_ratio, rocker_angle_from_bucket, rotate
+from .kinematics import FloatArray, rocker_and_ratio, rocker_angle_from_bucket, rotate
 
 if TYPE_CHECKING:
     from .machine import Machine
@@ -107,22 +107,28 @@ def cylinder_lengths(machine: Machine, theta: ArrayLike,
 def length_jacobians(machine: Machine, theta: ArrayLike) -> FloatArray:
     """∂ℓ/∂θj (N, 3) of each cylinder with respect to its own joint, closed form [m/rad].
 
-    The bucket cylinder on the rocker goes through the linkage: ∂ℓ/∂θr · dθr/dθ4.
+    The bucket cylinder on the rocker goes through the linkage: ∂ℓ/∂θr · dθr/dθ4. The three
+    cylinders in one pass (columns), as the nodes call this twice per block.
     """
     t = _theta(theta)
-    angles = [t[..., 0], t[..., 1], t[..., 2]]
+    angles = t
     ratio = None
-    if pin_geometry(machine, 'bucket').on_rocker:
+    pins = [pin_geometry(machine, name) for name in CYLINDERS]
+    if pins[2].on_rocker:
         assert machine.linkage is not None
-        angles[2], ratio = rocker_and_ratio(machine.linkage, machine.a3, t[..., 2])
-    out = np.empty(t.shape)
+        angles = t.copy()
+        angles[..., 2], ratio = rocker_and_ratio(machine.linkage, machine.a3, t[..., 2])
+    base, pivot, rod = (np.array([getattr(g, k) for g in pins]).T
+                        for k in ('base', 'pivot', 'rod_end'))
+    c, s = np.cos(angles), np.sin(angles)
+    arm_x = c * rod[0] - s * rod[1]
+    arm_z = s * rod[0] + c * rod[1]
+    dx = pivot[0] + arm_x - base[0]
+    dz = pivot[1] + arm_z - base[1]
     with np.errstate(invalid='ignore', divide='ignore'):
-        for k, (name, angle) in enumerate(zip(CYLINDERS, angles, strict=True)):
-            g = pin_geometry(machine, name)
-            arm = rotate(angle, g.rod_end)
-            q = g.pivot + arm
-            dl = cross2(arm, q - g.base) / np.hypot(q[..., 0] - g.base[0], q[..., 1] - g.base[1])
-            out[..., k] = dl * ratio if g.on_rocker and ratio is not None else dl
+        out: FloatArray = (arm_x * dz - arm_z * dx) / np.hypot(dx, dz)
+    if ratio is not None:
+        out[..., 2] *= ratio
     return out
 
 
