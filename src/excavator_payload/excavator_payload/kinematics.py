@@ -165,19 +165,30 @@ def _four_bar_from_bucket(linkage: Linkage, a3: float,
     (M - P) x (L - M) = (M - P) x (L - P) has opposite signs on them and the branch
     picks exactly one. NaN where the circles do not meet.
     """
-    p = np.asarray(linkage.rocker_pivot, dtype=float)
-    j4 = np.array([a3, 0.0])
+    theta_r, mx, mz, lx, lz = _four_bar_xz(linkage, a3, theta4)
+    return theta_r, _pair(mx, mz), _pair(lx, lz)
+
+
+def _four_bar_xz(linkage: Linkage, a3: float, theta4: ArrayLike) -> tuple[FloatArray, ...]:
+    """`_four_bar_from_bucket` as (θr, M_x, M_z, L_x, L_z): the same operations on x and z
+    arrays, without building (..., 2) pairs (the nodes close the four-bar for every block)."""
+    px, pz = (float(v) for v in linkage.rocker_pivot)
+    bx, bz = (float(v) for v in linkage.bucket_pin)
     th4 = np.asarray(theta4, dtype=float)
-    l_pt = j4 + rotate(th4, linkage.bucket_pin)
-    w = l_pt - p
+    c, s = np.cos(th4), np.sin(th4)
+    lx = a3 + (c * bx - s * bz)
+    lz = 0.0 + (s * bx + c * bz)
+    wx, wz = lx - px, lz - pz
     with np.errstate(invalid='ignore', divide='ignore'):
-        d = _norm2(w)
-        u = w / d[..., None]
+        d = np.hypot(wx, wz)
+        ux, uz = wx / d, wz / d
         along = (linkage.rocker_length ** 2 - linkage.link_length ** 2 + d * d) / (2.0 * d)
         h = np.sqrt(linkage.rocker_length ** 2 - along * along)
-        m = p + along[..., None] * u - (linkage.branch * h)[..., None] * _perp(u)
-    theta_r = wrap_angle(np.arctan2(m[..., 1] - p[1], m[..., 0] - p[0]))
-    return theta_r, m, l_pt
+        bh = linkage.branch * h
+        mx = px + along * ux - bh * -uz
+        mz = pz + along * uz - bh * ux
+    theta_r = wrap_angle(np.arctan2(mz - pz, mx - px))
+    return theta_r, mx, mz, lx, lz
 
 
 def rocker_angle_from_bucket(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArray:
@@ -243,11 +254,12 @@ def rocker_and_ratio(linkage: Linkage, a3: float,
                      theta4: ArrayLike) -> tuple[FloatArray, FloatArray]:
     """(θr, dθr/dθ4) at bucket angles θ4 from one closure of the four-bar (see the two functions
     above)."""
-    p = np.asarray(linkage.rocker_pivot, dtype=float)
-    j4 = np.array([a3, 0.0])
-    theta_r, m, l_pt = _four_bar_from_bucket(linkage, a3, theta4)
+    px, pz = (float(v) for v in linkage.rocker_pivot)
+    theta_r, mx, mz, lx, lz = _four_bar_xz(linkage, a3, theta4)
+    ex, ez = lx - mx, lz - mz
     with np.errstate(invalid='ignore', divide='ignore'):
-        return theta_r, cross2(l_pt - j4, l_pt - m) / cross2(m - p, l_pt - m)
+        ratio = ((lx - a3) * ez - (lz - 0.0) * ex) / ((mx - px) * ez - (mz - pz) * ex)
+    return theta_r, ratio
 
 
 def four_bar_cross(linkage: Linkage, a3: float, theta4: ArrayLike) -> FloatArray:
