@@ -2,16 +2,18 @@
 
 The same three node classes, in one single-threaded executor
 (`common.LeanExecutor`, a SingleThreadedExecutor with a lean data path): the
-ingest takes what arrived every 20 ms (its tick), and the torque node and the
-estimator take their input right after the node before them published it
-instead of waking the executor for it, so a tick's samples go through the
-three in one numpy pass each. Why: the callbacks are GIL-bound Python, so a
+ingest takes what arrived every 20 ms (its tick) and hands the block to the
+torque node, which hands its torques to the estimator, in process
+(`nodes/chain.py`: no JointState per sample and hop; the intermediate topics
+go out only while something else subscribes), so a tick's samples go through
+the three in one numpy pass each. Why: the callbacks are GIL-bound Python, so a
 MultiThreadedExecutor adds thread hand-offs and no throughput, and the cost
 per numpy pass (call overhead, not arithmetic) dominates. Measured on the
 2-vCPU reference VM, the cycles bag at 1x, CPU of this process: rclpy's
 SingleThreadedExecutor 66-75 %, MultiThreadedExecutor 70-87 %, LeanExecutor
-waking on each pressure message 41-47 %, ticking 29-35 %
-(`benchmarks/live_stages.py` says where it goes).
+waking on each pressure message 41-47 %, ticking 29-35 %, ticking with the
+DDS hops between the nodes 23 % (`make bench`; `benchmarks/live_stages.py` says
+where it goes).
 """
 from __future__ import annotations
 
