@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
 from excavator_payload.errors import UserError
+from excavator_payload.threads import single_blas_thread
 
 VERBS: tuple[tuple[str, str, str], ...] = (
     ('simulate', 'excavator_payload.simulation.command',
@@ -72,16 +72,9 @@ def _verb(argv: Sequence[str]) -> str:
     return next((a for a in argv if not a.startswith('-')), '')
 
 
-BLAS_THREADS = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
-"""Set to 1 (unless set) before any verb imports numpy: the suite's matrices are small (a lift's
-k×k random effects, a 30-parameter fit), where BLAS threads cost more than they save, tens of ms a
-solve on a busy machine; `estimate --jobs N` runs N processes instead."""
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    for name in BLAS_THREADS:
-        os.environ.setdefault(name, '1')
+    single_blas_thread()  # before any verb imports numpy
     parser = build_parser(_verb(argv))
     args = parser.parse_args(argv)
     try:
