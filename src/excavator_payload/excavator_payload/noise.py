@@ -147,17 +147,67 @@ def features(jac: Array, ldot: Array, v_hold: float) -> Array:
     return out
 
 
+def nnls(a: Array, b: Array, maxiter: int) -> Array:
+    """x ≥ 0 of min ‖ax − b‖: Lawson and Hanson's active set, as scipy.optimize.nnls, with the
+    subproblems solved on the triangular factor of [a b] (the same minimiser; importing
+    scipy.optimize costs more than the whole noise fit).
+
+    The dual aᵀ(b − ax) picks the column to enter (the first of equal ones). It enters only when
+    of positive tentative value and not within 1e-10 of the span of those in: collinear features
+    (two cylinders that always rest together) leave the minimiser not unique, and the column
+    that came first keeps their share. RuntimeError after `maxiter` inner iterations.
+    """
+    n = a.shape[1]
+    rb = np.asarray(np.linalg.qr(np.column_stack([a, b]), mode='r'))
+    r, qb = rb[:n, :n], rb[:n, n]
+    tol = 10.0 * np.finfo(float).eps * float(np.max(np.sum(np.abs(r), axis=0))) * max(a.shape)
+    x = np.zeros(n)
+    passive = np.zeros(n, dtype=bool)
+    rejected = np.zeros(n, dtype=bool)
+    w = a.T @ b
+    iterations = 0
+    while True:
+        free = ~passive & ~rejected
+        j = int(np.argmax(np.where(free, w, -np.inf)))
+        if not free[j] or w[j] <= tol:
+            return x
+        trial = passive.copy()
+        trial[j] = True
+        s = np.zeros(n)
+        s[trial] = np.linalg.lstsq(r[:, trial], qb, rcond=None)[0]
+        inside = (r[:, passive] @ np.linalg.lstsq(r[:, passive], r[:, j], rcond=None)[0]
+                  if passive.any() else np.zeros(n))
+        if not (np.linalg.norm(r[:, j] - inside) > 1e-10 * np.linalg.norm(r[:, j]) and s[j] > 0):
+            rejected[j] = True
+            continue
+        rejected[:] = False
+        passive = trial
+        while not np.all(s[passive] > 0):
+            iterations += 1
+            if iterations >= maxiter:
+                raise RuntimeError('nnls: maximum number of iterations reached')
+            neg = np.flatnonzero(passive & (s <= 0))
+            ratio = x[neg] / (x[neg] - s[neg])
+            k = int(np.argmin(ratio))
+            x = x + float(ratio[k]) * (s - x)
+            x[neg[k]] = 0.0
+            passive &= x > 0
+            x[~passive] = 0.0
+            s = np.zeros(n)
+            s[passive] = np.linalg.lstsq(r[:, passive], qb, rcond=None)[0]
+        x = s
+        w = a.T @ (b - a @ x)
+
+
 def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> NoiseModel:
     """The coefficients from residuals (N,3) of an empty-arm fit at levers and rod speeds (N,3)."""
-    from scipy.optimize import nnls  # offline only: the nodes load no scipy
-
     f = features(jac, ldot, v_hold)
     coef = np.zeros((3, N_FEATURES))
     for r in range(3):
         a = f[:, r, :]
         scale = np.sqrt(np.mean(a * a, axis=0))
         used = scale > 0
-        sol, _ = nnls(a[:, used] / scale[used], residuals[:, r] ** 2, maxiter=50 * N_FEATURES)
+        sol = nnls(a[:, used] / scale[used], residuals[:, r] ** 2, 50 * N_FEATURES)
         coef[r, used] = sol / scale[used]
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))

@@ -4,7 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from excavator_payload.noise import DECOUPLING, N_FEATURES, NoiseModel, correlation_time, features, fit
+from excavator_payload.noise import (
+    DECOUPLING,
+    N_FEATURES,
+    NoiseModel,
+    correlation_time,
+    features,
+    fit,
+    nnls,
+)
 
 RATE = 200.0
 
@@ -48,6 +56,23 @@ def test_fit_separates_held_forces_from_noise():
     np.testing.assert_allclose(s[held, 2, 0], np.sqrt(c[2, 1]) * 0.8)
     assert np.all(s[:, 0, 0] == 0.0)  # the boom's cylinder is not in the τ4 row
     assert model.correlation_s[2] == pytest.approx(1.0 / RATE, rel=0.5)  # white once the rests are out
+
+
+def test_nnls_is_scipys():
+    """The same minimiser as scipy.optimize.nnls, bounds active or not, and its first column of a
+    collinear pair (the share the other would take is the same fit)."""
+    from scipy.optimize import nnls as scipy_nnls
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = rng.normal(size=(500, 6)) * rng.uniform(0.1, 10.0, 6)
+        b = a @ rng.normal(size=6) + rng.normal(size=500)
+        np.testing.assert_allclose(nnls(a, b, 60), scipy_nnls(a, b, maxiter=60)[0], rtol=1e-12,
+                                   atol=1e-12)
+    a = np.column_stack([np.ones(100), np.arange(100.0) % 2, np.ones(100)])
+    x = nnls(a, 3.0 + np.arange(100.0) % 2, 30)
+    np.testing.assert_allclose(x, [3.0, 1.0, 0.0], atol=1e-12)
+    assert np.all(nnls(a, -np.ones(100), 30) == 0.0)
 
 
 def test_features_follow_the_decoupling():
