@@ -37,6 +37,7 @@ per-sample variances up into a lift's.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
@@ -107,8 +108,11 @@ class NoiseModel:
     def parts(self, jac: Array, ldot: Array) -> tuple[Array, Array]:
         """The independent variance d (N,3) per row and the random effects' amplitudes s (N,3 rows,
         N_EFFECTS): the three cylinders' held forces, then their curves' misfit."""
-        lever = zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :]
-        h = self.resting(ldot)[:, None, :]
+        return self.parts_at(zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :],
+                             self.resting(ldot)[:, None, :])
+
+    def parts_at(self, lever: Array, h: Array) -> tuple[Array, Array]:
+        """`parts` from the levers into the rows (N,3,3) and h (N,1,3)."""
         c = self.coefficients
         slide = 1.0 - h
         d = np.maximum(c[:, 0] + np.sum(lever * lever * (c[None, :, 4:7] * slide
@@ -133,13 +137,38 @@ class NoiseModel:
         return NoiseModel(c, np.zeros(3) if correlation_s is None else correlation_s)
 
 
+@dataclass(frozen=True)
+class Levers:
+    """What the noise model needs of a set of samples: each cylinder's lever into each row
+    D_rk·∂ℓ_k/∂θ_k (N,3 rows,3 cylinders), h (N,3) at v_hold, and the rod speeds (N,3). Formed
+    once for identify's repeated fits on the same samples."""
+
+    lever: Array
+    h: Array
+    ldot: Array
+    v_hold: float
+
+    @staticmethod
+    def of(jac: Array, ldot: Array, v_hold: float) -> Levers:
+        ldot = np.asarray(ldot, dtype=float)
+        return Levers(zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :],
+                      np.exp(-(zero_nan(ldot) / v_hold) ** 2), ldot, v_hold)
+
+    def take(self, rows: NDArray[np.intp]) -> Levers:
+        return Levers(self.lever[rows], self.h[rows], self.ldot[rows], self.v_hold)
+
+
 def features(jac: Array, ldot: Array, v_hold: float) -> Array:
     """(N,3,N_FEATURES): 1, then per cylinder h², (1 − h) and 4h(1 − h) times its lever into the
     row, squared."""
-    jac = np.nan_to_num(np.asarray(jac, dtype=float))
-    hold = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / v_hold) ** 2)[:, None, :]
-    lever2 = (jac[:, None, :] * DECOUPLING[None, :, :]) ** 2
-    out = np.empty((jac.shape[0], 3, N_FEATURES))
+    return features_of(Levers.of(jac, ldot, v_hold))
+
+
+def features_of(levers: Levers) -> Array:
+    """`features` of samples' `Levers`."""
+    lever2 = levers.lever ** 2
+    hold = levers.h[:, None, :]
+    out = np.empty((lever2.shape[0], 3, N_FEATURES))
     out[:, :, 0] = 1.0
     out[:, :, 1:4] = lever2 * hold * hold
     out[:, :, 4:7] = lever2 * (1.0 - hold)
@@ -201,7 +230,13 @@ def nnls(a: Array, b: Array, maxiter: int) -> Array:
 
 def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> NoiseModel:
     """The coefficients from residuals (N,3) of an empty-arm fit at levers and rod speeds (N,3)."""
-    f = features(jac, ldot, v_hold)
+    return fit_at(residuals, Levers.of(jac, ldot, v_hold), dt)
+
+
+def fit_at(residuals: Array, levers: Levers, dt: float,
+           features: Array | None = None) -> NoiseModel:
+    """`fit` at samples' `Levers` (and their `features_of`, when already formed)."""
+    f = features_of(levers) if features is None else features
     coef = np.zeros((3, N_FEATURES))
     for r in range(3):
         a = f[:, r, :]
@@ -211,36 +246,38 @@ def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> 
         coef[r, used] = sol / scale[used]
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
-    model = NoiseModel(coef, np.zeros(3), v_hold)
-    z = residuals / np.sqrt(model.variance(jac, ldot))
-    hold = model.resting(ldot)
+    model = NoiseModel(coef, np.zeros(3), levers.v_hold)
+    d, s = model.parts_at(levers.lever, levers.h[:, None, :])
+    var: Array = d + np.sum(s * s, axis=2)
+    z = residuals / np.sqrt(var)
+    hold = levers.h
     corr = np.ones(3)
     for r in range(3):
         sliding = np.all((hold < SLIDING) | (DECOUPLING[r] == 0.0), axis=1)
         corr[r] = (correlation_time(z[sliding, r]) if sliding.sum() > 100
                    else correlation_time(z[:, r]))
-    return NoiseModel(coef, corr * dt, v_hold, _misfit(residuals, jac, ldot, hold, model, corr))
+    return NoiseModel(coef, corr * dt, levers.v_hold, _misfit(residuals, levers, var, corr))
 
 
-def _misfit(residuals: Array, jac: Array, ldot: Array, hold: Array, model: NoiseModel,
-            corr: Array) -> Array:
+def _misfit(residuals: Array, levers: Levers, var: Array, corr: Array) -> Array:
     """form (3 rows, 3 cylinders) [N²]: the variance of the mean residual force over rod-speed
     bands, less what the noise alone would give a band of that many (correlated) samples."""
     form = np.zeros((3, 3))
-    lever = np.nan_to_num(jac)[:, None, :] * DECOUPLING[None, :, :]
-    var = model.variance(jac, ldot)
-    band = np.digitize(ldot, SPEED_BANDS)
+    lever = levers.lever
+    band = np.digitize(levers.ldot, SPEED_BANDS)
     for r in range(3):
         for k in range(3):
             if DECOUPLING[r, k] == 0.0:
                 continue
-            sliding = (hold[:, k] < SLIDING) & (np.abs(lever[:, r, k]) > 0)
+            sliding = np.flatnonzero((levers.h[:, k] < SLIDING) & (np.abs(lever[:, r, k]) > 0))
+            order = sliding[np.argsort(band[sliding, k], kind='stable')]
+            edges = np.searchsorted(band[order, k], np.arange(1, len(SPEED_BANDS) + 1))
             means, expected, counts = [], [], []
-            for b in range(1, len(SPEED_BANDS)):
-                s = sliding & (band[:, k] == b)
-                n = int(s.sum())
+            for lo, hi in pairwise(edges.tolist()):
+                n = hi - lo
                 if n < 50:
                     continue
+                s = order[lo:hi]
                 force = residuals[s, r] / lever[s, r, k]
                 means.append(float(np.mean(force)))
                 expected.append(float(np.mean(var[s, r] / lever[s, r, k] ** 2)) * corr[r] / n)
