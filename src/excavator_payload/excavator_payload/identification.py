@@ -302,24 +302,24 @@ class Rests:
         """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
 
         Each rest's sums over its samples by np.bincount: the samples in order, as np.add.at
-        adds them, in less time.
+        adds them, in less time; all columns of AᵀD⁻¹S in one (bin rest·P + column).
         """
         k_total = self.count
-        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros(k_total * k_total),
-                         np.zeros(k_total))
+        p = a.shape[-1]
+        ats, sts, stb = (np.zeros(k_total * p), np.zeros(k_total * k_total), np.zeros(k_total))
         for k in range(3):
-            held = self.index[:, k] >= 0
-            rest = self.index[held, k]
-            qs = q[held] * self.amplitude[held, :, k]
-            ats += np.column_stack([np.bincount(rest, column, k_total)
-                                    for column in np.einsum('mrp,mr->pm', a[held], qs)])
+            held = np.flatnonzero(self.index[:, k] >= 0)
+            index, amplitude = self.index[held], self.amplitude[held]
+            rest = index[:, k]
+            qs = q[held] * amplitude[:, :, k]
+            ats += np.bincount((rest[:, None] * p + np.arange(p)).ravel(),
+                               np.einsum('mrp,mr->mp', a[held], qs).ravel(), k_total * p)
             stb += np.bincount(rest, np.sum(qs * b[held], axis=1), k_total)
             for j in range(3):
-                both = held & (self.index[:, j] >= 0)
-                sts += np.bincount(self.index[both, k] * k_total + self.index[both, j],
-                                   np.sum(q[both] * self.amplitude[both, :, k]
-                                          * self.amplitude[both, :, j], axis=1), k_total ** 2)
-        return ats.T, sts.reshape(k_total, k_total), stb
+                both = index[:, j] >= 0
+                sts += np.bincount(rest[both] * k_total + index[both, j],
+                                   np.sum(qs * amplitude[:, :, j], axis=1)[both], k_total ** 2)
+        return ats.reshape(k_total, p).T, sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
