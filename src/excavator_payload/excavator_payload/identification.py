@@ -113,16 +113,20 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     """x, its standard errors, the condition number (column-scaled) and residuals of min ‖√w(Ax −
     b)‖.
 
-    One thin SVD of the column-scaled, weighted matrix gives all three.
+    One SVD of the column-scaled, weighted matrix gives all three: that of R, [R Qᵀb] the
+    triangular factor of [A b] (what LAPACK's thin SVD of a tall A starts from, without forming
+    its U).
     """
     sw = np.ones(len(b)) if w is None else np.sqrt(w)
     aw = a if w is None else a * sw[:, None]
     scale = np.linalg.norm(aw, axis=0)
     scale[scale == 0] = 1.0
-    u, sv, vt = np.linalg.svd(aw / scale, full_matrices=False)
+    p = a.shape[1]
+    rb = np.asarray(np.linalg.qr(np.column_stack([aw / scale, b * sw]), mode='r'))
+    u, sv, vt = np.linalg.svd(rb[:p, :p])
     keep = sv > sv[0] * 1e-12
     inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
-    x = (vt.T @ (inv * (u.T @ (b * sw)))) / scale
+    x = (vt.T @ (inv * (u.T @ rb[:p, p]))) / scale
     resid = b - a @ x
     dof = max(len(b) - a.shape[1], 1)
     sigma2 = float(np.sum((resid * sw) ** 2) / dof)
