@@ -467,12 +467,17 @@ def speed_range(data: DynamicData) -> np.ndarray:
 def fit_friction_shape(data: DynamicData,
                        grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
     """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean
-    r²) of a plain least-squares fit of all parameters, on a thinned set of samples."""
+    r²) of a plain least-squares fit of all parameters, on a thinned set of samples (the rigid-body
+    columns written once, each shape's friction columns beside them)."""
     rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
+    p = data.y.shape[2]
+    a = np.empty((len(rows), 3, len(ALL_NAMES)))
+    a[:, :, :p] = data.y[rows]
+    tau = data.tau[rows].reshape(-1)
 
     def cost(shape: FrictionShape) -> float:
-        a = np.concatenate([data.y[rows], data.friction(shape, rows)], axis=2)
-        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
+        a[:, :, p:] = data.friction(shape, rows)
+        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), tau)
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
     return min(grid, key=cost)
