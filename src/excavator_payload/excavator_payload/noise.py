@@ -58,6 +58,8 @@ cylinders)."""
 SLIDING = 0.1
 """h below which a cylinder counts as sliding (for the correlation time and the rests'
 boundaries)."""
+COLUMNS_FROM = 256
+"""Samples from which NoiseModel.parts_at works on columns of samples rather than broadcasting."""
 
 
 def zero_nan(x: Array) -> Array:
@@ -112,22 +114,49 @@ class NoiseModel:
                              self.resting(ldot)[:, None, :])
 
     def parts_at(self, lever: Array, h: Array) -> tuple[Array, Array]:
-        """`parts` from the levers into the rows (N,3,3) and h (N,1,3)."""
+        """`parts` from the levers into the rows (N,3,3) and h (N,1,3).
+
+        Many samples (identify's) go row by row and cylinder by cylinder, on columns of N:
+        broadcasting the (3,3) coefficients over N costs three times as much for its inner loops
+        of three, and fewer calls pay on a node's few samples. Either way the same products,
+        summed left to right (as np.sum over so short an axis).
+        """
         c = self.coefficients
-        slide = 1.0 - h
-        d = np.maximum(c[:, 0] + np.sum(lever * lever * (c[None, :, 4:7] * slide
-                                                         + c[None, :, 7:10] * (4.0 * h * slide)),
-                                        axis=2), 1e-12)
+        if lever.shape[0] < COLUMNS_FROM:
+            slide = 1.0 - h
+            t = lever * lever * (c[None, :, 4:7] * slide + c[None, :, 7:10] * (4.0 * h * slide))
+            d = np.maximum(c[:, 0] + np.sum(t, axis=2), 1e-12)
+            out = np.empty(lever.shape[:2] + (N_EFFECTS,))
+            out[:, :, :3] = self._held_scale * h * lever
+            out[:, :, 3:] = self._form_scale * slide * lever
+            return d, out
+        held, form = self._held_scale[0], self._form_scale[0]
+        d = np.empty(lever.shape[:2])
         out = np.empty(lever.shape[:2] + (N_EFFECTS,))
-        out[:, :, :3] = self._held_scale * h * lever
-        out[:, :, 3:] = self._form_scale * slide * lever
+        hk = [h[:, 0, k] for k in range(3)]
+        slides = [1.0 - x for x in hk]
+        creep = [4.0 * x * y for x, y in zip(hk, slides, strict=True)]
+        for r in range(3):
+            terms = []
+            for k in range(3):
+                lk = lever[:, r, k]
+                terms.append(lk * lk * (c[r, 4 + k] * slides[k] + c[r, 7 + k] * creep[k]))
+                np.multiply(held[r, k] * hk[k], lk, out=out[:, r, k])
+                np.multiply(form[r, k] * slides[k], lk, out=out[:, r, 3 + k])
+            np.maximum(c[r, 0] + (terms[0] + terms[1] + terms[2]), 1e-12, out=d[:, r])
         return d, out
+
+    @staticmethod
+    def total(d: Array, s: Array) -> Array:
+        """σ_r² (N,3) from `parts`: d + Σ s² (left to right, as np.sum)."""
+        s2 = s * s
+        total: Array = d + (s2[:, :, 0] + s2[:, :, 1] + s2[:, :, 2] + s2[:, :, 3] + s2[:, :, 4]
+                            + s2[:, :, 5])
+        return total
 
     def variance(self, jac: Array, ldot: Array) -> Array:
         """The total σ_r² (N,3) of the rows [τ4, τ34, τ23]."""
-        d, s = self.parts(jac, ldot)
-        total: Array = d + np.sum(s * s, axis=2)
-        return total
+        return self.total(*self.parts(jac, ldot))
 
     @staticmethod
     def constant(rms: Array, correlation_s: Array | None = None) -> NoiseModel:
@@ -247,8 +276,7 @@ def fit_at(residuals: Array, levers: Levers, dt: float,
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
     model = NoiseModel(coef, np.zeros(3), levers.v_hold)
-    d, s = model.parts_at(levers.lever, levers.h[:, None, :])
-    var: Array = d + np.sum(s * s, axis=2)
+    var = model.total(*model.parts_at(levers.lever, levers.h[:, None, :]))
     z = residuals / np.sqrt(var)
     hold = levers.h
     corr = np.ones(3)

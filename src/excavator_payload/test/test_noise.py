@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from excavator_payload.noise import (
+    COLUMNS_FROM,
     DECOUPLING,
     N_FEATURES,
     NoiseModel,
@@ -56,6 +57,19 @@ def test_fit_separates_held_forces_from_noise():
     np.testing.assert_allclose(s[held, 2, 0], np.sqrt(c[2, 1]) * 0.8)
     assert np.all(s[:, 0, 0] == 0.0)  # the boom's cylinder is not in the τ4 row
     assert model.correlation_s[2] == pytest.approx(1.0 / RATE, rel=0.5)  # white once the rests are out
+
+
+def test_parts_are_the_same_per_block_and_at_once():
+    """Columns of samples (many) and broadcasting (a node's few) give the same bits."""
+    resid, jac, ldot = _residuals()
+    jac = jac * np.random.default_rng(1).uniform(0.5, 1.5, jac.shape)
+    model = fit(resid, jac, ldot, 1.0 / RATE, 0.004)
+    n = 4 * COLUMNS_FROM
+    d, s = model.parts(jac[:n], ldot[:n])
+    blocks = [model.parts(jac[i:i + 4], ldot[i:i + 4]) for i in range(0, n, 4)]
+    assert np.array_equal(d, np.concatenate([b[0] for b in blocks]))
+    assert np.array_equal(s, np.concatenate([b[1] for b in blocks]))
+    assert np.array_equal(model.variance(jac[:n], ldot[:n]), d + np.sum(s * s, axis=2))
 
 
 def test_nnls_is_scipys():
