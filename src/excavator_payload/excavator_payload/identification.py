@@ -497,9 +497,8 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
     estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
     levers = noise_model.Levers.of(data.jac, data.ldot, v_hold)
-    features = noise_model.features_of(levers)
     at_rows = levers.take(rows)
-    noise = noise_model.fit_at(data.tau - a_all @ x0, levers, 1.0 / rate_hz, features)
+    noise = noise_model.fit_at(data.tau - a_all @ x0, levers, 1.0 / rate_hz)
     prior = arm_prior(machine, names, estimate)
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
@@ -510,7 +509,7 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         info = information(a, b, q, rests)
         x, cov, cond = gaussian(info, prior)
         estimate = dict(zip(names, x, strict=True))
-        noise = noise_model.fit_at(data.tau - a_all @ x, levers, 1.0 / rate_hz, features)
+        noise = noise_model.fit_at(data.tau - a_all @ x, levers, 1.0 / rate_hz)
     share = share_of(info, prior, cov)
     resid = b - np.einsum('mrp,p->mr', a, x)
     cov = cluster_robust(a, resid, q, rests, cov, prior,

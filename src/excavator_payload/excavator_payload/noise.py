@@ -37,6 +37,7 @@ per-sample variances up into a lift's.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from itertools import pairwise
 
 import numpy as np
@@ -186,6 +187,40 @@ class Levers:
     def take(self, rows: NDArray[np.intp]) -> Levers:
         return Levers(self.lever[rows], self.h[rows], self.ldot[rows], self.v_hold)
 
+    @cached_property
+    def designs(self) -> tuple[Design, Design, Design]:
+        """Per row what its non-negative least squares fits to: the same for every fit on these
+        samples, so formed at the first."""
+        f = features_of(self)
+        out = []
+        for r in range(3):
+            a = f[:, r, :]
+            scale = np.sqrt(np.mean(a * a, axis=0))
+            used = scale > 0
+            scaled = a[:, used] / scale[used]
+            q, tri = np.linalg.qr(scaled)
+            out.append(Design(scaled, scale[used], used, q, tri))
+        return out[0], out[1], out[2]
+
+    @cached_property
+    def sliding(self) -> NDArray[np.bool_]:
+        """(3,N) whether every cylinder of the row slides (h < SLIDING)."""
+        slides = self.h < SLIDING
+        return np.array([np.logical_and.reduce([slides[:, k] for k in range(3)
+                                                if DECOUPLING[r, k] != 0.0]) for r in range(3)])
+
+
+@dataclass(frozen=True)
+class Design:
+    """A row's features (N,M) over the scale of each used one (M of N_FEATURES), and their QR
+    factors."""
+
+    a: Array
+    scale: Array
+    used: NDArray[np.bool_]
+    q: Array
+    r: Array
+
 
 def features(jac: Array, ldot: Array, v_hold: float) -> Array:
     """(N,3,N_FEATURES): 1, then per cylinder h², (1 − h) and 4h(1 − h) times its lever into the
@@ -205,10 +240,10 @@ def features_of(levers: Levers) -> Array:
     return out
 
 
-def nnls(a: Array, b: Array, maxiter: int) -> Array:
+def nnls(a: Array, b: Array, maxiter: int, factor: tuple[Array, Array] | None = None) -> Array:
     """x ≥ 0 of min ‖ax − b‖: Lawson and Hanson's active set, as scipy.optimize.nnls, with the
-    subproblems solved on the triangular factor of [a b] (the same minimiser; importing
-    scipy.optimize costs more than the whole noise fit).
+    subproblems solved on R of a = QR (`factor`, when already formed; the same minimiser;
+    importing scipy.optimize costs more than the whole noise fit).
 
     The dual aᵀ(b − ax) picks the column to enter (the first of equal ones). It enters only when
     of positive tentative value and not within 1e-10 of the span of those in: collinear features
@@ -216,8 +251,8 @@ def nnls(a: Array, b: Array, maxiter: int) -> Array:
     that came first keeps their share. RuntimeError after `maxiter` inner iterations.
     """
     n = a.shape[1]
-    rb = np.asarray(np.linalg.qr(np.column_stack([a, b]), mode='r'))
-    r, qb = rb[:n, :n], rb[:n, n]
+    q, r = np.linalg.qr(a) if factor is None else factor
+    qb = q.T @ b
     tol = 10.0 * np.finfo(float).eps * float(np.max(np.sum(np.abs(r), axis=0))) * max(a.shape)
     x = np.zeros(n)
     passive = np.zeros(n, dtype=bool)
@@ -262,26 +297,19 @@ def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> 
     return fit_at(residuals, Levers.of(jac, ldot, v_hold), dt)
 
 
-def fit_at(residuals: Array, levers: Levers, dt: float,
-           features: Array | None = None) -> NoiseModel:
-    """`fit` at samples' `Levers` (and their `features_of`, when already formed)."""
-    f = features_of(levers) if features is None else features
+def fit_at(residuals: Array, levers: Levers, dt: float) -> NoiseModel:
+    """`fit` at samples' `Levers`."""
     coef = np.zeros((3, N_FEATURES))
-    for r in range(3):
-        a = f[:, r, :]
-        scale = np.sqrt(np.mean(a * a, axis=0))
-        used = scale > 0
-        sol = nnls(a[:, used] / scale[used], residuals[:, r] ** 2, 50 * N_FEATURES)
-        coef[r, used] = sol / scale[used]
+    for r, design in enumerate(levers.designs):
+        sol = nnls(design.a, residuals[:, r] ** 2, 50 * N_FEATURES, (design.q, design.r))
+        coef[r, design.used] = sol / design.scale
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
     model = NoiseModel(coef, np.zeros(3), levers.v_hold)
     var = model.total(*model.parts_at(levers.lever, levers.h[:, None, :]))
     z = residuals / np.sqrt(var)
-    hold = levers.h
     corr = np.ones(3)
-    for r in range(3):
-        sliding = np.all((hold < SLIDING) | (DECOUPLING[r] == 0.0), axis=1)
+    for r, sliding in enumerate(levers.sliding):
         corr[r] = (correlation_time(z[sliding, r]) if sliding.sum() > 100
                    else correlation_time(z[:, r]))
     return NoiseModel(coef, corr * dt, levers.v_hold, _misfit(residuals, levers, var, corr))
