@@ -209,6 +209,20 @@ class Levers:
         return np.array([np.logical_and.reduce([slides[:, k] for k in range(3)
                                                 if DECOUPLING[r, k] != 0.0]) for r in range(3)])
 
+    @cached_property
+    def bands(self) -> dict[tuple[int, int], list[tuple[NDArray[np.intp], Array]]]:
+        """Per row and cylinder of a lever into it, the rod-speed bands (SPEED_BANDS) its sliding
+        samples fill with 50 or more: their indices, in order, and the lever at them."""
+        band = np.digitize(self.ldot, SPEED_BANDS)
+        out = {}
+        for r, k in zip(*np.nonzero(DECOUPLING), strict=True):
+            sliding = np.flatnonzero((self.h[:, k] < SLIDING) & (np.abs(self.lever[:, r, k]) > 0))
+            order = sliding[np.argsort(band[sliding, k], kind='stable')]
+            edges = np.searchsorted(band[order, k], np.arange(1, len(SPEED_BANDS) + 1))
+            out[int(r), int(k)] = [(order[lo:hi], self.lever[order[lo:hi], r, k])
+                                   for lo, hi in pairwise(edges.tolist()) if hi - lo >= 50]
+        return out
+
 
 @dataclass(frozen=True)
 class Design:
@@ -319,28 +333,16 @@ def _misfit(residuals: Array, levers: Levers, var: Array, corr: Array) -> Array:
     """form (3 rows, 3 cylinders) [N²]: the variance of the mean residual force over rod-speed
     bands, less what the noise alone would give a band of that many (correlated) samples."""
     form = np.zeros((3, 3))
-    lever = levers.lever
-    band = np.digitize(levers.ldot, SPEED_BANDS)
-    for r in range(3):
-        for k in range(3):
-            if DECOUPLING[r, k] == 0.0:
-                continue
-            sliding = np.flatnonzero((levers.h[:, k] < SLIDING) & (np.abs(lever[:, r, k]) > 0))
-            order = sliding[np.argsort(band[sliding, k], kind='stable')]
-            edges = np.searchsorted(band[order, k], np.arange(1, len(SPEED_BANDS) + 1))
-            means, expected, counts = [], [], []
-            for lo, hi in pairwise(edges.tolist()):
-                n = hi - lo
-                if n < 50:
-                    continue
-                s = order[lo:hi]
-                force = residuals[s, r] / lever[s, r, k]
-                means.append(float(np.mean(force)))
-                expected.append(float(np.mean(var[s, r] / lever[s, r, k] ** 2)) * corr[r] / n)
-                counts.append(n)
-            if counts:
-                w = np.array(counts, dtype=float)
-                form[r, k] = max(float(np.sum(w * (np.square(means) - expected)) / w.sum()), 0.0)
+    for (r, k), bands in levers.bands.items():
+        means, expected, counts = [], [], []
+        for s, lever in bands:
+            n = len(s)
+            means.append(float(np.mean(residuals[s, r] / lever)))
+            expected.append(float(np.mean(var[s, r] / lever ** 2)) * corr[r] / n)
+            counts.append(n)
+        if counts:
+            w = np.array(counts, dtype=float)
+            form[r, k] = max(float(np.sum(w * (np.square(means) - expected)) / w.sum()), 0.0)
     return form
 
 
