@@ -483,6 +483,13 @@ def fit_friction_shape(data: DynamicData,
     return min(grid, key=cost)
 
 
+def rows_times(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """a (M,3,P) · x (P,) as one (3M,P) matrix-vector product (BLAS: a third of the stacked
+    product's time)."""
+    out: np.ndarray = (a.reshape(-1, a.shape[-1]) @ x).reshape(a.shape[:-1])
+    return out
+
+
 def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_pi_s: np.ndarray,
              rate_hz: float, warn: Callable[[str], None]) -> tuple[Fit, NoiseModel]:
     """Every rigid-body and friction parameter from all rows and samples, and the priors (eq. 14
@@ -498,7 +505,7 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
     levers = noise_model.Levers.of(data.jac, data.ldot, v_hold)
     at_rows = levers.take(rows)
-    noise = noise_model.fit_at(data.tau - a_all @ x0, levers, 1.0 / rate_hz)
+    noise = noise_model.fit_at(data.tau - rows_times(a_all, x0), levers, 1.0 / rate_hz)
     prior = arm_prior(machine, names, estimate)
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
@@ -509,7 +516,7 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
         info = information(a, b, q, rests)
         x, cov, cond = gaussian(info, prior)
         estimate = dict(zip(names, x, strict=True))
-        noise = noise_model.fit_at(data.tau - a_all @ x, levers, 1.0 / rate_hz)
+        noise = noise_model.fit_at(data.tau - rows_times(a_all, x), levers, 1.0 / rate_hz)
     share = share_of(info, prior, cov)
     resid = b - np.einsum('mrp,p->mr', a, x)
     cov = cluster_robust(a, resid, q, rests, cov, prior,
