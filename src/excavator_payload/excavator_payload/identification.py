@@ -123,7 +123,7 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     scale[scale == 0] = 1.0
     p = a.shape[1]
     rb = np.asarray(np.linalg.qr(np.column_stack([aw / scale, b * sw]), mode='r'))
-    u, sv, vt = np.linalg.svd(rb[:p, :p])
+    u, sv, vt = np.linalg.svd(rb[:p, :p], full_matrices=False)
     keep = sv > sv[0] * 1e-12
     inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
     x = (vt.T @ (inv * (u.T @ rb[:p, p]))) / scale
