@@ -447,8 +447,9 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
             whitened[held] -= (q[held] * rests.amplitude[held, :, k]
                                * u[rests.index[held, k]][:, None])
     _, inverse = np.unique(clusters, return_inverse=True)
-    sums = np.column_stack([np.bincount(inverse, column, inverse.max() + 1)
-                            for column in np.einsum('mrp,mr->pm', a, whitened)])
+    p, count = a.shape[-1], int(inverse.max()) + 1
+    sums = np.bincount((inverse[:, None] * p + np.arange(p)).ravel(),
+                       np.einsum('mrp,mr->mp', a, whitened).ravel(), count * p).reshape(count, p)
     robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
     return robust
 
