@@ -117,10 +117,10 @@ class NoiseModel:
     def parts_at(self, lever: Array, h: Array) -> tuple[Array, Array]:
         """`parts` from the levers into the rows (N,3,3) and h (N,1,3).
 
-        Many samples (identify's) go row by row and cylinder by cylinder, on columns of N:
-        broadcasting the (3,3) coefficients over N costs three times as much for its inner loops
-        of three, and fewer calls pay on a node's few samples. Either way the same products,
-        summed left to right (as np.sum over so short an axis).
+        Many samples (identify's) go row by row and cylinder by cylinder on columns of N: a third
+        of the time of broadcasting the (3,3) coefficients, whose inner loops run over three. A
+        node's few samples broadcast, in fewer calls. Either way the same products, summed left
+        to right (as np.sum over so short an axis).
         """
         c = self.coefficients
         if lever.shape[0] < COLUMNS_FROM:
