@@ -113,16 +113,20 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     """x, its standard errors, the condition number (column-scaled) and residuals of min ‖√w(Ax −
     b)‖.
 
-    One thin SVD of the column-scaled, weighted matrix gives all three.
+    One SVD of the column-scaled, weighted matrix gives all three: that of R, [R Qᵀb] the
+    triangular factor of [A b] (what LAPACK's thin SVD of a tall A starts from, without forming
+    its U).
     """
     sw = np.ones(len(b)) if w is None else np.sqrt(w)
     aw = a if w is None else a * sw[:, None]
     scale = np.linalg.norm(aw, axis=0)
     scale[scale == 0] = 1.0
-    u, sv, vt = np.linalg.svd(aw / scale, full_matrices=False)
+    p = a.shape[1]
+    rb = np.asarray(np.linalg.qr(np.column_stack([aw / scale, b * sw]), mode='r'))
+    u, sv, vt = np.linalg.svd(rb[:p, :p], full_matrices=False)
     keep = sv > sv[0] * 1e-12
     inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
-    x = (vt.T @ (inv * (u.T @ (b * sw)))) / scale
+    x = (vt.T @ (inv * (u.T @ rb[:p, p]))) / scale
     resid = b - a @ x
     dof = max(len(b) - a.shape[1], 1)
     sigma2 = float(np.sum((resid * sw) ** 2) / dof)
@@ -302,24 +306,24 @@ class Rests:
         """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
 
         Each rest's sums over its samples by np.bincount: the samples in order, as np.add.at
-        adds them, in less time.
+        adds them, in less time; all columns of AᵀD⁻¹S in one (bin rest·P + column).
         """
         k_total = self.count
-        ats, sts, stb = (np.zeros((k_total, a.shape[-1])), np.zeros(k_total * k_total),
-                         np.zeros(k_total))
+        p = a.shape[-1]
+        ats, sts, stb = (np.zeros(k_total * p), np.zeros(k_total * k_total), np.zeros(k_total))
         for k in range(3):
-            held = self.index[:, k] >= 0
-            rest = self.index[held, k]
-            qs = q[held] * self.amplitude[held, :, k]
-            ats += np.column_stack([np.bincount(rest, column, k_total)
-                                    for column in np.einsum('mrp,mr->pm', a[held], qs)])
+            held = np.flatnonzero(self.index[:, k] >= 0)
+            index, amplitude = self.index[held], self.amplitude[held]
+            rest = index[:, k]
+            qs = q[held] * amplitude[:, :, k]
+            ats += np.bincount((rest[:, None] * p + np.arange(p)).ravel(),
+                               np.einsum('mrp,mr->mp', a[held], qs).ravel(), k_total * p)
             stb += np.bincount(rest, np.sum(qs * b[held], axis=1), k_total)
             for j in range(3):
-                both = held & (self.index[:, j] >= 0)
-                sts += np.bincount(self.index[both, k] * k_total + self.index[both, j],
-                                   np.sum(q[both] * self.amplitude[both, :, k]
-                                          * self.amplitude[both, :, j], axis=1), k_total ** 2)
-        return ats.T, sts.reshape(k_total, k_total), stb
+                both = index[:, j] >= 0
+                sts += np.bincount(rest[both] * k_total + index[both, j],
+                                   np.sum(qs * amplitude[:, :, j], axis=1)[both], k_total ** 2)
+        return ats.reshape(k_total, p).T, sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
@@ -443,8 +447,9 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
             whitened[held] -= (q[held] * rests.amplitude[held, :, k]
                                * u[rests.index[held, k]][:, None])
     _, inverse = np.unique(clusters, return_inverse=True)
-    sums = np.column_stack([np.bincount(inverse, column, inverse.max() + 1)
-                            for column in np.einsum('mrp,mr->pm', a, whitened)])
+    p, count = a.shape[-1], int(inverse.max()) + 1
+    sums = np.bincount((inverse[:, None] * p + np.arange(p)).ravel(),
+                       np.einsum('mrp,mr->mp', a, whitened).ravel(), count * p).reshape(count, p)
     robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
     return robust
 
@@ -463,15 +468,27 @@ def speed_range(data: DynamicData) -> np.ndarray:
 def fit_friction_shape(data: DynamicData,
                        grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
     """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean
-    r²) of a plain least-squares fit of all parameters, on a thinned set of samples."""
+    r²) of a plain least-squares fit of all parameters, on a thinned set of samples (the rigid-body
+    columns written once, each shape's friction columns beside them)."""
     rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
+    p = data.y.shape[2]
+    a = np.empty((len(rows), 3, len(ALL_NAMES)))
+    a[:, :, :p] = data.y[rows]
+    tau = data.tau[rows].reshape(-1)
 
     def cost(shape: FrictionShape) -> float:
-        a = np.concatenate([data.y[rows], data.friction(shape, rows)], axis=2)
-        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), data.tau[rows].reshape(-1))
+        a[:, :, p:] = data.friction(shape, rows)
+        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), tau)
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
     return min(grid, key=cost)
+
+
+def rows_times(a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """a (M,3,P) · x (P,) as one (3M,P) matrix-vector product (BLAS: a third of the stacked
+    product's time)."""
+    out: np.ndarray = (a.reshape(-1, a.shape[-1]) @ x).reshape(a.shape[:-1])
+    return out
 
 
 def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_pi_s: np.ndarray,
@@ -487,18 +504,20 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     a, b = a_all[rows], data.tau[rows]
     x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
     estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
-    noise = noise_model.fit(data.tau - a_all @ x0, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
+    levers = noise_model.Levers.of(data.jac, data.ldot, v_hold)
+    at_rows = levers.take(rows)
+    noise = noise_model.fit_at(data.tau - rows_times(a_all, x0), levers, 1.0 / rate_hz)
     prior = arm_prior(machine, names, estimate)
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
-        d, effects = noise.parts(data.jac[rows], data.ldot[rows])
+        d, effects = noise.parts_at(at_rows.lever, at_rows.h[:, None, :])
         q = 1.0 / (d * spacing)
-        rests = find_rests(noise.resting(data.ldot), data.bag_index, rows, effects[:, :, :3])
+        rests = find_rests(levers.h, data.bag_index, rows, effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
         info = information(a, b, q, rests)
         x, cov, cond = gaussian(info, prior)
         estimate = dict(zip(names, x, strict=True))
-        noise = noise_model.fit(data.tau - a_all @ x, data.jac, data.ldot, 1.0 / rate_hz, v_hold)
+        noise = noise_model.fit_at(data.tau - rows_times(a_all, x), levers, 1.0 / rate_hz)
     share = share_of(info, prior, cov)
     resid = b - np.einsum('mrp,p->mr', a, x)
     cov = cluster_robust(a, resid, q, rests, cov, prior,

@@ -37,6 +37,8 @@ per-sample variances up into a lift's.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
+from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
@@ -57,6 +59,8 @@ cylinders)."""
 SLIDING = 0.1
 """h below which a cylinder counts as sliding (for the correlation time and the rests'
 boundaries)."""
+COLUMNS_FROM = 256
+"""Samples from which NoiseModel.parts_at works on columns of samples rather than broadcasting."""
 
 
 def zero_nan(x: Array) -> Array:
@@ -107,23 +111,53 @@ class NoiseModel:
     def parts(self, jac: Array, ldot: Array) -> tuple[Array, Array]:
         """The independent variance d (N,3) per row and the random effects' amplitudes s (N,3 rows,
         N_EFFECTS): the three cylinders' held forces, then their curves' misfit."""
-        lever = zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :]
-        h = self.resting(ldot)[:, None, :]
+        return self.parts_at(zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :],
+                             self.resting(ldot)[:, None, :])
+
+    def parts_at(self, lever: Array, h: Array) -> tuple[Array, Array]:
+        """`parts` from the levers into the rows (N,3,3) and h (N,1,3).
+
+        Many samples (identify's) go row by row and cylinder by cylinder on columns of N: a third
+        of the time of broadcasting the (3,3) coefficients, whose inner loops run over three. A
+        node's few samples broadcast, in fewer calls. Either way the same products, summed left
+        to right (as np.sum over so short an axis).
+        """
         c = self.coefficients
-        slide = 1.0 - h
-        d = np.maximum(c[:, 0] + np.sum(lever * lever * (c[None, :, 4:7] * slide
-                                                         + c[None, :, 7:10] * (4.0 * h * slide)),
-                                        axis=2), 1e-12)
+        if lever.shape[0] < COLUMNS_FROM:
+            slide = 1.0 - h
+            t = lever * lever * (c[None, :, 4:7] * slide + c[None, :, 7:10] * (4.0 * h * slide))
+            d = np.maximum(c[:, 0] + np.sum(t, axis=2), 1e-12)
+            out = np.empty(lever.shape[:2] + (N_EFFECTS,))
+            out[:, :, :3] = self._held_scale * h * lever
+            out[:, :, 3:] = self._form_scale * slide * lever
+            return d, out
+        held, form = self._held_scale[0], self._form_scale[0]
+        d = np.empty(lever.shape[:2])
         out = np.empty(lever.shape[:2] + (N_EFFECTS,))
-        out[:, :, :3] = self._held_scale * h * lever
-        out[:, :, 3:] = self._form_scale * slide * lever
+        hk = [h[:, 0, k] for k in range(3)]
+        slides = [1.0 - x for x in hk]
+        creep = [4.0 * x * y for x, y in zip(hk, slides, strict=True)]
+        for r in range(3):
+            terms = []
+            for k in range(3):
+                lk = lever[:, r, k]
+                terms.append(lk * lk * (c[r, 4 + k] * slides[k] + c[r, 7 + k] * creep[k]))
+                np.multiply(held[r, k] * hk[k], lk, out=out[:, r, k])
+                np.multiply(form[r, k] * slides[k], lk, out=out[:, r, 3 + k])
+            np.maximum(c[r, 0] + (terms[0] + terms[1] + terms[2]), 1e-12, out=d[:, r])
         return d, out
+
+    @staticmethod
+    def total(d: Array, s: Array) -> Array:
+        """σ_r² (N,3) from `parts`: d + Σ s² (left to right, as np.sum)."""
+        s2 = s * s
+        total: Array = d + (s2[:, :, 0] + s2[:, :, 1] + s2[:, :, 2] + s2[:, :, 3] + s2[:, :, 4]
+                            + s2[:, :, 5])
+        return total
 
     def variance(self, jac: Array, ldot: Array) -> Array:
         """The total σ_r² (N,3) of the rows [τ4, τ34, τ23]."""
-        d, s = self.parts(jac, ldot)
-        total: Array = d + np.sum(s * s, axis=2)
-        return total
+        return self.total(*self.parts(jac, ldot))
 
     @staticmethod
     def constant(rms: Array, correlation_s: Array | None = None) -> NoiseModel:
@@ -133,13 +167,86 @@ class NoiseModel:
         return NoiseModel(c, np.zeros(3) if correlation_s is None else correlation_s)
 
 
+@dataclass(frozen=True)
+class Levers:
+    """What the noise model needs of a set of samples: each cylinder's lever into each row
+    D_rk·∂ℓ_k/∂θ_k (N,3 rows,3 cylinders), h (N,3) at v_hold, and the rod speeds (N,3). Formed
+    once for identify's repeated fits on the same samples."""
+
+    lever: Array
+    h: Array
+    ldot: Array
+    v_hold: float
+
+    @staticmethod
+    def of(jac: Array, ldot: Array, v_hold: float) -> Levers:
+        ldot = np.asarray(ldot, dtype=float)
+        return Levers(zero_nan(jac)[:, None, :] * DECOUPLING[None, :, :],
+                      np.exp(-(zero_nan(ldot) / v_hold) ** 2), ldot, v_hold)
+
+    def take(self, rows: NDArray[np.intp]) -> Levers:
+        return Levers(self.lever[rows], self.h[rows], self.ldot[rows], self.v_hold)
+
+    @cached_property
+    def designs(self) -> tuple[Design, Design, Design]:
+        """Per row what its non-negative least squares fits to: the same for every fit on these
+        samples, so formed at the first."""
+        f = features_of(self)
+        out = []
+        for r in range(3):
+            a = f[:, r, :]
+            scale = np.sqrt(np.mean(a * a, axis=0))
+            used = scale > 0
+            scaled = a[:, used] / scale[used]
+            q, tri = np.linalg.qr(scaled)
+            out.append(Design(scaled, scale[used], used, q, tri))
+        return out[0], out[1], out[2]
+
+    @cached_property
+    def sliding(self) -> NDArray[np.bool_]:
+        """(3,N) whether every cylinder of the row slides (h < SLIDING)."""
+        slides = self.h < SLIDING
+        return np.array([np.logical_and.reduce([slides[:, k] for k in range(3)
+                                                if DECOUPLING[r, k] != 0.0]) for r in range(3)])
+
+    @cached_property
+    def bands(self) -> dict[tuple[int, int], list[tuple[NDArray[np.intp], Array]]]:
+        """Per row and cylinder of a lever into it, the rod-speed bands (SPEED_BANDS) its sliding
+        samples fill with 50 or more: their indices, in order, and the lever at them."""
+        band = np.digitize(self.ldot, SPEED_BANDS)
+        out = {}
+        for r, k in zip(*np.nonzero(DECOUPLING), strict=True):
+            sliding = np.flatnonzero((self.h[:, k] < SLIDING) & (np.abs(self.lever[:, r, k]) > 0))
+            order = sliding[np.argsort(band[sliding, k], kind='stable')]
+            edges = np.searchsorted(band[order, k], np.arange(1, len(SPEED_BANDS) + 1))
+            out[int(r), int(k)] = [(order[lo:hi], self.lever[order[lo:hi], r, k])
+                                   for lo, hi in pairwise(edges.tolist()) if hi - lo >= 50]
+        return out
+
+
+@dataclass(frozen=True)
+class Design:
+    """A row's features (N,M) over the scale of each used one (M of N_FEATURES), and their QR
+    factors."""
+
+    a: Array
+    scale: Array
+    used: NDArray[np.bool_]
+    q: Array
+    r: Array
+
+
 def features(jac: Array, ldot: Array, v_hold: float) -> Array:
     """(N,3,N_FEATURES): 1, then per cylinder h², (1 − h) and 4h(1 − h) times its lever into the
     row, squared."""
-    jac = np.nan_to_num(np.asarray(jac, dtype=float))
-    hold = np.exp(-(np.nan_to_num(np.asarray(ldot, dtype=float)) / v_hold) ** 2)[:, None, :]
-    lever2 = (jac[:, None, :] * DECOUPLING[None, :, :]) ** 2
-    out = np.empty((jac.shape[0], 3, N_FEATURES))
+    return features_of(Levers.of(jac, ldot, v_hold))
+
+
+def features_of(levers: Levers) -> Array:
+    """`features` of samples' `Levers`."""
+    lever2 = levers.lever ** 2
+    hold = levers.h[:, None, :]
+    out = np.empty((lever2.shape[0], 3, N_FEATURES))
     out[:, :, 0] = 1.0
     out[:, :, 1:4] = lever2 * hold * hold
     out[:, :, 4:7] = lever2 * (1.0 - hold)
@@ -147,57 +254,95 @@ def features(jac: Array, ldot: Array, v_hold: float) -> Array:
     return out
 
 
+def nnls(a: Array, b: Array, maxiter: int, factor: tuple[Array, Array] | None = None) -> Array:
+    """x ≥ 0 of min ‖ax − b‖: Lawson and Hanson's active set, as scipy.optimize.nnls, with the
+    subproblems solved on R of a = QR (`factor`, when already formed; the same minimiser;
+    importing scipy.optimize costs more than the whole noise fit).
+
+    The dual aᵀ(b − ax) picks the column to enter (the first of equal ones). It enters only when
+    of positive tentative value and not within 1e-10 of the span of those in: collinear features
+    (two cylinders that always rest together) leave the minimiser not unique, and the column
+    that came first keeps their share. RuntimeError after `maxiter` inner iterations.
+    """
+    n = a.shape[1]
+    q, r = np.linalg.qr(a) if factor is None else factor
+    qb = q.T @ b
+    tol = 10.0 * np.finfo(float).eps * float(np.max(np.sum(np.abs(r), axis=0))) * max(a.shape)
+    x = np.zeros(n)
+    passive = np.zeros(n, dtype=bool)
+    rejected = np.zeros(n, dtype=bool)
+    w = a.T @ b
+    iterations = 0
+    while True:
+        free = ~passive & ~rejected
+        j = int(np.argmax(np.where(free, w, -np.inf)))
+        if not free[j] or w[j] <= tol:
+            return x
+        trial = passive.copy()
+        trial[j] = True
+        s = np.zeros(n)
+        s[trial] = np.linalg.lstsq(r[:, trial], qb, rcond=None)[0]
+        inside = (r[:, passive] @ np.linalg.lstsq(r[:, passive], r[:, j], rcond=None)[0]
+                  if passive.any() else np.zeros(n))
+        if not (np.linalg.norm(r[:, j] - inside) > 1e-10 * np.linalg.norm(r[:, j]) and s[j] > 0):
+            rejected[j] = True
+            continue
+        rejected[:] = False
+        passive = trial
+        while not np.all(s[passive] > 0):
+            iterations += 1
+            if iterations >= maxiter:
+                raise RuntimeError('nnls: maximum number of iterations reached')
+            neg = np.flatnonzero(passive & (s <= 0))
+            ratio = x[neg] / (x[neg] - s[neg])
+            k = int(np.argmin(ratio))
+            x = x + float(ratio[k]) * (s - x)
+            x[neg[k]] = 0.0
+            passive &= x > 0
+            x[~passive] = 0.0
+            s = np.zeros(n)
+            s[passive] = np.linalg.lstsq(r[:, passive], qb, rcond=None)[0]
+        x = s
+        w = a.T @ (b - a @ x)
+
+
 def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> NoiseModel:
     """The coefficients from residuals (N,3) of an empty-arm fit at levers and rod speeds (N,3)."""
-    from scipy.optimize import nnls  # offline only: the nodes load no scipy
+    return fit_at(residuals, Levers.of(jac, ldot, v_hold), dt)
 
-    f = features(jac, ldot, v_hold)
+
+def fit_at(residuals: Array, levers: Levers, dt: float) -> NoiseModel:
+    """`fit` at samples' `Levers`."""
     coef = np.zeros((3, N_FEATURES))
-    for r in range(3):
-        a = f[:, r, :]
-        scale = np.sqrt(np.mean(a * a, axis=0))
-        used = scale > 0
-        sol, _ = nnls(a[:, used] / scale[used], residuals[:, r] ** 2, maxiter=50 * N_FEATURES)
-        coef[r, used] = sol / scale[used]
+    for r, design in enumerate(levers.designs):
+        sol = nnls(design.a, residuals[:, r] ** 2, 50 * N_FEATURES, (design.q, design.r))
+        coef[r, design.used] = sol / design.scale
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
-    model = NoiseModel(coef, np.zeros(3), v_hold)
-    z = residuals / np.sqrt(model.variance(jac, ldot))
-    hold = model.resting(ldot)
+    model = NoiseModel(coef, np.zeros(3), levers.v_hold)
+    var = model.total(*model.parts_at(levers.lever, levers.h[:, None, :]))
+    z = residuals / np.sqrt(var)
     corr = np.ones(3)
-    for r in range(3):
-        sliding = np.all((hold < SLIDING) | (DECOUPLING[r] == 0.0), axis=1)
+    for r, sliding in enumerate(levers.sliding):
         corr[r] = (correlation_time(z[sliding, r]) if sliding.sum() > 100
                    else correlation_time(z[:, r]))
-    return NoiseModel(coef, corr * dt, v_hold, _misfit(residuals, jac, ldot, hold, model, corr))
+    return NoiseModel(coef, corr * dt, levers.v_hold, _misfit(residuals, levers, var, corr))
 
 
-def _misfit(residuals: Array, jac: Array, ldot: Array, hold: Array, model: NoiseModel,
-            corr: Array) -> Array:
+def _misfit(residuals: Array, levers: Levers, var: Array, corr: Array) -> Array:
     """form (3 rows, 3 cylinders) [N²]: the variance of the mean residual force over rod-speed
     bands, less what the noise alone would give a band of that many (correlated) samples."""
     form = np.zeros((3, 3))
-    lever = np.nan_to_num(jac)[:, None, :] * DECOUPLING[None, :, :]
-    var = model.variance(jac, ldot)
-    band = np.digitize(ldot, SPEED_BANDS)
-    for r in range(3):
-        for k in range(3):
-            if DECOUPLING[r, k] == 0.0:
-                continue
-            sliding = (hold[:, k] < SLIDING) & (np.abs(lever[:, r, k]) > 0)
-            means, expected, counts = [], [], []
-            for b in range(1, len(SPEED_BANDS)):
-                s = sliding & (band[:, k] == b)
-                n = int(s.sum())
-                if n < 50:
-                    continue
-                force = residuals[s, r] / lever[s, r, k]
-                means.append(float(np.mean(force)))
-                expected.append(float(np.mean(var[s, r] / lever[s, r, k] ** 2)) * corr[r] / n)
-                counts.append(n)
-            if counts:
-                w = np.array(counts, dtype=float)
-                form[r, k] = max(float(np.sum(w * (np.square(means) - expected)) / w.sum()), 0.0)
+    for (r, k), bands in levers.bands.items():
+        means, expected, counts = [], [], []
+        for s, lever in bands:
+            n = len(s)
+            means.append(float(np.mean(residuals[s, r] / lever)))
+            expected.append(float(np.mean(var[s, r] / lever ** 2)) * corr[r] / n)
+            counts.append(n)
+        if counts:
+            w = np.array(counts, dtype=float)
+            form[r, k] = max(float(np.sum(w * (np.square(means) - expected)) / w.sum()), 0.0)
     return form
 
 
