@@ -197,9 +197,7 @@ class Levers:
             a = f[:, r, :]
             scale = np.sqrt(np.mean(a * a, axis=0))
             used = scale > 0
-            scaled = a[:, used] / scale[used]
-            q, tri = np.linalg.qr(scaled)
-            out.append(Design(scaled, scale[used], used, q, tri))
+            out.append(Design(a[:, used] / scale[used], scale[used], used))
         return out[0], out[1], out[2]
 
     @cached_property
@@ -226,14 +224,11 @@ class Levers:
 
 @dataclass(frozen=True)
 class Design:
-    """A row's features (N,M) over the scale of each used one (M of N_FEATURES), and their QR
-    factors."""
+    """A row's features (N,M) over the scale of each used one (M of N_FEATURES)."""
 
     a: Array
     scale: Array
     used: NDArray[np.bool_]
-    q: Array
-    r: Array
 
 
 def features(jac: Array, ldot: Array, v_hold: float) -> Array:
@@ -254,58 +249,6 @@ def features_of(levers: Levers) -> Array:
     return out
 
 
-def nnls(a: Array, b: Array, maxiter: int, factor: tuple[Array, Array] | None = None) -> Array:
-    """x ≥ 0 of min ‖ax − b‖: Lawson and Hanson's active set, as scipy.optimize.nnls, with the
-    subproblems solved on R of a = QR (`factor`, when already formed; the same minimiser;
-    importing scipy.optimize costs more than the whole noise fit).
-
-    The dual aᵀ(b − ax) picks the column to enter (the first of equal ones). It enters only when
-    of positive tentative value and not within 1e-10 of the span of those in: collinear features
-    (two cylinders that always rest together) leave the minimiser not unique, and the column
-    that came first keeps their share. RuntimeError after `maxiter` inner iterations.
-    """
-    n = a.shape[1]
-    q, r = np.linalg.qr(a) if factor is None else factor
-    qb = q.T @ b
-    tol = 10.0 * np.finfo(float).eps * float(np.max(np.sum(np.abs(r), axis=0))) * max(a.shape)
-    x = np.zeros(n)
-    passive = np.zeros(n, dtype=bool)
-    rejected = np.zeros(n, dtype=bool)
-    w = a.T @ b
-    iterations = 0
-    while True:
-        free = ~passive & ~rejected
-        j = int(np.argmax(np.where(free, w, -np.inf)))
-        if not free[j] or w[j] <= tol:
-            return x
-        trial = passive.copy()
-        trial[j] = True
-        s = np.zeros(n)
-        s[trial] = np.linalg.lstsq(r[:, trial], qb, rcond=None)[0]
-        inside = (r[:, passive] @ np.linalg.lstsq(r[:, passive], r[:, j], rcond=None)[0]
-                  if passive.any() else np.zeros(n))
-        if not (np.linalg.norm(r[:, j] - inside) > 1e-10 * np.linalg.norm(r[:, j]) and s[j] > 0):
-            rejected[j] = True
-            continue
-        rejected[:] = False
-        passive = trial
-        while not np.all(s[passive] > 0):
-            iterations += 1
-            if iterations >= maxiter:
-                raise RuntimeError('nnls: maximum number of iterations reached')
-            neg = np.flatnonzero(passive & (s <= 0))
-            ratio = x[neg] / (x[neg] - s[neg])
-            k = int(np.argmin(ratio))
-            x = x + float(ratio[k]) * (s - x)
-            x[neg[k]] = 0.0
-            passive &= x > 0
-            x[~passive] = 0.0
-            s = np.zeros(n)
-            s[passive] = np.linalg.lstsq(r[:, passive], qb, rcond=None)[0]
-        x = s
-        w = a.T @ (b - a @ x)
-
-
 def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> NoiseModel:
     """The coefficients from residuals (N,3) of an empty-arm fit at levers and rod speeds (N,3)."""
     return fit_at(residuals, Levers.of(jac, ldot, v_hold), dt)
@@ -313,9 +256,11 @@ def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> 
 
 def fit_at(residuals: Array, levers: Levers, dt: float) -> NoiseModel:
     """`fit` at samples' `Levers`."""
+    from scipy.optimize import nnls  # offline only: the nodes load no scipy
+
     coef = np.zeros((3, N_FEATURES))
     for r, design in enumerate(levers.designs):
-        sol = nnls(design.a, residuals[:, r] ** 2, 50 * N_FEATURES, (design.q, design.r))
+        sol, _ = nnls(design.a, residuals[:, r] ** 2, maxiter=50 * N_FEATURES)
         coef[r, design.used] = sol / design.scale
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))

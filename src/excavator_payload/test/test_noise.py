@@ -12,7 +12,6 @@ from excavator_payload.noise import (
     correlation_time,
     features,
     fit,
-    nnls,
 )
 
 RATE = 200.0
@@ -70,23 +69,6 @@ def test_parts_are_the_same_per_block_and_at_once():
     assert np.array_equal(d, np.concatenate([b[0] for b in blocks]))
     assert np.array_equal(s, np.concatenate([b[1] for b in blocks]))
     assert np.array_equal(model.variance(jac[:n], ldot[:n]), d + np.sum(s * s, axis=2))
-
-
-def test_nnls_is_scipys():
-    """The same minimiser as scipy.optimize.nnls, bounds active or not, and its first column of a
-    collinear pair (the share the other would take is the same fit)."""
-    from scipy.optimize import nnls as scipy_nnls
-
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        a = rng.normal(size=(500, 6)) * rng.uniform(0.1, 10.0, 6)
-        b = a @ rng.normal(size=6) + rng.normal(size=500)
-        np.testing.assert_allclose(nnls(a, b, 60), scipy_nnls(a, b, maxiter=60)[0], rtol=1e-12,
-                                   atol=1e-12)
-    a = np.column_stack([np.ones(100), np.arange(100.0) % 2, np.ones(100)])
-    x = nnls(a, 3.0 + np.arange(100.0) % 2, 30)
-    np.testing.assert_allclose(x, [3.0, 1.0, 0.0], atol=1e-12)
-    assert np.all(nnls(a, -np.ones(100), 30) == 0.0)
 
 
 def test_features_follow_the_decoupling():
