@@ -111,7 +111,12 @@ class LiftConfig:
     dump_fraction: float = 0.5
     short_s: float = 0.5
     start_guard_s: float = 0.25
-    contact_guard_s: float = 0.5
+    contact_guard_s: float = 0.75
+    """The dig's tip force fades for longer than half a second: at 0.5 s the weighed interval's
+    first block still read high, so where the 50 ms block grid fell (which sample a stream
+    started on, one sample lost) moved four lifts of an hour by 0.5–1.5 %; at 0.75 s none by
+    more than 0.36 % (the soak's hour, streams started on five phases of the grid; the
+    generalisation matrix within 0.07 points of before)."""
     settle_fraction: float = 0.03
     guard_s: float = 0.4
     min_lift_s: float = 1.0

@@ -81,7 +81,8 @@ def test_clean_lift_after_a_dig_is_weighed_exactly_once():
     assert lift.mass_kg == pytest.approx(800.0, rel=1e-12) and lift.gross_kg == lift.mass_kg
     # inside the loaded stretch, and most of it (the start guard and the dump guard are left out)
     # (the dig's disagreement stays in the short window for its length after the dig)
-    assert 4.0 <= lift.start < 4.0 + 0.5 + 0.5 and 10.0 - 1.2 < lift.end <= 10.0
+    cfg = LiftConfig()
+    assert 4.0 <= lift.start < 4.0 + cfg.short_s + cfg.contact_guard_s and 10.0 - 1.2 < lift.end <= 10.0
     # reported at the dump: once the 0.5 s mass fell below half the lift's, within 0.5 s
     assert 10.0 < blocks_[when[0]].t1 < 10.0 + 0.5
     assert det.phase == 'empty' and not det.in_lift
@@ -302,9 +303,9 @@ def test_a_partial_lift_is_published_only_within_its_stated_uncertainty():
 
 
 def test_lift_shorter_than_min_lift_s_is_not_reported():
-    # 2 s loaded: the dig's tail in the short window (0.5 s), confirmed (1 s), but the weighed body
-    # after the guards is ~0.6 s < min_lift_s
-    pieces = [free(1.0, 0.0), dig(), free(2.0, 800.0), free(2.0, 0.0)]
+    # 2.25 s loaded: the dig's tail in the short window (0.5 s), confirmed (1 s), but the weighed
+    # body after the guards is ~0.6 s < min_lift_s
+    pieces = [free(1.0, 0.0), dig(), free(2.25, 800.0), free(2.0, 0.0)]
     lifts, det, _ = run(stream(pieces))
     assert lifts == [] and det.phase == 'empty'
     # the same stream with a shorter minimum is reported, so it is min_lift_s that dropped it
