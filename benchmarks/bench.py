@@ -269,6 +269,9 @@ def bench_live(params: Path, quick: bool) -> dict:
     seconds = 15.0 if quick else 30.0
     log('live: latency (payload_pipeline, 1x)')
     lat = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty', duration_s=seconds)
+    log('live: latency (payload_pipeline, 1x, its core shared with a busy process)')
+    lat_shared = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty',
+                                    duration_s=seconds, shared_core=True)
     log('live: CPU at 1x (pipeline, then three nodes)')
     cpu_pipeline = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=True,
                                   duration_s=seconds)
@@ -284,8 +287,9 @@ def bench_live(params: Path, quick: bool) -> dict:
     log('live: CPU per stage (the chained nodes in this process, blocks of 4 and 40 samples)')
     stages = {block: live_stages.profile(machine_path, params, ROOT / 'bags/cycles', block=block)
               for block in (4, 40)}
-    return {'latency': lat, 'cpu_pipeline': cpu_pipeline, 'cpu_three_nodes': cpu_nodes,
-            'latency_10x': lat10, 'cpu_pipeline_10x': cpu10, 'loss_5x': lost, 'stages': stages}
+    return {'latency': lat, 'latency_shared_core': lat_shared, 'cpu_pipeline': cpu_pipeline,
+            'cpu_three_nodes': cpu_nodes, 'latency_10x': lat10, 'cpu_pipeline_10x': cpu10,
+            'loss_5x': lost, 'stages': stages}
 
 
 def bench_soak(params: Path, hours: float) -> dict:
@@ -338,6 +342,8 @@ def _live_rows(live: dict) -> list[tuple]:
             ('latency pressure → mass, p99 [ms]', fmt(lat.get('p99_ms')), '≤ 30'),
             ('pressure messages without a mass of their own',
              lat.get('pressures_without_mass'), '0'),
+            ('latency pressure → mass, p99, its core shared with a busy process [ms]',
+             fmt(live['latency_shared_core'].get('p99_ms')), '≤ 30'),
             ('payload_pipeline CPU at 1× [% of one core]',
              fmt(live['cpu_pipeline'].get('total_percent')), '≤ 10'),
             ('three nodes CPU at 1× [% of one core, sum]',

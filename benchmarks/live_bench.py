@@ -28,6 +28,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -92,12 +93,15 @@ def _replay(session: Session, bag: str | os.PathLike[str], rate: float, clock: b
 
 def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
             bag: str | os.PathLike[str], duration_s: float | None = 30.0,
-            domain: int | None = None, sim_time: bool = True, rate: float = 1.0) -> dict[str, Any]:
+            domain: int | None = None, sim_time: bool = True, rate: float = 1.0,
+            shared_core: bool = False) -> dict[str, Any]:
     """Pressure message → next mass message, with payload_pipeline and the replay (at `rate` ×,
     in sim time unless 1×) as child processes.
 
     Both ends are DDS reception times in this process (the rmw's received_timestamp,
     taken by its receive thread), of the pressure messages and of the mass messages.
+    shared_core: the pipeline is pinned to one core together with a process that keeps it
+    busy at the same priority, as on a kit computer whose other nodes share its core.
     """
     domain = private_domain(21) if domain is None else domain
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
@@ -112,10 +116,12 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
                                          SENSOR_QOS, raw=True)
     session.node.create_subscription(Float64, OUR_TOPICS['topics.mass'], stamp(masses), MASS_QOS)
     nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=sim_time)
-    replay = None
+    replay = busy = None
     load0 = os.getloadavg()[0]
     try:
         nodes.start()
+        if shared_core:
+            busy = _share_core(nodes.pids)
         session.start()
         clock = [] if sim_time else ['--no-clock']
         replay = subprocess.Popen([executable('excavator-payload'), 'replay', os.fspath(bag),
@@ -136,12 +142,28 @@ def latency(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike
     finally:
         if replay is not None:
             _stop(replay)
+        if busy is not None:
+            busy.kill()
+            busy.wait()
         nodes.close()
         session.close()
     figures = _latency_figures(np.array(sorted(pressures), dtype=np.int64),
                                np.array(sorted(masses), dtype=np.int64))
     return figures | {'load_average': (load0 + os.getloadavg()[0]) / 2, 'cores': os.cpu_count(),
-                      'sim_time': sim_time, 'rate': rate}
+                      'sim_time': sim_time, 'rate': rate, 'shared_core': shared_core}
+
+
+BUSY_LOOP = 'import os, sys\nos.sched_setaffinity(0, {int(sys.argv[1])})\nwhile True:\n    pass'
+
+
+def _share_core(pids: list[int]) -> subprocess.Popen:
+    """Pin these processes (every thread) to this process's last core and start a busy loop on
+    it (the caller kills it)."""
+    core = max(os.sched_getaffinity(0))
+    for pid in pids:
+        for task in Path(f'/proc/{pid}/task').iterdir():
+            os.sched_setaffinity(int(task.name), {core})
+    return subprocess.Popen([sys.executable, '-c', BUSY_LOOP, str(core)])
 
 
 def _stop(replay: subprocess.Popen) -> None:
