@@ -182,9 +182,9 @@ def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
     """From each pressure message (sent, ns) to the next mass message (received, ns), in ms.
 
     Pressure messages before the first mass (the filter and the short window filling)
-    are left out; `pressures_without_mass` counts those after it that had no mass of
-    their own (fewer masses than pressures: the estimate was not valid for a while,
-    and those pressure messages wait for the next valid one).
+    are left out; `pressures_without_mass` counts those after it that no mass followed
+    (the last ones before the input stopped, were they not flushed). A mass message
+    comes once per processed block, so several pressure messages share the next one.
     """
     if received.size == 0 or sent.size == 0:
         return {'samples': 0, 'pressure_messages': int(sent.size),
@@ -195,7 +195,7 @@ def _latency_figures(sent: np.ndarray, received: np.ndarray) -> dict[str, Any]:
     lat = (received[nxt[has]] - sent[has]) * 1e-6
     masses = int(received.size - np.searchsorted(received, sent[0]))
     return {'samples': int(lat.size), 'pressure_messages': int(sent.size), 'mass_messages': masses,
-            'pressures_without_mass': max(int(sent.size) - masses, 0),
+            'pressures_without_mass': int(np.count_nonzero(~has)),
             'mean_ms': float(np.mean(lat)) if lat.size else None,
             'p50_ms': float(np.percentile(lat, 50)) if lat.size else None,
             'p99_ms': float(np.percentile(lat, 99)) if lat.size else None,

@@ -50,6 +50,7 @@ from excavator_payload.live.processes import NodeProcesses, private_domain
 from excavator_payload.live.session import Session
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.qos import CLOCK_QOS, DIAGNOSTICS_QOS, LIFT_QOS, SENSOR_QOS, TOTAL_QOS, qos
+from excavator_payload.nodes.sensor_ingest import TICK_S
 from excavator_payload.live.replay import BagReplay, wait_for_subscribers
 from excavator_payload_msgs.msg import Lift as LiftReport
 from excavator_payload.samples import IMU_NAMES
@@ -245,7 +246,7 @@ class Harness(Session):
         n = self.node
         deep = qos(5000, reliable=True)
         n.create_subscription(Float64, '/excavator/payload/mass', lambda m, i: self._got(self.masses, m.data, i),
-                              deep)  # MASS_QOS, deeper: the estimator publishes a batch's masses at once
+                              deep)  # MASS_QOS, deeper: after a backlog the estimator publishes a burst
         n.create_subscription(Float64, '/excavator/payload/lift', lambda m, i: self._got(self.lifts, m.data, i),
                               LIFT_QOS)
         n.create_subscription(LiftReport, '/excavator/payload/lift_report',
@@ -618,7 +619,8 @@ def test_the_pipeline_survives_every_fault(run_a: RunA) -> None:
         values = _last_values(run_a.h, node)
         assert values['errors'] == '0', (node, values.get('last_error'))
     masses = np.array([g.value for g in run_a.h.masses])
-    assert masses.size > 20000
+    sent = run_a.h.sent_ns[run_a.h.sent_ns > 0]
+    assert masses.size > 0.4 * (sent[-1] - sent[0]) * 1e-9 / TICK_S  # one per processed block
     assert np.all(np.isfinite(masses)) and np.all(np.abs(masses) < PLAUSIBLE_KG), masses[np.abs(masses) >= 6000]
 
 

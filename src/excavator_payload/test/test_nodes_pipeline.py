@@ -32,10 +32,10 @@ from excavator_payload.live.session import Session
 from excavator_payload.nodes.common import RESET_SERVICE
 from excavator_payload.nodes.conversions import BadMessage, decode_joint_state
 from excavator_payload.nodes.diagnostics import key_values, level_name
-from excavator_payload.nodes.payload_estimator import PayloadEstimator
+from excavator_payload.nodes.payload_estimator import PROCESS_S, PayloadEstimator
 from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, SENSOR_QOS, STREAM_QOS, TOTAL_QOS
 from excavator_payload.live.replay import BagReplay
-from excavator_payload.nodes.sensor_ingest import SensorIngest
+from excavator_payload.nodes.sensor_ingest import TICK_S, SensorIngest
 from excavator_payload.nodes.torque_computation import TorqueComputation
 from excavator_payload.simulation import load_truth
 
@@ -190,8 +190,10 @@ def test_in_process_lifts_are_the_offline_lifts(in_process: InProcess, offline_l
 
 
 def test_in_process_masses_and_diagnostics(in_process: InProcess) -> None:
+    """One mass per processed block (its newest sample's), not one per sample."""
     masses = np.array(in_process.masses)
-    assert len(masses) > 0.5 * 17600
+    blocks = 17600 / round(PROCESS_S * 200.0)
+    assert 0.5 * blocks < len(masses) <= blocks + 1
     assert np.all(np.isfinite(masses))
     status = in_process.estimator.health.status()
     values = key_values(status)
@@ -440,7 +442,9 @@ def test_diagnostics_carry_each_node(run: dict) -> None:
         assert level_name(status) in ('OK', 'STALE', 'WARN')
     estimator = key_values(run['diagnostics']['excavator_payload/payload_estimator'])
     assert estimator['lifts'] == str(len(run['lifts'])) and estimator['truck_total_kg'] == '0.0'
-    assert run['masses'] > 0.5 * run['sent'][Topics().pressures]
+    pressures = run['sent'][Topics().pressures]
+    ticks = pressures / (200.0 * RATE) / TICK_S  # one mass per processed block, not per sample
+    assert 0.5 * ticks < run['masses'] <= pressures / round(PROCESS_S * 200.0)
     assert run['alive'] and all(code == 0 for code in run['exit_codes'])
 
 

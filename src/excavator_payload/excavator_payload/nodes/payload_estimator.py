@@ -8,14 +8,15 @@ window); nothing else looks ahead. Every published figure is therefore
 
 Filtered samples are processed `PROCESS_S` (20 ms) of samples at a time: one
 numpy pass per few samples instead of one per message (as a node of its own,
-the torque messages may come one by one), each sample's mass published in it;
-in `payload_pipeline` the ingest's tick (`sensor_ingest.TICK_S`, 20 ms) hands
-over a block at once and it is processed as it comes. The lift detector steps
+the torque messages may come one by one), the newest sample's mass published
+after it (see `topics.mass` below); in `payload_pipeline` the ingest's tick
+(`sensor_ingest.TICK_S`, 20 ms) hands over a block at once and it is processed
+as it comes. The lift detector steps
 over whole blocks of `lifts.BLOCK` samples (50 ms). Measured at 1x, the
 pipeline's latency pressure → mass: 24 ms mean, 49 ms p99 processing 50 ms at
 a time; 10 ms mean, 20 ms p99 at 20 ms (`make bench`). When the input pauses,
 the samples held for an unfinished block are processed `FLUSH_S` later, so the
-last samples before a pause get their mass.
+last samples before a pause are weighed and published too.
 
 Per joint-torque message: `conversions.raw_channels_from_joint_rows` rebuilds
 the raw channels of `signals.raw_channels`; `derivatives.StreamingSavitzkyGolay`
@@ -26,8 +27,12 @@ with the held-friction directions (`estimation.motion_directions`) carried
 across samples. Published:
 
 - `topics.mass` (Float64, kg): least-squares mass over the last
-  `LiftConfig.short_s` of valid samples (τ23 row, `estimation.lsq_mass`), for
-  every valid sample while the bucket is not in contact;
+  `LiftConfig.short_s` of valid samples (τ23 row, `estimation.lsq_mass`), the
+  current estimate: once per processed block (20 ms of samples, 50 Hz at 1×),
+  that of its newest sample, when it is valid and the bucket not in contact.
+  One message per block, not per sample: a publish costs more CPU here than a
+  sample's whole weighing (45–95 µs measured), and every mass published still
+  includes the newest pressure message;
 - `topics.state` (excavator_payload_msgs/PayloadState): that mass, its 1σ,
   whether it is valid and the detector's phase (empty, digging, loaded,
   dumping), at `state_rate_hz` of sample time (a display's rate);
@@ -625,15 +630,19 @@ class PayloadEstimator(PayloadNode):
         self._block_terms = [held.take(slice(whole, None))]
         masses = self.window.push(terms.dtau[:, estimation.TAU23], terms.y[:, estimation.TAU23],
                                   terms.valid)
-        done = 0
+        done, late = 0, False
         for k in range(len(times)):
             if done < len(blocks) and k == (done + 1) * lifts.BLOCK - leftover - 1:
                 self._step_block(blocks[done])
                 done += 1
-            self._sample(times[k], bool(terms.valid[k]), float(masses[k]))
+            late = self._sample(times[k], bool(terms.valid[k]), float(masses[k]))
+        if self.mass_kg is not None and not late:
+            self.mass_pub.publish(Float64(data=float(self.mass_kg)))
+            self.count_published(self.topics['mass'])
 
-    def _sample(self, t: float, valid: bool, window_kg: float) -> None:
-        """A sample with its short-window mass (NaN: none), published unless it comes late."""
+    def _sample(self, t: float, valid: bool, window_kg: float) -> bool:
+        """A sample with its short-window mass (NaN: none); whether it comes too late for its mass
+        to be published."""
         mass = window_kg if valid and not self.detector.contact and window_kg == window_kg \
             else None
         self.mass_kg = mass
@@ -643,9 +652,6 @@ class PayloadEstimator(PayloadNode):
             self.faults.note('late_samples',
                              f'masses of samples over {MAX_MASS_DELAY_S:g} s behind the newest '
                              'input not published (a backlog worked off)')
-        elif mass is not None:
-            self.mass_pub.publish(Float64(data=float(mass)))
-            self.count_published(self.topics['mass'])
         due, period = self._state_t, self.state_period_s
         if not late and t >= due - 0.5 / self.model.filter.rate_hz:
             self._state_t = due + period if t - due < period else t + period
