@@ -3,6 +3,8 @@ over a stream, struct for one message) take the same messages and give what rosb
 gives."""
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -230,6 +232,21 @@ def _rclpy_pressures(raw: bytes) -> object:
 
 def _refuse(raw: bytes) -> object:
     raise AssertionError('the fast layout should have taken this message')
+
+
+def test_gather_reads_any_offset_as_struct_does() -> None:
+    raw = bytes(np.random.default_rng(7).integers(0, 256, 97, dtype=np.uint8))
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    pos = np.array([0, 1, 3, 5, 6, 7, 8, 17, 60], dtype=np.int64)
+    items = np.array([0, 2, 3], dtype=np.int64)
+    for dtype, fmt in (('<f8', '<d'), ('<u4', '<I'), ('<u2', '<H'), ('<i8', '<q')):
+        size = np.dtype(dtype).itemsize
+        expect = [[struct.unpack_from(fmt, raw, int(p) + int(k) * size)[0] for k in items]
+                  for p in pos]
+        np.testing.assert_array_equal(codec.gather(buf, pos, dtype, items), expect)
+        np.testing.assert_array_equal(codec.gather(buf, pos, dtype),
+                                      [struct.unpack_from(fmt, raw, int(p))[0] for p in pos])
+    assert codec.gather(buf[:0], pos[:0], '<f8', items).shape == (0, 3)
 
 
 def test_clock_outside_the_layout_goes_to_the_deserializer() -> None:

@@ -255,25 +255,21 @@ class PressureColumns:
     fallback: int
 
 
-def _gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: str,
-            items: NDArray[np.int64] | None = None) -> np.ndarray:
+def gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: str,
+           items: NDArray[np.int64] | None = None) -> np.ndarray:
     """Values of `dtype` at byte offsets pos (N,), or (N, len(items)) at pos + items * itemsize.
 
-    Reads whole items, not bytes: the buffer is viewed as `dtype` once per
-    residue of pos modulo the item size, so no per-byte index arrays are built.
-    The caller guarantees every read lies inside the buffer.
+    The buffer is viewed as one value starting at every byte (a stride of one byte), so an
+    offset, aligned or not, is one index of one numpy gather. The caller guarantees every read
+    lies inside the buffer.
     """
     dt = np.dtype(dtype)
-    k = dt.itemsize
-    it = np.zeros(1, dtype=np.int64) if items is None else np.asarray(items, dtype=np.int64)
-    out = np.empty((pos.shape[0], it.shape[0]), dtype=dt)
-    if pos.shape[0]:
-        res = pos % k
-        for r in np.nonzero(np.bincount(res, minlength=k))[0]:
-            words = buf[r:r + (buf.shape[0] - r) // k * k].view(dt)
-            m = res == r
-            out[m] = words[((pos[m] - r) // k)[:, None] + it[None, :]]
-    return out[:, 0] if items is None else out
+    data = np.ascontiguousarray(buf)
+    words = np.ndarray((max(data.shape[0] - dt.itemsize + 1, 0),), dtype=dt, buffer=data,
+                       strides=(1,))
+    at = pos if items is None else pos[:, None] + np.asarray(items, dtype=np.int64) * dt.itemsize
+    values: np.ndarray = words[at]
+    return values
 
 
 def _ascii_frame_ids(buf: NDArray[np.uint8], s: NDArray[np.int64],
@@ -303,7 +299,7 @@ def decode_imus(msgs: Serialized, deserialize: Deserialize, vectorised: bool = T
         s = starts[sel]
         keep = (buf[s] == 0) & (buf[s + 1] == 1)
         sel, s = sel[keep], s[keep]
-        head = _gather(buf, s + 4, '<u4', _HEAD3).astype(np.int64)  # sec, nanosec, frame_id length
+        head = gather(buf, s + 4, '<u4', _HEAD3).astype(np.int64)  # sec, nanosec, frame_id length
         slen = head[:, 2]
         body = _imu_body(slen)
         keep = (slen >= 1) & (slen <= _FRAME_ID_MAX) & _fits(lens[sel], body + _IMU_TAIL)
@@ -312,7 +308,7 @@ def decode_imus(msgs: Serialized, deserialize: Deserialize, vectorised: bool = T
         sel, s, body, head = sel[keep], s[keep], body[keep], head[keep]
         sec[sel] = head[:, 0].astype(np.uint32).view(np.int32)
         nsec[sel] = head[:, 1]
-        values[sel] = _gather(buf, s + body, '<f8', _IMU_PICK)
+        values[sel] = gather(buf, s + body, '<f8', _IMU_PICK)
         done[sel] = True
     bad = np.zeros(n, dtype=bool)
     for i in np.nonzero(~done)[0]:
@@ -339,7 +335,7 @@ def decode_pressures(msgs: Serialized, deserialize: Deserialize,
         s = starts[sel]
         keep = (buf[s] == 0) & (buf[s + 1] == 1)
         sel, s = sel[keep], s[keep]
-        ndim = _gather(buf, s + 4, '<u4')
+        ndim = gather(buf, s + 4, '<u4')
         dims_end = np.full(sel.shape[0], 4, dtype=np.int64)
         for k in np.nonzero(ndim != 0)[0]:  # a filled layout: its labels are walked (rare, cheap)
             dims_end[k] = _layout_end(buf[s[k]:s[k] + lens[sel[k]]])
@@ -348,12 +344,12 @@ def decode_pressures(msgs: Serialized, deserialize: Deserialize,
         cpos, dpos = _data_position(dims_end)
         keep = cpos + 4 <= lens[sel] - 4
         sel, s, cpos, dpos = sel[keep], s[keep], cpos[keep], dpos[keep]
-        cnt = _gather(buf, s + 4 + cpos, '<u4').astype(np.int64)
+        cnt = gather(buf, s + 4 + cpos, '<u4').astype(np.int64)
         keep = _fits(lens[sel], _data_size(cpos, dpos, cnt))
         sel, s, cnt, dpos = sel[keep], s[keep], cnt[keep], dpos[keep]
         count[sel] = cnt
         six = cnt == PRESSURE_COUNT
-        values[sel[six]] = _gather(buf, s[six] + 4 + dpos[six], '<f8', _PRESSURE_ITEMS)
+        values[sel[six]] = gather(buf, s[six] + 4 + dpos[six], '<f8', _PRESSURE_ITEMS)
         done[sel] = True
     bad = np.zeros(n, dtype=bool)
     for i in np.nonzero(~done)[0]:
@@ -434,5 +430,5 @@ def encode_clock(t_ns: int) -> bytes:
 __all__ = [
     'CLOCK_TYPE', 'JAZZY_HASHES', 'Deserialize', 'ImuColumns', 'ImuValues', 'PressureColumns',
     'Serialized', 'Undecodable', 'decode_clock', 'decode_imu', 'decode_imus', 'decode_pressure',
-    'decode_pressures', 'encode_clock', 'encode_imus', 'encode_pressures',
+    'decode_pressures', 'encode_clock', 'encode_imus', 'encode_pressures', 'gather',
 ]

@@ -355,7 +355,8 @@ def _message_records(chunk: bytes, index: Sequence[bytes]) -> tuple[NDArray[np.i
 def _indexed(chunk: bytes, index: Sequence[bytes]) -> tuple[NDArray[np.int64],
                                                             NDArray[np.int64]] | None:
     """The message records the indexes list (offsets, sorted, and their ends), None unless they
-    are whole message records inside the chunk that do not overlap."""
+    are whole message records inside the chunk that do not overlap (a record listed twice
+    overlaps itself: the chunk is then walked)."""
     pairs = []
     for rec in index:
         if len(rec) < 6:
@@ -367,12 +368,12 @@ def _indexed(chunk: bytes, index: Sequence[bytes]) -> tuple[NDArray[np.int64],
     if not pairs:
         return None
     end = len(chunk)
-    raw = np.unique(np.concatenate(pairs))
+    raw = np.sort(np.concatenate(pairs))
     if raw.size == 0 or int(raw[-1]) > end - _MESSAGE_HEAD:
         return None
     offsets = raw.astype(np.int64)
     buf = np.frombuffer(chunk, dtype=np.uint8)
-    size = buf[offsets[:, None] + np.arange(1, 9)].copy().view('<u8')[:, 0]
+    size = codec.gather(buf, offsets + 1, '<u8')
     if np.any(buf[offsets] != 0x05) or np.any(size < 22) or np.any(size > end):
         return None
     ends = offsets + 9 + size.astype(np.int64)
@@ -426,17 +427,14 @@ def _split(held: list[tuple[bytes, NDArray[np.int64]]],
     at = np.concatenate([found + k
                          for (_, found), k in zip(held, shift, strict=True)])
     buf = np.frombuffer(b''.join(chunk for chunk, _ in held), dtype=np.uint8)
-    head = buf[at[:, None] + np.arange(_MESSAGE_HEAD)]
-    size = head[:, 1:9].copy().view('<u8')[:, 0].astype(np.int64)
-    channel = head[:, 9:11].copy().view('<u2')[:, 0]
-    log_ns = head[:, 15:23].copy().view('<i8')[:, 0]
-    for c in np.unique(channel):
-        if int(c) not in channels:
-            continue
+    size = codec.gather(buf, at + 1, '<u8').astype(np.int64)
+    channel = codec.gather(buf, at + 9, '<u2')
+    log_ns = codec.gather(buf, at + 15, '<i8')
+    for c in sorted(channels):
         sel = np.flatnonzero(channel == c)
         for k in range(0, sel.size, BATCH):
             part = sel[k:k + BATCH]
-            yield int(c), Serialized(buf, at[part] + _MESSAGE_HEAD, size[part] - 22, log_ns[part])
+            yield c, Serialized(buf, at[part] + _MESSAGE_HEAD, size[part] - 22, log_ns[part])
 
 
 def _counted(bad: dict[str, int], key: str, n: int) -> None:
