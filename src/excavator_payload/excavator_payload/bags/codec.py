@@ -66,6 +66,9 @@ _CLOCK = struct.Struct('<4siI')
 _STAMP = struct.Struct('<iI')
 _PRESSURE_ITEMS = np.arange(PRESSURE_COUNT, dtype=np.int64)
 _HEAD3 = np.arange(3, dtype=np.int64)
+_HIGH_BITS = np.array([int.from_bytes(b'\x80' * k + bytes(8 - k), 'little') for k in range(9)],
+                      dtype=np.uint64)
+"""The high bits of the first k bytes of a little-endian 8-byte word, k = 0..8."""
 
 
 class Undecodable(ValueError):
@@ -274,13 +277,15 @@ def gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: str,
 
 def _ascii_frame_ids(buf: NDArray[np.uint8], s: NDArray[np.int64],
                      slen: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """Whether each frame_id (slen - 1 bytes at s + 16, slen <= _FRAME_ID_MAX) is plain ASCII."""
-    width = int(slen.max(initial=1)) - 1
-    if width <= 0:
+    """Whether each frame_id (slen - 1 bytes at s + 16, slen <= _FRAME_ID_MAX) is plain ASCII: no
+    byte with its high bit set, tested 8 bytes at a time. Each message holds the Imu layout's
+    tail after its frame_id, so the words read past a short frame_id lie inside it."""
+    words = -(-(int(slen.max(initial=1)) - 1) // 8)
+    if words <= 0:
         return np.ones(s.shape[0], dtype=bool)
-    j = np.arange(width, dtype=np.int64)
-    idx = np.minimum(s[:, None] + 16 + j[None, :], buf.shape[0] - 1)
-    high = (buf[idx] >= 0x80) & (j[None, :] < (slen - 1)[:, None])
+    w = np.arange(words, dtype=np.int64)
+    valid = np.clip((slen - 1)[:, None] - 8 * w[None, :], 0, 8)
+    high = gather(buf, s + 16, '<u8', w) & _HIGH_BITS[valid]
     ascii_only: NDArray[np.bool_] = ~high.any(axis=1)
     return ascii_only
 
