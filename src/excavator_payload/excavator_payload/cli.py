@@ -7,6 +7,7 @@ Each verb lives in the module that owns its work and exposes
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 from collections.abc import Sequence
@@ -73,6 +74,10 @@ def _verb(argv: Sequence[str]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the verb `argv` names (None: the process's own command line). As the process's
+    command, the objects left when the verb is done are frozen out of the garbage collector, so
+    the interpreter's exit does not collect them (30 ms of an estimate's 40 ms exit)."""
+    as_command = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     single_blas_thread()  # before any verb imports numpy
     parser = build_parser(_verb(argv))
@@ -85,6 +90,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write('interrupted\n')
         return 130
+    finally:
+        if as_command:
+            gc.freeze()
 
 
 if __name__ == '__main__':
