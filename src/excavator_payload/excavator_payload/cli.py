@@ -74,13 +74,23 @@ def _verb(argv: Sequence[str]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the verb `argv` names (None: the process's own command line). As the process's
-    command, the objects left when the verb is done are frozen out of the garbage collector, so
-    the interpreter's exit does not collect them (30 ms of an estimate's 40 ms exit)."""
+    """Run the verb `argv` names (None: the process's own command line).
+
+    As the process's command, the garbage collector is off while the verb's modules are imported
+    (they make no garbage worth collecting) and they are then frozen out of it, as they live as
+    long as the process; the objects left when the verb is done are frozen too, so the
+    interpreter's exit does not collect them. For estimate: 14 ms of collections while
+    importing, 30 ms of its 40 ms exit.
+    """
     as_command = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     single_blas_thread()  # before any verb imports numpy
+    if as_command:
+        gc.disable()
     parser = build_parser(_verb(argv))
+    if as_command:
+        gc.freeze()
+        gc.enable()
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
