@@ -29,7 +29,6 @@ from excavator_payload.bags import (SENSOR_QOS, TYPESTORE, BagData, BagError, Im
                                     PressureStream, Topics, encode_imus, encode_pressures,
                                     read_bag, s_to_ns, write_bag)
 from excavator_payload.bags import reader as bag_reader
-from excavator_payload.bags import typestore as bag_typestore
 from excavator_payload.topics import IMU_TYPE, PRESSURE_TYPE
 
 T = TYPESTORE.types
@@ -217,13 +216,13 @@ def test_definitions_of_other_topics_are_never_parsed(tmp_path: Path, streams,
     def refuse(*args: object, **kwargs: object) -> None:
         raise AssertionError('a definition was parsed')
 
-    monkeypatch.setattr(bag_typestore, 'get_types_from_msg', refuse)
-    monkeypatch.setattr(bag_typestore, 'get_types_from_idl', refuse)
+    monkeypatch.setattr('rosbags.typesys.get_types_from_msg', refuse)
+    monkeypatch.setattr('rosbags.typesys.get_types_from_idl', refuse)
     monkeypatch.setattr(Typestore, 'register', refuse)
     assert_matches_input(read_bag(path), imus, pressures)
     # rosbags' AnyReader, which parses every definition, cannot open it at all
-    from rosbags.highlevel import AnyReader
     monkeypatch.undo()
+    from rosbags.highlevel import AnyReader
     with pytest.raises(Exception, match='Could not parse'):
         with AnyReader([path], default_typestore=TYPESTORE):
             pass

@@ -10,7 +10,6 @@ from rosbags.rosbag2 import Reader
 
 from excavator_payload import cli
 from excavator_payload.bags import BagError, Topics, read_bag
-from excavator_payload.bags import typestore as bag_typestore
 from excavator_payload.derivatives import SavitzkyGolay
 from excavator_payload.errors import UserError
 from excavator_payload.machine import load_machine
@@ -42,8 +41,8 @@ def _refuse(*args: object, **kwargs: object) -> None:
 
 @pytest.mark.parametrize('name', sorted(TOPICS))
 def test_no_contract_topics_in_one_line(name: str, monkeypatch, rosbag2: Path) -> None:
-    monkeypatch.setattr(bag_typestore, 'get_types_from_msg', _refuse)
-    monkeypatch.setattr(bag_typestore, 'get_types_from_idl', _refuse)
+    monkeypatch.setattr('rosbags.typesys.get_types_from_msg', _refuse)
+    monkeypatch.setattr('rosbags.typesys.get_types_from_idl', _refuse)
     path = rosbag2 / name
     with Reader(path) as reader:  # rosbags opens it: the bag is sound
         assert sorted(reader.topics) == TOPICS[name]

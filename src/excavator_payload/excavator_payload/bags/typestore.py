@@ -6,7 +6,7 @@ layouts without it). Reading parses no definition unless it must: a contract
 topic whose type hash is not Jazzy's (or that has no hash but a definition) is
 decoded by that definition alone; the definitions of other topics are never
 looked at (a bag recorded with service events holds definitions rosbags
-cannot parse).
+cannot parse). rosbags' type system (16 ms of imports) is imported only then.
 """
 from __future__ import annotations
 
@@ -14,17 +14,20 @@ import functools
 from typing import TYPE_CHECKING, Any
 
 from rosbags.interfaces import Connection, MessageDefinitionFormat
-from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
-from rosbags.typesys.store import Typestore
 
 from excavator_payload.bags.streams import BagError
 from excavator_payload.errors import one_line
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 
 @functools.cache
 def jazzy() -> Typestore:
     """The ROS 2 Jazzy message definitions (`TYPESTORE`): bags are written with them, the codec's
     layouts are theirs."""
+    from rosbags.typesys import Stores, get_typestore
+
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -47,6 +50,8 @@ def own_typestore(connection: Connection, where: str) -> Typestore:
 
     BagError (one line, `where` first) when the bag holds none or one rosbags cannot parse.
     """
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
     msgdef = connection.msgdef
     what = f'{where}: topic {connection.topic}: its definition of {connection.msgtype}'
     if msgdef.format == MessageDefinitionFormat.NONE or not msgdef.data:
