@@ -453,8 +453,9 @@ def _imu_stream(name: str, parts: list[ImuColumns], bad: dict[str, int]) -> ImuS
     vals = ordered(_joined([d.values for d in parts]))
     ok = np.all(np.isfinite(vals), axis=1)
     _counted(bad, f'{name}.nonfinite', int((~ok).sum()))
-    return ImuStream(t_log=ns_to_s(log_ns[ok]), t_stamp=stamp_to_s(sec[ok], nsec[ok]),
-                     quat=vals[ok, 0:4], gyro=vals[ok, 4:7], accel=vals[ok, 7:10])
+    kept = _kept(ok)
+    return ImuStream(t_log=ns_to_s(log_ns[kept]), t_stamp=stamp_to_s(sec[kept], nsec[kept]),
+                     quat=vals[kept, 0:4], gyro=vals[kept, 4:7], accel=vals[kept, 7:10])
 
 
 def _pressure_stream(parts: list[PressureColumns], bad: dict[str, int]) -> PressureStream:
@@ -470,7 +471,14 @@ def _pressure_stream(parts: list[PressureColumns], bad: dict[str, int]) -> Press
     ok = six & np.all(np.isfinite(vals), axis=1)
     _counted(bad, 'pressures.length', int((~six).sum()))
     _counted(bad, 'pressures.nonfinite', int((six & ~ok).sum()))
-    return PressureStream(t_log=ns_to_s(log_ns[ok]), data=vals[ok])
+    kept = _kept(ok)
+    return PressureStream(t_log=ns_to_s(log_ns[kept]), data=vals[kept])
+
+
+def _kept(ok: NDArray[np.bool_]) -> NDArray[np.bool_] | slice:
+    """What selects the rows `ok` marks: every row as a slice when all are (views, not the copies
+    a mask makes)."""
+    return slice(None) if bool(ok.all()) else ok
 
 
 def _joined(arrays: list[np.ndarray]) -> np.ndarray:
