@@ -7,6 +7,7 @@ Each verb lives in the module that owns its work and exposes
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 from collections.abc import Sequence
@@ -73,9 +74,23 @@ def _verb(argv: Sequence[str]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the verb `argv` names (None: the process's own command line).
+
+    As the process's command, the garbage collector is off while the verb's modules are imported
+    (they make no garbage worth collecting) and they are then frozen out of it, as they live as
+    long as the process; the objects left when the verb is done are frozen too, so the
+    interpreter's exit does not collect them. For estimate: 14 ms of collections while
+    importing, 30 ms of its 40 ms exit.
+    """
+    as_command = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     single_blas_thread()  # before any verb imports numpy
+    if as_command:
+        gc.disable()
     parser = build_parser(_verb(argv))
+    if as_command:
+        gc.freeze()
+        gc.enable()
     args = parser.parse_args(argv)
     try:
         return int(args.run(args) or 0)
@@ -85,6 +100,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write('interrupted\n')
         return 130
+    finally:
+        if as_command:
+            gc.freeze()
 
 
 if __name__ == '__main__':
