@@ -135,18 +135,25 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     return x, std, cond, resid
 
 
-def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The residual b − Ax of min ‖Ax − b‖, from the normal equations of the column-scaled A.
+def lstsq_normal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x of min ‖Ax − b‖ from the normal equations of the column-scaled A.
 
-    A tenth of `weighted_lstsq`'s SVD for a tall A, accurate to about cond²·ε relative (cond of
-    the scaled A: 10–700 in the friction-shape search, whose costs then agree with the SVD's to
-    4e-10 while the shapes' differ by 4e-3 or more): for ranking fits, not for parameters.
+    A tenth of `weighted_lstsq`'s QR and SVD for a tall A, accurate to about cond²·ε relative
+    (cond of the scaled A: 10–700 here): for ranking fits and starting values, not for the
+    parameters a model states.
     """
     gram = a.T @ a
     scale = np.sqrt(np.diag(gram))
     scale[scale == 0] = 1.0
-    x = np.linalg.lstsq(gram / np.outer(scale, scale), (a.T @ b) / scale, rcond=None)[0] / scale
-    resid: np.ndarray = b - a @ x
+    x: np.ndarray = np.linalg.lstsq(gram / np.outer(scale, scale), (a.T @ b) / scale,
+                                    rcond=None)[0] / scale
+    return x
+
+
+def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The residual b − Ax of `lstsq_normal` (the friction-shape search's costs then agree with
+    the SVD's to 4e-10 while the shapes' differ by 4e-3 or more)."""
+    resid: np.ndarray = b - a @ lstsq_normal(a, b)
     return resid
 
 
@@ -241,6 +248,19 @@ class DynamicData:
                                rest_friction_regressor(jac, ldot,
                                                        self.directions(shape.v_stribeck)[pick],
                                                        shape.v_eps)], axis=2)
+
+    def moving_part(self, bags: int) -> DynamicData:
+        """The moving samples of the first `bags` bags of data collected with moving_only=False:
+        what `collect_dynamic` of those bags gives with moving_only=True, without computing
+        their regressor again."""
+        pick = self.moving & (self.bag_index < bags)
+        history = []
+        for k, (ldot, valid) in enumerate(self.history[:bags]):
+            keep = np.zeros_like(valid)
+            keep[valid] = self.moving[self.bag_index == k]
+            history.append((ldot, keep))
+        return DynamicData(self.y[pick], self.tau[pick], self.omega_s[pick], self.bag_index[pick],
+                           self.moving[pick], self.jac[pick], self.ldot[pick], tuple(history))
 
 
 def collect_dynamic(machine: Machine, records: Sequence[Record],
@@ -502,7 +522,7 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     v_hold = shape.v_eps
     a_all = np.concatenate([data.y, data.friction(shape)], axis=2)
     a, b = a_all[rows], data.tau[rows]
-    x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
+    x0 = lstsq_normal(a.reshape(-1, len(names)), b.reshape(-1))
     estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
     levers = noise_model.Levers.of(data.jac, data.ldot, v_hold)
     at_rows = levers.take(rows)
@@ -612,7 +632,8 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
 
     if not dynamic:
         raise UserError('no --dynamic bags given')
-    data = collect_dynamic(machine, dynamic)
+    everything = collect_dynamic(machine, list(dynamic) + list(static), moving_only=False)
+    data = everything.moving_part(len(dynamic))
     log(f'dynamic: {len(data.tau)} moving samples in {len(dynamic)} bag(s)')
     if len(data.tau) < 2000:
         raise UserError(f'dynamic bags hold {len(data.tau)} moving samples (links faster '
@@ -625,7 +646,6 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
                   for k in others]
     if not tau23_test:
         tau23_test = [(str(dynamic[0].path) + ' (training bag)', tau23_mape(tau23, data, first))]
-    everything = collect_dynamic(machine, list(dynamic) + list(static), moving_only=False)
     filt = SavitzkyGolay(window_s=filt_window, order=filt_order)
     if shape is None:
         shape = fit_friction_shape(everything)
