@@ -296,14 +296,19 @@ def correlation_time(r: Array, max_lag: int = 2000) -> float:
 
     Model errors make residuals correlated over many samples; weighting by
     1/(σ²·τ) counts each independent stretch once, so priors keep their weight
-    and a long stretch is not counted a thousand times.
+    and a long stretch is not counted a thousand times. The FFT's length is the
+    first fast one from 2N (any from 2N − 1 gives the linear autocorrelation):
+    2N of a few 10⁴ often holds a large prime factor, twice the time.
     """
+    from scipy.fft import next_fast_len  # offline only: the nodes load no scipy
+
     r = np.asarray(r, dtype=float) - np.mean(r) if len(r) else np.zeros(0)
     n = len(r)
     if n < 10 or not np.any(r):
         return 1.0
-    f = np.fft.rfft(r, 2 * n)
-    acf = np.fft.irfft(f * np.conj(f))[:min(n, max_lag)]
+    m = next_fast_len(2 * n, real=True)
+    f = np.fft.rfft(r, m)
+    acf = np.fft.irfft(f * np.conj(f), m)[:min(n, max_lag)]
     acf /= acf[0]
     below = np.flatnonzero(acf < 0.05)
     cut = int(below[0]) if below.size else len(acf)
