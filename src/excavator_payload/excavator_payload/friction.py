@@ -59,17 +59,23 @@ def friction_basis(ldot: np.ndarray, shape: FrictionShape = FrictionShape()) -> 
 
 
 def friction_regressor(jac: np.ndarray, ldot: np.ndarray,
-                       shape: FrictionShape = FrictionShape()) -> np.ndarray:
+                       shape: FrictionShape = FrictionShape(),
+                       out: np.ndarray | None = None) -> np.ndarray:
     """(N,3,3·len(TERMS)) columns over FRICTION_NAMES, rows [τ4, τ34, τ23].
 
-    jac: (N,3) ∂ℓ/∂θ of the boom, stick and bucket cylinders; ldot: (N,3) rod speeds.
+    jac: (N,3) ∂ℓ/∂θ of the boom, stick and bucket cylinders; ldot: (N,3) rod speeds. out:
+    written in full and returned (a view into a wider design: no copy into it afterwards).
     """
     joint = np.asarray(jac, dtype=float)[:, :, None] * friction_basis(ldot, shape)
-    n = joint.shape[0]
-    out = np.zeros((n, 3, 3, len(TERMS)))
-    out[:, 0, 2] = joint[:, 2]
-    out[:, 1, 1] = joint[:, 1]
-    out[:, 1, 2] = -joint[:, 2]
-    out[:, 2, 0] = joint[:, 0]
-    out[:, 2, 1] = -joint[:, 1]
-    return out.reshape(n, 3, 3 * len(TERMS))
+    n, t = joint.shape[0], len(TERMS)
+    if out is None:
+        out = np.empty((n, 3, 3 * t))
+    out[:, 0, :2 * t] = 0.0
+    out[:, 0, 2 * t:] = joint[:, 2]
+    out[:, 1, :t] = 0.0
+    out[:, 1, t:2 * t] = joint[:, 1]
+    out[:, 1, 2 * t:] = -joint[:, 2]
+    out[:, 2, :t] = joint[:, 0]
+    out[:, 2, t:2 * t] = -joint[:, 1]
+    out[:, 2, 2 * t:] = 0.0
+    return out

@@ -238,16 +238,20 @@ class DynamicData:
                 [motion_directions(ldot, v_move)[keep] for ldot, keep in self.history])
         return self._directions[v_move]
 
-    def friction(self, shape: FrictionShape, rows: np.ndarray | None = None) -> np.ndarray:
-        """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
+    def friction(self, shape: FrictionShape, rows: np.ndarray | None = None,
+                 out: np.ndarray | None = None) -> np.ndarray:
+        """(N,3,15) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
         `rows`, of those samples only (computed there alone: all but the last motion's direction
-        is per sample)."""
+        is per sample); written into `out` when given (the design's columns: no concatenation)."""
         pick = slice(None) if rows is None else rows
         jac, ldot = self.jac[pick], self.ldot[pick]
-        return np.concatenate([friction_regressor(jac, ldot, shape),
-                               rest_friction_regressor(jac, ldot,
-                                                       self.directions(shape.v_stribeck)[pick],
-                                                       shape.v_eps)], axis=2)
+        m = len(FRICTION_NAMES)
+        if out is None:
+            out = np.empty(jac.shape[:1] + (3, m + 3))
+        friction_regressor(jac, ldot, shape, out[:, :, :m])
+        out[:, :, m:] = rest_friction_regressor(jac, ldot, self.directions(shape.v_stribeck)[pick],
+                                                shape.v_eps)
+        return out
 
     def moving_part(self, bags: int) -> DynamicData:
         """The moving samples of the first `bags` bags of data collected with moving_only=False:
@@ -497,7 +501,7 @@ def fit_friction_shape(data: DynamicData,
     tau = data.tau[rows].reshape(-1)
 
     def cost(shape: FrictionShape) -> float:
-        a[:, :, p:] = data.friction(shape, rows)
+        data.friction(shape, rows, a[:, :, p:])
         resid = lstsq_residual(a.reshape(-1, a.shape[-1]), tau)
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
@@ -520,7 +524,9 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     rows = _thin(n, MAX_FIT_SAMPLES)
     thinning = n / len(rows)
     v_hold = shape.v_eps
-    a_all = np.concatenate([data.y, data.friction(shape)], axis=2)
+    a_all = np.empty((n, 3, len(names)))
+    a_all[:, :, :data.y.shape[2]] = data.y
+    data.friction(shape, out=a_all[:, :, data.y.shape[2]:])
     a, b = a_all[rows], data.tau[rows]
     x0 = lstsq_normal(a.reshape(-1, len(names)), b.reshape(-1))
     estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
