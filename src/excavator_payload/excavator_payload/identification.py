@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -314,40 +314,78 @@ correlation_time = noise_model.correlation_time
 
 
 @dataclass(frozen=True)
+class Held:
+    """One cylinder's held samples of `Rests`: their rows, rest indices (M_k,3), per cylinder j
+    also held there the bins of SᵀD⁻¹S (rest_k·K + rest_j), and the stretches of consecutive
+    rows of one rest (first row, end, rest): a rest's samples are one stretch of the fit's
+    rows, so AᵀD⁻¹S is a matrix-vector product over each."""
+
+    rows: np.ndarray
+    index: np.ndarray
+    both: tuple[np.ndarray, ...]
+    bins: tuple[np.ndarray, ...]
+    stretches: list[tuple[int, int, int]]
+
+    @staticmethod
+    def of(index: np.ndarray, k: int, count: int) -> Held:
+        rows = np.flatnonzero(index[:, k] >= 0)
+        held = index[rows]
+        both = tuple(held[:, j] >= 0 for j in range(3))
+        cut = np.flatnonzero((np.diff(rows) != 1) | (np.diff(held[:, k]) != 0)) + 1
+        lo = np.concatenate(([0], cut)).astype(int)
+        hi = np.concatenate((cut, [len(rows)])).astype(int)
+        stretches = list(zip(rows[lo].tolist(), (rows[hi - 1] + 1).tolist(),
+                             held[lo, k].tolist(), strict=True)) if len(rows) else []
+        return Held(rows, held, both,
+                    tuple(held[b, k] * count + held[b, j] for j, b in enumerate(both)), stretches)
+
+
+@dataclass(frozen=True)
 class Rests:
     """The held-friction random effects of the fit: per sample and cylinder the index of the rest
-    it belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude."""
+    it belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude.
+    `held`, what only the index decides, is formed once and kept by `with_amplitude`."""
 
     index: np.ndarray
     amplitude: np.ndarray
+    held: tuple[Held, ...] = field(default=(), repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.held:
+            object.__setattr__(self, 'held',
+                               tuple(Held.of(self.index, k, self.count) for k in range(3)))
 
     @property
     def count(self) -> int:
         return int(self.index.max()) + 1 if self.index.size and self.index.max() >= 0 else 0
 
+    def with_amplitude(self, amplitude: np.ndarray) -> Rests:
+        """The same rests with other amplitudes (M,3,3)."""
+        return replace(self, amplitude=amplitude)
+
     def terms(self, a: np.ndarray, q: np.ndarray,
               b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
 
-        Each rest's sums over its samples by np.bincount: the samples in order, as np.add.at
-        adds them, in less time; all columns of AᵀD⁻¹S in one (bin rest·P + column).
+        AᵀD⁻¹S rest by rest, a matrix-vector product over its stretch of rows (no copy of A's
+        held rows); the others by np.bincount (the samples in order, as np.add.at adds them).
         """
         k_total = self.count
         p = a.shape[-1]
-        ats, sts, stb = (np.zeros(k_total * p), np.zeros(k_total * k_total), np.zeros(k_total))
-        for k in range(3):
-            held = np.flatnonzero(self.index[:, k] >= 0)
-            index, amplitude = self.index[held], self.amplitude[held]
-            rest = index[:, k]
-            qs = q[held] * amplitude[:, :, k]
-            ats += np.bincount((rest[:, None] * p + np.arange(p)).ravel(),
-                               np.einsum('mrp,mr->mp', a[held], qs).ravel(), k_total * p)
-            stb += np.bincount(rest, np.sum(qs * b[held], axis=1), k_total)
+        ats = np.zeros((k_total, p))
+        sts, stb = np.zeros(k_total * k_total), np.zeros(k_total)
+        for k, held in enumerate(self.held):
+            qs_all = q * self.amplitude[:, :, k]
+            for lo, hi, rest_k in held.stretches:
+                ats[rest_k] += a[lo:hi].reshape(-1, p).T @ qs_all[lo:hi].reshape(-1)
+            amplitude = self.amplitude[held.rows]
+            qs = qs_all[held.rows]
+            stb += np.bincount(held.index[:, k], np.sum(qs * b[held.rows], axis=1), k_total)
             for j in range(3):
-                both = index[:, j] >= 0
-                sts += np.bincount(rest[both] * k_total + index[both, j],
-                                   np.sum(qs * amplitude[:, :, j], axis=1)[both], k_total ** 2)
-        return ats.reshape(k_total, p).T, sts.reshape(k_total, k_total), stb
+                sts += np.bincount(held.bins[j],
+                                   np.sum(qs * amplitude[:, :, j], axis=1)[held.both[j]],
+                                   k_total ** 2)
+        return ats.T, sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
@@ -534,11 +572,12 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     at_rows = levers.take(rows)
     noise = noise_model.fit_at(data.tau - rows_times(a_all, x0), levers, 1.0 / rate_hz)
     prior = arm_prior(machine, names, estimate)
+    rests = find_rests(levers.h, data.bag_index, rows, np.zeros((len(rows), 3, 3)))
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
         d, effects = noise.parts_at(at_rows.lever, at_rows.h[:, None, :])
         q = 1.0 / (d * spacing)
-        rests = find_rests(levers.h, data.bag_index, rows, effects[:, :, :3])
+        rests = rests.with_amplitude(effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
         info = information(a, b, q, rests)
         x, cov, cond = gaussian(info, prior)
