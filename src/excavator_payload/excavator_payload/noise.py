@@ -188,10 +188,25 @@ class Levers:
         return Levers(self.lever[rows], self.h[rows], self.ldot[rows], self.v_hold)
 
     @cached_property
+    def features(self) -> Array:
+        """`features_of` these samples (N,3,N_FEATURES)."""
+        return features_of(self)
+
+    def variance(self, coefficients: Array) -> Array:
+        """σ_r² (N,3) of a model of these coefficients (3,N_FEATURES) and no misfit forms (what
+        `fit_at` fits) from the features: NoiseModel.total of its parts_at, without forming the
+        random effects' amplitudes."""
+        f, c = self.features, coefficients
+        held = np.einsum('nrk,rk->nr', f[:, :, HELD], c[:, HELD])
+        rest = np.einsum('nrk,rk->nr', f[:, :, HELD.stop:], c[:, HELD.stop:])
+        var: Array = np.maximum(c[:, 0] + rest, 1e-12) + held
+        return var
+
+    @cached_property
     def designs(self) -> tuple[Design, Design, Design]:
         """Per row what its non-negative least squares fits to: the same for every fit on these
         samples, so formed at the first."""
-        f = features_of(self)
+        f = self.features
         out = []
         for r in range(3):
             a = f[:, r, :]
@@ -264,8 +279,7 @@ def fit_at(residuals: Array, levers: Levers, dt: float) -> NoiseModel:
         coef[r, design.used] = sol / design.scale
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
-    model = NoiseModel(coef, np.zeros(3), levers.v_hold)
-    var = model.total(*model.parts_at(levers.lever, levers.h[:, None, :]))
+    var = levers.variance(coef)
     z = residuals / np.sqrt(var)
     corr = np.ones(3)
     for r, sliding in enumerate(levers.sliding):

@@ -8,6 +8,7 @@ from excavator_payload.noise import (
     COLUMNS_FROM,
     DECOUPLING,
     N_FEATURES,
+    Levers,
     NoiseModel,
     correlation_time,
     features,
@@ -69,6 +70,16 @@ def test_parts_are_the_same_per_block_and_at_once():
     assert np.array_equal(d, np.concatenate([b[0] for b in blocks]))
     assert np.array_equal(s, np.concatenate([b[1] for b in blocks]))
     assert np.array_equal(model.variance(jac[:n], ldot[:n]), d + np.sum(s * s, axis=2))
+
+
+def test_fit_variance_is_the_models():
+    """fit's shortcut Levers.variance is the model's total variance (misfit forms zero)."""
+    resid, jac, ldot = _residuals()
+    jac = jac * np.random.default_rng(2).uniform(0.5, 1.5, jac.shape)
+    model = fit(resid, jac, ldot, 1.0 / RATE, 0.004)
+    plain = NoiseModel(model.coefficients, np.zeros(3), 0.004)
+    np.testing.assert_allclose(Levers.of(jac, ldot, 0.004).variance(model.coefficients),
+                               plain.variance(jac, ldot), rtol=1e-13)
 
 
 def test_features_follow_the_decoupling():
