@@ -375,24 +375,32 @@ class Rests:
         """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
 
         AᵀD⁻¹S rest by rest, a matrix-vector product over its stretch of rows (no copy of A's
-        held rows); the others by np.bincount (the samples in order, as np.add.at adds them).
+        held rows); the others as `rest_terms`.
         """
         k_total = self.count
         p = a.shape[-1]
         ats = np.zeros((k_total, p))
+        for k, held in enumerate(self.held):
+            qs = q * self.amplitude[:, :, k]
+            for lo, hi, rest_k in held.stretches:
+                ats[rest_k] += a[lo:hi].reshape(-1, p).T @ qs[lo:hi].reshape(-1)
+        sts, stb = self.rest_terms(q, b)
+        return ats.T, sts, stb
+
+    def rest_terms(self, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3): each rest's sums over its samples by
+        np.bincount (the samples in order, as np.add.at adds them)."""
+        k_total = self.count
         sts, stb = np.zeros(k_total * k_total), np.zeros(k_total)
         for k, held in enumerate(self.held):
-            qs_all = q * self.amplitude[:, :, k]
-            for lo, hi, rest_k in held.stretches:
-                ats[rest_k] += a[lo:hi].reshape(-1, p).T @ qs_all[lo:hi].reshape(-1)
             amplitude = self.amplitude[held.rows]
-            qs = qs_all[held.rows]
+            qs = q[held.rows] * amplitude[:, :, k]
             stb += np.bincount(held.index[:, k], _row_sums(qs * b[held.rows]), k_total)
             for j in range(3):
                 sts += np.bincount(held.bins[j],
                                    _row_sums(qs * amplitude[:, :, j])[held.both[j]],
                                    k_total ** 2)
-        return ats.T, sts.reshape(k_total, k_total), stb
+        return sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
@@ -505,20 +513,24 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
 
     Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ (C⁻¹r)_i over stretches of CLUSTER_S:
     model errors (a friction curve not quite the true one) correlate residuals over seconds, which
-    the noise model cannot know; the model-based covariance would hold no model error.
+    the noise model cannot know; the model-based covariance would hold no model error. Each S_c
+    as matrix-vector products over the cluster's stretches of consecutive rows.
     """
     whitened = q * resid
     if rests.count:
-        _, sts, stb = rests.terms(a[:, :, :1], q, resid)
+        sts, stb = rests.rest_terms(q, resid)
         u = np.linalg.solve(np.eye(rests.count) + sts, stb)
-        for k in range(3):
-            held = rests.index[:, k] >= 0
-            whitened[held] -= (q[held] * rests.amplitude[held, :, k]
-                               * u[rests.index[held, k]][:, None])
+        for k, held in enumerate(rests.held):
+            rows = held.rows
+            whitened[rows] -= (q[rows] * rests.amplitude[rows, :, k]
+                               * u[held.index[:, k]][:, None])
     _, inverse = np.unique(clusters, return_inverse=True)
     p, count = a.shape[-1], int(inverse.max()) + 1
-    sums = np.bincount((inverse[:, None] * p + np.arange(p)).ravel(),
-                       np.einsum('mrp,mr->mp', a, whitened).ravel(), count * p).reshape(count, p)
+    cut = np.flatnonzero(np.diff(inverse)) + 1
+    lo, hi = np.concatenate(([0], cut)), np.concatenate((cut, [len(inverse)]))
+    sums = np.zeros((count, p))
+    for start, stop, c in zip(lo.tolist(), hi.tolist(), inverse[lo].tolist(), strict=True):
+        sums[c] += a[start:stop].reshape(-1, p).T @ whitened[start:stop].reshape(-1)
     robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
     return robust
 
