@@ -188,28 +188,38 @@ class Levers:
         return Levers(self.lever[rows], self.h[rows], self.ldot[rows], self.v_hold)
 
     @cached_property
-    def features(self) -> Array:
-        """`features_of` these samples (N,3,N_FEATURES)."""
-        return features_of(self)
+    def row_features(self) -> tuple[Array, Array, Array]:
+        """Per row its `features_of` (N,N_FEATURES), each contiguous (the same values, formed row
+        by row: broadcasting over (N,3,3) runs inner loops of three)."""
+        hold = self.h
+        out = []
+        for r in range(3):
+            lever2 = self.lever[:, r, :] ** 2
+            f = np.empty((lever2.shape[0], N_FEATURES))
+            f[:, 0] = 1.0
+            f[:, 1:4] = lever2 * hold * hold
+            f[:, 4:7] = lever2 * (1.0 - hold)
+            f[:, 7:10] = lever2 * 4.0 * hold * (1.0 - hold)
+            out.append(f)
+        return out[0], out[1], out[2]
 
     def variance(self, coefficients: Array) -> Array:
         """σ_r² (N,3) of a model of these coefficients (3,N_FEATURES) and no misfit forms (what
         `fit_at` fits) from the features: NoiseModel.total of its parts_at, without forming the
         random effects' amplitudes."""
-        f, c = self.features, coefficients
-        held = np.einsum('nrk,rk->nr', f[:, :, HELD], c[:, HELD])
-        rest = np.einsum('nrk,rk->nr', f[:, :, HELD.stop:], c[:, HELD.stop:])
-        var: Array = np.maximum(c[:, 0] + rest, 1e-12) + held
+        c = coefficients
+        var = np.empty((self.h.shape[0], 3))
+        for r, f in enumerate(self.row_features):
+            var[:, r] = (np.maximum(c[r, 0] + f[:, HELD.stop:] @ c[r, HELD.stop:], 1e-12)
+                         + f[:, HELD] @ c[r, HELD])
         return var
 
     @cached_property
     def designs(self) -> tuple[Design, Design, Design]:
         """Per row what its non-negative least squares fits to: the same for every fit on these
         samples, so formed at the first."""
-        f = self.features
         out = []
-        for r in range(3):
-            a = f[:, r, :]
+        for a in self.row_features:
             scale = np.sqrt(np.mean(a * a, axis=0))
             used = scale > 0
             out.append(Design(a[:, used] / scale[used], scale[used], used))
