@@ -244,14 +244,8 @@ class DynamicData:
         `rows`, of those samples only (computed there alone: all but the last motion's direction
         is per sample); written into `out` when given (the design's columns: no concatenation)."""
         pick = slice(None) if rows is None else rows
-        jac, ldot = self.jac[pick], self.ldot[pick]
-        m = len(FRICTION_NAMES)
-        if out is None:
-            out = np.empty(jac.shape[:1] + (3, m + 3))
-        friction_regressor(jac, ldot, shape, out[:, :, :m])
-        out[:, :, m:] = rest_friction_regressor(jac, ldot, self.directions(shape.v_stribeck)[pick],
-                                                shape.v_eps)
-        return out
+        return friction_columns(self.jac[pick], self.ldot[pick],
+                                self.directions(shape.v_stribeck)[pick], shape, out)
 
     def moving_part(self, bags: int) -> DynamicData:
         """The moving samples of the first `bags` bags of data collected with moving_only=False:
@@ -265,6 +259,17 @@ class DynamicData:
             history.append((ldot, keep))
         return DynamicData(self.y[pick], self.tau[pick], self.omega_s[pick], self.bag_index[pick],
                            self.moving[pick], self.jac[pick], self.ldot[pick], tuple(history))
+
+
+def friction_columns(jac: np.ndarray, ldot: np.ndarray, directions: np.ndarray,
+                     shape: FrictionShape, out: np.ndarray | None = None) -> np.ndarray:
+    """`DynamicData.friction` of samples' levers, rod speeds and last motions' directions (N,3)."""
+    m = len(FRICTION_NAMES)
+    if out is None:
+        out = np.empty(jac.shape[:1] + (3, m + 3))
+    friction_regressor(jac, ldot, shape, out[:, :, :m])
+    out[:, :, m:] = rest_friction_regressor(jac, ldot, directions, shape.v_eps)
+    return out
 
 
 def collect_dynamic(machine: Machine, records: Sequence[Record],
@@ -550,15 +555,18 @@ def fit_friction_shape(data: DynamicData,
                        grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
     """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean
     r²) of a plain least-squares fit of all parameters, on a thinned set of samples (the rigid-body
-    columns written once, each shape's friction columns beside them)."""
+    columns written once, each shape's friction columns beside them; the samples' levers, rod
+    speeds and directions picked once)."""
     rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
     p = data.y.shape[2]
     a = np.empty((len(rows), 3, len(ALL_NAMES)))
     a[:, :, :p] = data.y[rows]
     tau = data.tau[rows].reshape(-1)
+    jac, ldot = data.jac[rows], data.ldot[rows]
+    directions = {v: data.directions(v)[rows] for v in {s.v_stribeck for s in grid}}
 
     def cost(shape: FrictionShape) -> float:
-        data.friction(shape, rows, a[:, :, p:])
+        friction_columns(jac, ldot, directions[shape.v_stribeck], shape, a[:, :, p:])
         resid = lstsq_residual(a.reshape(-1, a.shape[-1]), tau)
         return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
 
