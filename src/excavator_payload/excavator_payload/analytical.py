@@ -388,8 +388,11 @@ class _Samples:
 
 def _joint_regressor(motion: Motion, geom: ArmGeometry) -> Array:
     """(N,3,P) regressor in joint rows [τ2, τ3, τ4]: the equilibrium of everything outboard of each
-    joint."""
-    rows: Array = np.einsum('ij,njp->nip', _TO_JOINT, regressor(motion, geom))
+    joint (_TO_JOINT's sums of the decoupled rows by plain adds, in a third of np.einsum's
+    time)."""
+    y = regressor(motion, geom)
+    outboard = y[:, 0] + y[:, 1]
+    rows: Array = np.stack([outboard + y[:, 2], outboard, y[:, 0]], axis=1)
     return rows
 
 
@@ -431,13 +434,23 @@ def _runs_mask(t: Array, mask: NDArray[np.bool_], min_s: float) -> tuple[NDArray
     return out, n
 
 
+def usable(sig: ArmSignals) -> NDArray[np.bool_]:
+    """The samples valid and of finite joint torques."""
+    tau = sig.tau
+    ok: NDArray[np.bool_] = (sig.valid & np.isfinite(tau[:, 0]) & np.isfinite(tau[:, 1])
+                             & np.isfinite(tau[:, 2]))
+    return ok
+
+
 def segment_mask(sig: ArmSignals, k: int, kind: str,
-                 config: SegmentConfig = SegmentConfig()) -> tuple[NDArray[np.bool_], int]:
+                 config: SegmentConfig = SegmentConfig(),
+                 ok: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.bool_], int]:
     """Samples of joint k's (0 boom, 1 stick, 2 bucket) constant-velocity (kind 'cv', step 2) or
-    constant-acceleration ('ca', step 3) segments in one record, and how many segments."""
+    constant-acceleration ('ca', step 3) segments in one record, and how many segments. ok: the
+    record's `usable` samples, when already known."""
     if kind not in ('cv', 'ca'):
         raise ValueError(f"kind: expected 'cv' or 'ca', got {kind!r}")
-    ok = sig.valid & np.all(np.isfinite(sig.tau), axis=1)
+    ok = usable(sig) if ok is None else ok
     acc = np.nan_to_num(sig.motion.ddeps[:, k])
     if kind == 'cv':
         rate = np.nan_to_num(sig.dtheta[:, k])
@@ -449,18 +462,22 @@ def segment_mask(sig: ArmSignals, k: int, kind: str,
 
 
 def _segments(records: Sequence[Record], k: int, cfg: SegmentConfig, geom: ArmGeometry,
-              kind: str) -> tuple[_Samples, list[int]]:
-    """Stacked samples of joint k's segments of one kind over the records, and the per-bag
-    counts."""
+              kind: str,
+              usable_samples: Sequence[NDArray[np.bool_]]) -> tuple[_Samples, list[int]]:
+    """Stacked samples of joint k's segments of one kind over the records (each with its `usable`
+    samples), and the per-bag counts; of the signals only what the steps use is taken."""
     parts, counts = [], []
-    for rec in records:
-        keep, n = segment_mask(rec.signals, k, kind, cfg)
+    for rec, ok in zip(records, usable_samples, strict=True):
+        sig = rec.signals
+        keep, n = segment_mask(sig, k, kind, cfg, ok)
         counts.append(n)
         if not keep.any():
             continue
-        sub = rec.signals.take(keep)
-        parts.append(_Samples(sub.tau, sub.dtheta, sub.motion.ddeps,
-                              _joint_regressor(sub.motion, geom)))
+        m = sig.motion
+        motion = Motion(eps=m.eps[keep], deps=m.deps[keep], ddeps=m.ddeps[keep], phi=m.phi[keep],
+                        g_plane=m.g_plane[keep], omega_s=m.omega_s[keep])
+        parts.append(_Samples(sig.tau[keep], sig.dtheta[keep], motion.ddeps,
+                              _joint_regressor(motion, geom)))
     return _stack(parts), counts
 
 
@@ -520,6 +537,7 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record],
     masses[2] = machine.bucket_mass_empty
     quality: dict[str, Any] = {}
     own_length = (machine.a2, machine.a3, machine.a4)
+    ok = [usable(r.signals) for r in records]
     for k in OUTERMOST_FIRST:
         joint = JOINTS[k]
         # (1) weight moment from the static poses: τ_j − known = [Y_x, Y_z]·(P_x, P_z).
@@ -542,7 +560,7 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record],
         quality[f'{joint}_static_rms_nm'] = float(np.sqrt(np.mean(resid ** 2)))
 
         # (2) damping from constant-velocity segments (inertia of this link still unknown, ε̈ ≈ 0).
-        cv, cv_counts = _segments(records, k, config, geom, 'cv')
+        cv, cv_counts = _segments(records, k, config, geom, 'cv', ok)
         _warn_counts(warn, names[n_static:], cv_counts[n_static:], config.min_segments, joint,
                      'constant-velocity')
         if len(cv.tau) == 0:
@@ -559,7 +577,7 @@ def identify_analytical(machine: Machine, static_records: Sequence[Record],
         quality[f'{joint}_cv_rms_nm'] = float(np.sqrt(np.mean(resid ** 2)))
 
         # (3) inertia about the joint from constant-acceleration segments.
-        ca, ca_counts = _segments(records, k, config, geom, 'ca')
+        ca, ca_counts = _segments(records, k, config, geom, 'ca', ok)
         _warn_counts(warn, names[n_static:], ca_counts[n_static:], config.min_segments, joint,
                      'constant-acceleration')
         if len(ca.tau) == 0:
