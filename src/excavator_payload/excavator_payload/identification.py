@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -135,18 +135,25 @@ def weighted_lstsq(a: np.ndarray, b: np.ndarray,
     return x, std, cond, resid
 
 
-def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The residual b − Ax of min ‖Ax − b‖, from the normal equations of the column-scaled A.
+def lstsq_normal(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """x of min ‖Ax − b‖ from the normal equations of the column-scaled A.
 
-    A tenth of `weighted_lstsq`'s SVD for a tall A, accurate to about cond²·ε relative (cond of
-    the scaled A: 10–700 in the friction-shape search, whose costs then agree with the SVD's to
-    4e-10 while the shapes' differ by 4e-3 or more): for ranking fits, not for parameters.
+    A tenth of `weighted_lstsq`'s QR and SVD for a tall A, accurate to about cond²·ε relative
+    (cond of the scaled A: 10–700 here): for ranking fits and starting values, not for the
+    parameters a model states.
     """
     gram = a.T @ a
     scale = np.sqrt(np.diag(gram))
     scale[scale == 0] = 1.0
-    x = np.linalg.lstsq(gram / np.outer(scale, scale), (a.T @ b) / scale, rcond=None)[0] / scale
-    resid: np.ndarray = b - a @ x
+    x: np.ndarray = np.linalg.lstsq(gram / np.outer(scale, scale), (a.T @ b) / scale,
+                                    rcond=None)[0] / scale
+    return x
+
+
+def lstsq_residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The residual b − Ax of `lstsq_normal` (the friction-shape search's costs then agree with
+    the SVD's to 4e-10 while the shapes' differ by 4e-3 or more)."""
+    resid: np.ndarray = b - a @ lstsq_normal(a, b)
     return resid
 
 
@@ -231,16 +238,38 @@ class DynamicData:
                 [motion_directions(ldot, v_move)[keep] for ldot, keep in self.history])
         return self._directions[v_move]
 
-    def friction(self, shape: FrictionShape, rows: np.ndarray | None = None) -> np.ndarray:
-        """(N,3,12) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
+    def friction(self, shape: FrictionShape, rows: np.ndarray | None = None,
+                 out: np.ndarray | None = None) -> np.ndarray:
+        """(N,3,15) friction columns: sliding (FRICTION_NAMES) and held at rest (HELD_NAMES); with
         `rows`, of those samples only (computed there alone: all but the last motion's direction
-        is per sample)."""
+        is per sample); written into `out` when given (the design's columns: no concatenation)."""
         pick = slice(None) if rows is None else rows
-        jac, ldot = self.jac[pick], self.ldot[pick]
-        return np.concatenate([friction_regressor(jac, ldot, shape),
-                               rest_friction_regressor(jac, ldot,
-                                                       self.directions(shape.v_stribeck)[pick],
-                                                       shape.v_eps)], axis=2)
+        return friction_columns(self.jac[pick], self.ldot[pick],
+                                self.directions(shape.v_stribeck)[pick], shape, out)
+
+    def moving_part(self, bags: int) -> DynamicData:
+        """The moving samples of the first `bags` bags of data collected with moving_only=False:
+        what `collect_dynamic` of those bags gives with moving_only=True, without computing
+        their regressor again."""
+        pick = self.moving & (self.bag_index < bags)
+        history = []
+        for k, (ldot, valid) in enumerate(self.history[:bags]):
+            keep = np.zeros_like(valid)
+            keep[valid] = self.moving[self.bag_index == k]
+            history.append((ldot, keep))
+        return DynamicData(self.y[pick], self.tau[pick], self.omega_s[pick], self.bag_index[pick],
+                           self.moving[pick], self.jac[pick], self.ldot[pick], tuple(history))
+
+
+def friction_columns(jac: np.ndarray, ldot: np.ndarray, directions: np.ndarray,
+                     shape: FrictionShape, out: np.ndarray | None = None) -> np.ndarray:
+    """`DynamicData.friction` of samples' levers, rod speeds and last motions' directions (N,3)."""
+    m = len(FRICTION_NAMES)
+    if out is None:
+        out = np.empty(jac.shape[:1] + (3, m + 3))
+    friction_regressor(jac, ldot, shape, out[:, :, :m])
+    out[:, :, m:] = rest_friction_regressor(jac, ldot, directions, shape.v_eps)
+    return out
 
 
 def collect_dynamic(machine: Machine, records: Sequence[Record],
@@ -289,41 +318,94 @@ def tau23_mape(fit: Fit, data: DynamicData, mask: np.ndarray) -> float:
 correlation_time = noise_model.correlation_time
 
 
+def _row_sums(x: np.ndarray) -> np.ndarray:
+    """Σ over the three rows of x (M,3), left to right as np.sum adds three (the same bits), in a
+    fifteenth of its time: its inner loop would run over three."""
+    out: np.ndarray = x[:, 0] + x[:, 1] + x[:, 2]
+    return out
+
+
+@dataclass(frozen=True)
+class Held:
+    """One cylinder's held samples of `Rests`: their rows, rest indices (M_k,3), per cylinder j
+    also held there the bins of SᵀD⁻¹S (rest_k·K + rest_j), and the stretches of consecutive
+    rows of one rest (first row, end, rest): a rest's samples are one stretch of the fit's
+    rows, so AᵀD⁻¹S is a matrix-vector product over each."""
+
+    rows: np.ndarray
+    index: np.ndarray
+    both: tuple[np.ndarray, ...]
+    bins: tuple[np.ndarray, ...]
+    stretches: list[tuple[int, int, int]]
+
+    @staticmethod
+    def of(index: np.ndarray, k: int, count: int) -> Held:
+        rows = np.flatnonzero(index[:, k] >= 0)
+        held = index[rows]
+        both = tuple(held[:, j] >= 0 for j in range(3))
+        cut = np.flatnonzero((np.diff(rows) != 1) | (np.diff(held[:, k]) != 0)) + 1
+        lo = np.concatenate(([0], cut)).astype(int)
+        hi = np.concatenate((cut, [len(rows)])).astype(int)
+        stretches = list(zip(rows[lo].tolist(), (rows[hi - 1] + 1).tolist(),
+                             held[lo, k].tolist(), strict=True)) if len(rows) else []
+        return Held(rows, held, both,
+                    tuple(held[b, k] * count + held[b, j] for j, b in enumerate(both)), stretches)
+
+
 @dataclass(frozen=True)
 class Rests:
     """The held-friction random effects of the fit: per sample and cylinder the index of the rest
-    it belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude."""
+    it belongs to (−1 while the cylinder slides) and per sample, row and cylinder its amplitude.
+    `held`, what only the index decides, is formed once and kept by `with_amplitude`."""
 
     index: np.ndarray
     amplitude: np.ndarray
+    held: tuple[Held, ...] = field(default=(), repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.held:
+            object.__setattr__(self, 'held',
+                               tuple(Held.of(self.index, k, self.count) for k in range(3)))
 
     @property
     def count(self) -> int:
         return int(self.index.max()) + 1 if self.index.size and self.index.max() >= 0 else 0
 
+    def with_amplitude(self, amplitude: np.ndarray) -> Rests:
+        """The same rests with other amplitudes (M,3,3)."""
+        return replace(self, amplitude=amplitude)
+
     def terms(self, a: np.ndarray, q: np.ndarray,
               b: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """AᵀD⁻¹S (P,K), SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3).
 
-        Each rest's sums over its samples by np.bincount: the samples in order, as np.add.at
-        adds them, in less time; all columns of AᵀD⁻¹S in one (bin rest·P + column).
+        AᵀD⁻¹S rest by rest, a matrix-vector product over its stretch of rows (no copy of A's
+        held rows); the others as `rest_terms`.
         """
         k_total = self.count
         p = a.shape[-1]
-        ats, sts, stb = (np.zeros(k_total * p), np.zeros(k_total * k_total), np.zeros(k_total))
-        for k in range(3):
-            held = np.flatnonzero(self.index[:, k] >= 0)
-            index, amplitude = self.index[held], self.amplitude[held]
-            rest = index[:, k]
-            qs = q[held] * amplitude[:, :, k]
-            ats += np.bincount((rest[:, None] * p + np.arange(p)).ravel(),
-                               np.einsum('mrp,mr->mp', a[held], qs).ravel(), k_total * p)
-            stb += np.bincount(rest, np.sum(qs * b[held], axis=1), k_total)
+        ats = np.zeros((k_total, p))
+        for k, held in enumerate(self.held):
+            qs = q * self.amplitude[:, :, k]
+            for lo, hi, rest_k in held.stretches:
+                ats[rest_k] += a[lo:hi].reshape(-1, p).T @ qs[lo:hi].reshape(-1)
+        sts, stb = self.rest_terms(q, b)
+        return ats.T, sts, stb
+
+    def rest_terms(self, q: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """SᵀD⁻¹S (K,K) and SᵀD⁻¹b (K) for D⁻¹ = q (M,3): each rest's sums over its samples by
+        np.bincount (the samples in order, as np.add.at adds them)."""
+        k_total = self.count
+        sts, stb = np.zeros(k_total * k_total), np.zeros(k_total)
+        for k, held in enumerate(self.held):
+            amplitude = self.amplitude[held.rows]
+            qs = q[held.rows] * amplitude[:, :, k]
+            stb += np.bincount(held.index[:, k], _row_sums(qs * b[held.rows]), k_total)
             for j in range(3):
-                both = index[:, j] >= 0
-                sts += np.bincount(rest[both] * k_total + index[both, j],
-                                   np.sum(qs * amplitude[:, :, j], axis=1)[both], k_total ** 2)
-        return ats.reshape(k_total, p).T, sts.reshape(k_total, k_total), stb
+                sts += np.bincount(held.bins[j],
+                                   _row_sums(qs * amplitude[:, :, j])[held.both[j]],
+                                   k_total ** 2)
+        return sts.reshape(k_total, k_total), stb
 
 
 def find_rests(resting: np.ndarray, bag_index: np.ndarray, rows: np.ndarray,
@@ -436,20 +518,24 @@ def cluster_robust(a: np.ndarray, resid: np.ndarray, q: np.ndarray, rests: Rests
 
     Σ (Σ_c S_c S_cᵀ + F_prior) Σ with S_c = Σ_{i∈c} a_iᵀ (C⁻¹r)_i over stretches of CLUSTER_S:
     model errors (a friction curve not quite the true one) correlate residuals over seconds, which
-    the noise model cannot know; the model-based covariance would hold no model error.
+    the noise model cannot know; the model-based covariance would hold no model error. Each S_c
+    as matrix-vector products over the cluster's stretches of consecutive rows.
     """
     whitened = q * resid
     if rests.count:
-        _, sts, stb = rests.terms(a[:, :, :1], q, resid)
+        sts, stb = rests.rest_terms(q, resid)
         u = np.linalg.solve(np.eye(rests.count) + sts, stb)
-        for k in range(3):
-            held = rests.index[:, k] >= 0
-            whitened[held] -= (q[held] * rests.amplitude[held, :, k]
-                               * u[rests.index[held, k]][:, None])
+        for k, held in enumerate(rests.held):
+            rows = held.rows
+            whitened[rows] -= (q[rows] * rests.amplitude[rows, :, k]
+                               * u[held.index[:, k]][:, None])
     _, inverse = np.unique(clusters, return_inverse=True)
     p, count = a.shape[-1], int(inverse.max()) + 1
-    sums = np.bincount((inverse[:, None] * p + np.arange(p)).ravel(),
-                       np.einsum('mrp,mr->mp', a, whitened).ravel(), count * p).reshape(count, p)
+    cut = np.flatnonzero(np.diff(inverse)) + 1
+    lo, hi = np.concatenate(([0], cut)), np.concatenate((cut, [len(inverse)]))
+    sums = np.zeros((count, p))
+    for start, stop, c in zip(lo.tolist(), hi.tolist(), inverse[lo].tolist(), strict=True):
+        sums[c] += a[start:stop].reshape(-1, p).T @ whitened[start:stop].reshape(-1)
     robust: np.ndarray = cov @ (sums.T @ sums + prior.information()) @ cov
     return robust
 
@@ -469,17 +555,23 @@ def fit_friction_shape(data: DynamicData,
                        grid: Sequence[FrictionShape] = SHAPE_GRID) -> FrictionShape:
     """The friction curve's shape speeds that explain the torques best: the least Σ_rows log(mean
     r²) of a plain least-squares fit of all parameters, on a thinned set of samples (the rigid-body
-    columns written once, each shape's friction columns beside them)."""
+    columns written once, each shape's friction columns beside them; the samples' levers, rod
+    speeds and directions picked once). The design (M,3,P) is stored with the samples innermost,
+    so that the friction columns' writes run along them, and its rows taken torque row by torque
+    row (a (3M,P) view): the costs within 1e-13 of the sample-major layout's."""
     rows = _thin(len(data.tau), SHAPE_SEARCH_SAMPLES)
     p = data.y.shape[2]
-    a = np.empty((len(rows), 3, len(ALL_NAMES)))
+    a = np.empty((len(ALL_NAMES), 3, len(rows))).transpose(2, 1, 0)
     a[:, :, :p] = data.y[rows]
-    tau = data.tau[rows].reshape(-1)
+    tau = data.tau[rows].T.reshape(-1)
+    by_row = a.transpose(1, 0, 2).reshape(-1, a.shape[-1])
+    jac, ldot = data.jac[rows], data.ldot[rows]
+    directions = {v: data.directions(v)[rows] for v in {s.v_stribeck for s in grid}}
 
     def cost(shape: FrictionShape) -> float:
-        a[:, :, p:] = data.friction(shape, rows)
-        resid = lstsq_residual(a.reshape(-1, a.shape[-1]), tau)
-        return float(np.sum(np.log(np.mean(resid.reshape(-1, 3) ** 2, axis=0))))
+        friction_columns(jac, ldot, directions[shape.v_stribeck], shape, a[:, :, p:])
+        resid = lstsq_residual(by_row, tau)
+        return float(np.sum(np.log(np.mean(resid.reshape(3, -1) ** 2, axis=1))))
 
     return min(grid, key=cost)
 
@@ -500,19 +592,22 @@ def fit_full(machine: Machine, data: DynamicData, shape: FrictionShape, static_p
     rows = _thin(n, MAX_FIT_SAMPLES)
     thinning = n / len(rows)
     v_hold = shape.v_eps
-    a_all = np.concatenate([data.y, data.friction(shape)], axis=2)
+    a_all = np.empty((n, 3, len(names)))
+    a_all[:, :, :data.y.shape[2]] = data.y
+    data.friction(shape, out=a_all[:, :, data.y.shape[2]:])
     a, b = a_all[rows], data.tau[rows]
-    x0, _, _, _ = weighted_lstsq(a.reshape(-1, len(names)), b.reshape(-1))
+    x0 = lstsq_normal(a.reshape(-1, len(names)), b.reshape(-1))
     estimate = dict(zip(STATIC_NAMES, static_pi_s, strict=True))
     levers = noise_model.Levers.of(data.jac, data.ldot, v_hold)
     at_rows = levers.take(rows)
     noise = noise_model.fit_at(data.tau - rows_times(a_all, x0), levers, 1.0 / rate_hz)
     prior = arm_prior(machine, names, estimate)
+    rests = find_rests(levers.h, data.bag_index, rows, np.zeros((len(rows), 3, 3)))
     for _ in range(3):
         spacing = np.maximum(noise.correlation_s * rate_hz / thinning, 1.0)
         d, effects = noise.parts_at(at_rows.lever, at_rows.h[:, None, :])
         q = 1.0 / (d * spacing)
-        rests = find_rests(levers.h, data.bag_index, rows, effects[:, :, :3])
+        rests = rests.with_amplitude(effects[:, :, :3])
         prior = arm_prior(machine, names, estimate)
         info = information(a, b, q, rests)
         x, cov, cond = gaussian(info, prior)
@@ -612,7 +707,8 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
 
     if not dynamic:
         raise UserError('no --dynamic bags given')
-    data = collect_dynamic(machine, dynamic)
+    everything = collect_dynamic(machine, list(dynamic) + list(static), moving_only=False)
+    data = everything.moving_part(len(dynamic))
     log(f'dynamic: {len(data.tau)} moving samples in {len(dynamic)} bag(s)')
     if len(data.tau) < 2000:
         raise UserError(f'dynamic bags hold {len(data.tau)} moving samples (links faster '
@@ -625,7 +721,6 @@ def identify(machine: Machine, static: Sequence[Record], dynamic: Sequence[Recor
                   for k in others]
     if not tau23_test:
         tau23_test = [(str(dynamic[0].path) + ' (training bag)', tau23_mape(tau23, data, first))]
-    everything = collect_dynamic(machine, list(dynamic) + list(static), moving_only=False)
     filt = SavitzkyGolay(window_s=filt_window, order=filt_order)
     if shape is None:
         shape = fit_friction_shape(everything)

@@ -188,13 +188,38 @@ class Levers:
         return Levers(self.lever[rows], self.h[rows], self.ldot[rows], self.v_hold)
 
     @cached_property
+    def row_features(self) -> tuple[Array, Array, Array]:
+        """Per row its `features_of` (N,N_FEATURES), each contiguous (the same values, formed row
+        by row: broadcasting over (N,3,3) runs inner loops of three)."""
+        hold = self.h
+        out = []
+        for r in range(3):
+            lever2 = self.lever[:, r, :] ** 2
+            f = np.empty((lever2.shape[0], N_FEATURES))
+            f[:, 0] = 1.0
+            f[:, 1:4] = lever2 * hold * hold
+            f[:, 4:7] = lever2 * (1.0 - hold)
+            f[:, 7:10] = lever2 * 4.0 * hold * (1.0 - hold)
+            out.append(f)
+        return out[0], out[1], out[2]
+
+    def variance(self, coefficients: Array) -> Array:
+        """σ_r² (N,3) of a model of these coefficients (3,N_FEATURES) and no misfit forms (what
+        `fit_at` fits) from the features: NoiseModel.total of its parts_at, without forming the
+        random effects' amplitudes."""
+        c = coefficients
+        var = np.empty((self.h.shape[0], 3))
+        for r, f in enumerate(self.row_features):
+            var[:, r] = (np.maximum(c[r, 0] + f[:, HELD.stop:] @ c[r, HELD.stop:], 1e-12)
+                         + f[:, HELD] @ c[r, HELD])
+        return var
+
+    @cached_property
     def designs(self) -> tuple[Design, Design, Design]:
         """Per row what its non-negative least squares fits to: the same for every fit on these
         samples, so formed at the first."""
-        f = features_of(self)
         out = []
-        for r in range(3):
-            a = f[:, r, :]
+        for a in self.row_features:
             scale = np.sqrt(np.mean(a * a, axis=0))
             used = scale > 0
             out.append(Design(a[:, used] / scale[used], scale[used], used))
@@ -264,8 +289,7 @@ def fit_at(residuals: Array, levers: Levers, dt: float) -> NoiseModel:
         coef[r, design.used] = sol / design.scale
         if coef[r, 0] <= 0.0:
             coef[r, 0] = 1e-3 * float(np.mean(residuals[:, r] ** 2))
-    model = NoiseModel(coef, np.zeros(3), levers.v_hold)
-    var = model.total(*model.parts_at(levers.lever, levers.h[:, None, :]))
+    var = levers.variance(coef)
     z = residuals / np.sqrt(var)
     corr = np.ones(3)
     for r, sliding in enumerate(levers.sliding):
@@ -296,14 +320,19 @@ def correlation_time(r: Array, max_lag: int = 2000) -> float:
 
     Model errors make residuals correlated over many samples; weighting by
     1/(σ²·τ) counts each independent stretch once, so priors keep their weight
-    and a long stretch is not counted a thousand times.
+    and a long stretch is not counted a thousand times. The FFT's length is the
+    first fast one from 2N (any from 2N − 1 gives the linear autocorrelation):
+    2N of a few 10⁴ often holds a large prime factor, twice the time.
     """
+    from scipy.fft import next_fast_len  # offline only: the nodes load no scipy
+
     r = np.asarray(r, dtype=float) - np.mean(r) if len(r) else np.zeros(0)
     n = len(r)
     if n < 10 or not np.any(r):
         return 1.0
-    f = np.fft.rfft(r, 2 * n)
-    acf = np.fft.irfft(f * np.conj(f))[:min(n, max_lag)]
+    m = next_fast_len(2 * n, real=True)
+    f = np.fft.rfft(r, m)
+    acf = np.fft.irfft(f * np.conj(f), m)[:min(n, max_lag)]
     acf /= acf[0]
     below = np.flatnonzero(acf < 0.05)
     cut = int(below[0]) if below.size else len(acf)
