@@ -656,6 +656,7 @@ class PayloadEstimator(PayloadNode):
         if not late and t >= due - 0.5 / self.model.filter.rate_hz:
             self._state_t = due + period if t - due < period else t + period
             self._publish_state(t)
+        return late
 
     def _publish_state(self, t: float) -> None:
         msg = PayloadState()
