@@ -13,6 +13,7 @@ from rosbags.highlevel import AnyReader
 from excavator_payload.bags import TYPESTORE
 from excavator_payload.live.processes import executable, private_domain
 from excavator_payload.nodes.diagnostics import key_values
+from excavator_payload.nodes.payload_estimator import PROCESS_S
 
 from test_nodes_pipeline import CYCLES, MACHINE, InProcess
 
@@ -47,12 +48,13 @@ def test_method_switch_live(params_yaml: Path, analytical_lifts: list[dict]) -> 
         for topic, raw, t in before:
             nodes.feed(topic, raw, t)
         n_before = len(nodes.masses)
-        assert n_before > 1000 and len(nodes.lifts) <= 1  # the first lift may still await its tare
+        per_block = round(PROCESS_S * 200.0)  # one mass per processed block
+        assert n_before > 1000 / per_block and len(nodes.lifts) <= 1  # the first lift may still await its tare
         assert est.set_parameters([Parameter('method', value='analytical')])[0].successful
         assert key_values(est.health.status())['method'] == 'analytical'
         for topic, raw, t in after:
             nodes.feed(topic, raw, t)
-        assert len(nodes.masses) - n_before > 5000, 'the estimate goes on after the switch'
+        assert len(nodes.masses) - n_before > 5000 / per_block, 'the estimate goes on after the switch'
         assert np.all(np.isfinite(nodes.masses))
         later = [l['mass_kg'] for l in analytical_lifts if l['start'] >= switch_at]
         # the least-squares lift before the switch (its tare cut short by the switch), then the analytical ones

@@ -29,6 +29,7 @@ from excavator_payload.live.session import Session
 from excavator_payload.nodes.common import status_name
 from excavator_payload.nodes.diagnostics import key_values
 from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS, TOTAL_QOS
+from excavator_payload.nodes.sensor_ingest import TICK_S
 from bag_cuts import first_seconds
 from rosbag2_player import Rosbag2Player
 
@@ -170,7 +171,7 @@ def test_each_suite_weighs_its_own_bag(two_sites: dict, offline_a: list[float]) 
     assert len(got['/site_a']['lift']) == len(offline_a) == 1
     assert got['/site_a']['lift'][0] == pytest.approx(offline_a[0], rel=1e-3)
     masses_b = np.array(got['/site_b']['mass'])
-    assert len(masses_b) > 1000 and got['/site_b']['lift'] == []
+    assert len(masses_b) > 1000 / (200.0 * TICK_S) and got['/site_b']['lift'] == []  # one per tick's block
     assert abs(np.median(masses_b) - 400.0) < 60.0, np.median(masses_b)
     assert (
         got['/']['mass'] == got['/']['lift'] == got['/']['truck_total'] == []

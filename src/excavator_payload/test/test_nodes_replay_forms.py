@@ -37,6 +37,7 @@ from excavator_payload.live.session import Session
 from excavator_payload.nodes.diagnostics import key_values, level_name
 from excavator_payload.nodes.inputs import CLOCK_FIX
 from excavator_payload.nodes.qos import DIAGNOSTICS_QOS, LIFT_QOS, MASS_QOS
+from excavator_payload.nodes.sensor_ingest import TICK_S
 from bag_cuts import first_seconds
 from rosbag2_player import Rosbag2Player
 
@@ -185,7 +186,7 @@ def _settle(statuses: dict[str, list], quiet_s: float = 2.5, timeout_s: float = 
         time.sleep(0.1)
 
 
-def _assert_weighed_as_offline(run: Played, offline: list[float]) -> None:
+def _assert_weighed_as_offline(run: Played, offline: list[float], rate: float) -> None:
     print(f'lifts {run.lifts} (offline {offline}), player lateness ms {run.lateness_ms}')
     for node in NODES:
         values = key_values(run.latest(node))
@@ -200,7 +201,7 @@ def _assert_weighed_as_offline(run: Played, offline: list[float]) -> None:
     assert len(run.lifts) == len(offline), (run.lifts, offline, run.output[-3000:])
     for live, off in zip(run.lifts, offline):
         assert abs(live - off) <= TOLERANCE * off, (run.lifts, offline)
-    assert run.masses > 1000
+    assert run.masses > 1000 / max(1.0, 200.0 * rate * TICK_S)  # one mass per tick's block
     assert not run.log_lines(CLOCK_FIX), run.log_lines(CLOCK_FIX)
     for node in NODES:
         assert not [m for m in run.errors(node) if CLOCK_FIX in m or 'sample_rate' in m], (
@@ -237,7 +238,7 @@ def test_per_message_clock_weighs_as_offline(
         pipeline=pipeline,
         **options,
     )
-    _assert_weighed_as_offline(run, offline)
+    _assert_weighed_as_offline(run, offline, options['rate'])
     values = key_values(run.latest('sensor_ingest'))
     assert (
         values['clock'] in ('per_message', 'unknown')
@@ -251,7 +252,7 @@ def test_plain_play_without_sim_time_weighs_as_offline(
 ) -> None:
     """`ros2 bag play BAG` at 1x, nodes on the wall clock: receive-time pairing."""
     run = play(one_lift, params_yaml, 21, sim_time=False, rate=1.0)
-    _assert_weighed_as_offline(run, offline)
+    _assert_weighed_as_offline(run, offline, 1.0)
 
 
 def _assert_refused(run: Played, node: str, words: list[str], others_quiet: bool = True) -> str:
