@@ -189,8 +189,9 @@ class Levers:
 
     @cached_property
     def row_features(self) -> tuple[Array, Array, Array]:
-        """Per row its `features_of` (N,N_FEATURES), each contiguous (the same values, formed row
-        by row: broadcasting over (N,3,3) runs inner loops of three)."""
+        """Per row the noise model's features (N,N_FEATURES): 1, then per cylinder l²h², l²(1 − h)
+        and 4l²h(1 − h) (l its lever, h how much it rests); contiguous, formed row by row
+        (broadcasting over (N,3,3) runs inner loops of three)."""
         hold = self.h
         out = []
         for r in range(3):
@@ -263,15 +264,8 @@ def features(jac: Array, ldot: Array, v_hold: float) -> Array:
 
 
 def features_of(levers: Levers) -> Array:
-    """`features` of samples' `Levers`."""
-    lever2 = levers.lever ** 2
-    hold = levers.h[:, None, :]
-    out = np.empty((lever2.shape[0], 3, N_FEATURES))
-    out[:, :, 0] = 1.0
-    out[:, :, 1:4] = lever2 * hold * hold
-    out[:, :, 4:7] = lever2 * (1.0 - hold)
-    out[:, :, 7:10] = lever2 * 4.0 * hold * (1.0 - hold)
-    return out
+    """`features` of samples' `Levers` (N,3,N_FEATURES): their `Levers.row_features`."""
+    return np.stack(levers.row_features, axis=1)
 
 
 def fit(residuals: Array, jac: Array, ldot: Array, dt: float, v_hold: float) -> NoiseModel:
