@@ -277,6 +277,9 @@ def bench_live(params: Path, quick: bool) -> dict:
                                   duration_s=seconds)
     cpu_nodes = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=False,
                                duration_s=seconds)
+    log('live: CPU at 1x of the reception floor (the ingest taking the inputs, then pairing them)')
+    floor = {mode: live_bench.floor(machine_path, params, ROOT / 'bags/cycles', mode,
+                                    duration_s=seconds) for mode in ('take', 'pair')}
     log('live: latency and CPU at 10x (pipeline)')
     lat10 = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty',
                                duration_s=seconds, rate=SOAK_RATE)
@@ -288,8 +291,8 @@ def bench_live(params: Path, quick: bool) -> dict:
     stages = {block: live_stages.profile(machine_path, params, ROOT / 'bags/cycles', block=block)
               for block in (4, 40)}
     return {'latency': lat, 'latency_shared_core': lat_shared, 'cpu_pipeline': cpu_pipeline,
-            'cpu_three_nodes': cpu_nodes, 'latency_10x': lat10, 'cpu_pipeline_10x': cpu10,
-            'loss_5x': lost, 'stages': stages}
+            'cpu_three_nodes': cpu_nodes, 'cpu_floor': floor, 'latency_10x': lat10,
+            'cpu_pipeline_10x': cpu10, 'loss_5x': lost, 'stages': stages}
 
 
 def bench_soak(params: Path, hours: float) -> dict:
@@ -348,6 +351,10 @@ def _live_rows(live: dict) -> list[tuple]:
              fmt(live['cpu_pipeline'].get('total_percent')), '≤ 10'),
             ('three nodes CPU at 1× [% of one core, sum]',
              fmt(live['cpu_three_nodes'].get('total_percent')), '≤ 15'),
+            ('payload_pipeline'"'"'s floor: the inputs taken and dropped, 1× [% of one core]',
+             fmt(live['cpu_floor']['take'].get('total_percent')), '—'),
+            ('its floor: the inputs taken, decoded, checked, paired, 1× [% of one core]',
+             fmt(live['cpu_floor']['pair'].get('total_percent')), '—'),
             ('latency pressure → mass at 10×, p99 [ms]',
              fmt(live['latency_10x'].get('p99_ms')), '—'),
             ('payload_pipeline CPU at 10× [% of one core]',

@@ -208,10 +208,30 @@ def cpu(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str
     """CPU use (% of one core) of the pipeline or the three nodes while the bag plays at `rate` ×
     (in sim time, with /clock, unless 1×), from WARMUP_S until the bag ends or duration_s."""
     domain = private_domain(31 if pipeline else 41) if domain is None else domain
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline,
+                          sim_time=rate != 1.0)
+    return _cpu_of(nodes, PIPELINE if pipeline else 'three nodes', bag, duration_s, domain, rate)
+
+
+FLOOR = Path(__file__).resolve().parent / 'reception_floor.py'
+
+
+def floor(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
+          bag: str | os.PathLike[str], mode: str = 'take', duration_s: float = 30.0,
+          domain: int | None = None) -> dict[str, Any]:
+    """`cpu` of benchmarks/reception_floor.py `mode` (the pipeline's reception alone, `take`, or
+    with the decoding, checks and pairing, `pair`) at 1×, started as the pipeline is."""
+    domain = private_domain(36) if domain is None else domain
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=False)
+    nodes.commands = [[sys.executable, str(FLOOR), mode, *cmd[1:]] for cmd in nodes.commands]
+    return _cpu_of(nodes, f'reception floor ({mode})', bag, duration_s, domain, 1.0)
+
+
+def _cpu_of(nodes: NodeProcesses, setup: str, bag: str | os.PathLike[str], duration_s: float,
+            domain: int, rate: float) -> dict[str, Any]:
     session = Session(domain, 'excavator_payload_bench_listener', 'excavator_payload_bench_replay')
     sim = rate != 1.0
-    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=pipeline, sim_time=sim)
-    figures: dict[str, Any] = {'setup': PIPELINE if pipeline else 'three nodes', 'rate': rate}
+    figures: dict[str, Any] = {'setup': setup, 'rate': rate}
     try:
         nodes.start()
         session.start()
