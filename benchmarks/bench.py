@@ -351,7 +351,7 @@ def _live_rows(live: dict) -> list[tuple]:
              fmt(live['cpu_pipeline'].get('total_percent')), '≤ 10'),
             ('three nodes CPU at 1× [% of one core, sum]',
              fmt(live['cpu_three_nodes'].get('total_percent')), '≤ 15'),
-            ('payload_pipeline'"'"'s floor: the inputs taken and dropped, 1× [% of one core]',
+            ("payload_pipeline's floor: the inputs taken and dropped, 1× [% of one core]",
              fmt(live['cpu_floor']['take'].get('total_percent')), '—'),
             ('its floor: the inputs taken, decoded, checked, paired, 1× [% of one core]',
              fmt(live['cpu_floor']['pair'].get('total_percent')), '—'),
