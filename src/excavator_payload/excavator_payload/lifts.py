@@ -79,6 +79,7 @@ G_gross − G_tare); and the load's CoG offset from the empty bucket's (1σ
 from __future__ import annotations
 
 import math
+import statistics
 from collections import deque
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields, replace
@@ -813,7 +814,8 @@ class LiftDetector:
         yd = np.cumsum([0.0] + [b.yd[1] for b in body])
         yy = np.cumsum([0.0] + [b.yy[1] for b in body])
         short = (yd[n_short:] - yd[:-n_short]) / np.maximum(yy[n_short:] - yy[:-n_short], 1e-12)
-        ref = float(np.median(short))
+        # not np.median: its first call imports numpy.ma, 11 ms on the estimator's thread
+        ref = statistics.median(short.tolist()) if np.isfinite(short).all() else math.nan
         settled = np.flatnonzero(np.abs(short - ref) <= max(cfg.settle_fraction
                                                             * abs(ref), cfg.settle_kg))
         if settled.size == 0:

@@ -8,6 +8,7 @@ every link is below the rest threshold.
 """
 from __future__ import annotations
 
+import statistics
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,7 +67,7 @@ def moving_windows(t: np.ndarray, moving: np.ndarray,
                    window_s: float = WINDOW_S) -> list[Interval]:
     """Consecutive, non-overlapping windows of window_s in which every sample moves (Table 7)."""
     windows = []
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    dt = statistics.median(np.diff(t).tolist()) if len(t) > 1 else 0.0  # not np.median: numpy.ma
     for run in runs(moving):
         lo = run.start
         while lo < run.stop:
