@@ -186,6 +186,7 @@ def bench_speed(tmp: Path, quick: bool) -> dict[str, Any]:
             'weigh_x_realtime': duration / fig['weigh_cpu_s'], 'weigh_cpu_s': fig['weigh_cpu_s'],
             'identify_s_per_5min': t_identify * 300.0 / duration, 'identify_s': t_identify,
             'identify_cpu_s': ident['cpu_s'], 'identify_records_s': ident['records_wall_s'],
+            'identify_scipy_import_s': ident['scipy_optimize_import_s'],
             **user, **bench_offline(tmp, machine, tmp / 'user_params.yaml', quick)}
 
 
@@ -431,6 +432,10 @@ def summarize(results: list[MachineResult], speed: dict[str, Any], live: dict | 
                              round(speed['estimate_x_realtime'], 1), '≥ 2000'),
                             ('identify [s per 5 min of 200 Hz data]',
                              round(speed['identify_s_per_5min'], 2), '≤ 0.5'),
+                            ('of which reading the bags into records [s per 5 min]',
+                             round(speed['identify_records_s'] * 300.0 / speed['bag_s'], 2), '—'),
+                            ('importing scipy.optimize once (for nnls), fresh process [s]',
+                             round(speed['identify_scipy_import_s'], 2), '—'),
                             ('`excavator-payload --help` [s wall]',
                              round(speed['help_wall_s'], 3), '< 0.3'),
                             ('`estimate` of the 108 s cycles bag as a user runs it [s wall]',

@@ -114,7 +114,19 @@ def identify_speed(args: argparse.Namespace) -> dict[str, Any]:
                            'data_s': sum(r.duration_s for r in static + dynamic)}
     if args.output:
         ident.model.save(args.output)
+    out['scipy_optimize_import_s'] = _import_s('scipy.optimize')
     return out
+
+
+def _import_s(module: str, repeat: int = 3) -> float:
+    """Best wall seconds of importing `module` (after numpy) in a fresh interpreter on this core:
+    identify's one-time cost of it (noise.fit_at imports it for nnls)."""
+    import subprocess
+
+    code = ('import time, numpy; t = time.perf_counter(); import ' + module
+            + '; print(time.perf_counter() - t)')
+    return min(float(subprocess.run([sys.executable, '-c', code], check=True, capture_output=True,
+                                    text=True).stdout) for _ in range(repeat))
 
 
 def stages(machine: Any, model: Any, bag: str, samples: int) -> dict[str, float]:
