@@ -278,9 +278,10 @@ def bench_live(params: Path, quick: bool) -> dict:
                                   duration_s=seconds)
     cpu_nodes = live_bench.cpu(machine_path, params, ROOT / 'bags/cycles', pipeline=False,
                                duration_s=seconds)
-    log('live: CPU at 1x of the reception floor (the ingest taking the inputs, then pairing them)')
+    log('live: CPU at 1x of the floor (the pipeline taking the inputs, then pairing them; the '
+        'three nodes passing on their messages), no physics')
     floor = {mode: live_bench.floor(machine_path, params, ROOT / 'bags/cycles', mode,
-                                    duration_s=seconds) for mode in ('take', 'pair')}
+                                    duration_s=seconds) for mode in ('take', 'pair', 'hops')}
     log('live: latency and CPU at 10x (pipeline)')
     lat10 = live_bench.latency(machine_path, params, ROOT / 'bags/static_empty',
                                duration_s=seconds, rate=SOAK_RATE)
@@ -356,6 +357,8 @@ def _live_rows(live: dict) -> list[tuple]:
              fmt(live['cpu_floor']['take'].get('total_percent')), '—'),
             ('its floor: the inputs taken, decoded, checked, paired, 1× [% of one core]',
              fmt(live['cpu_floor']['pair'].get('total_percent')), '—'),
+            ("the three nodes' floor: their messages passed on, no physics, 1× [% of one core]",
+             fmt(live['cpu_floor']['hops'].get('total_percent')), '—'),
             ('latency pressure → mass at 10×, p99 [ms]',
              fmt(live['latency_10x'].get('p99_ms')), '—'),
             ('payload_pipeline CPU at 10× [% of one core]',

@@ -219,11 +219,14 @@ FLOOR = Path(__file__).resolve().parent / 'reception_floor.py'
 def floor(machine_yaml: str | os.PathLike[str], params_yaml: str | os.PathLike[str],
           bag: str | os.PathLike[str], mode: str = 'take', duration_s: float = 30.0,
           domain: int | None = None) -> dict[str, Any]:
-    """`cpu` of benchmarks/reception_floor.py `mode` (the pipeline's reception alone, `take`, or
-    with the decoding, checks and pairing, `pair`) at 1×, started as the pipeline is."""
+    """`cpu` of benchmarks/reception_floor.py `mode` at 1×: the pipeline's reception alone
+    (`take`), with the decoding, checks and pairing (`pair`), or the three nodes' hops without
+    their physics (`hops`), started as the nodes are."""
     domain = private_domain(36) if domain is None else domain
-    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=True, sim_time=False)
-    nodes.commands = [[sys.executable, str(FLOOR), mode, *cmd[1:]] for cmd in nodes.commands]
+    hops = mode == 'hops'
+    nodes = NodeProcesses(machine_yaml, params_yaml, domain, pipeline=not hops, sim_time=False)
+    nodes.commands = [[sys.executable, str(FLOOR), mode, *([name] if hops else []), *cmd[1:]]
+                      for name, cmd in zip(nodes.names, nodes.commands, strict=True)]
     return _cpu_of(nodes, f'reception floor ({mode})', bag, duration_s, domain, 1.0)
 
 
