@@ -217,22 +217,21 @@ def _load_terms(machine: Machine, model: PayloadModel, clean: ArmSignals,
     """load_terms' arrays (but valid) for finite signals."""
     geom = geometry(machine)
     shape = model.friction_shape
-    rows = np.concatenate([regressor(clean.motion, geom),
-                           friction_regressor(clean.jac, clean.ldot, shape),
+    rows = np.concatenate([regressor(clean.motion, geom).transpose(1, 2, 0),
+                           friction_regressor(clean.jac, clean.ldot, shape).transpose(1, 2, 0),
                            rest_friction_regressor(clean.jac, clean.ldot, directions,
-                                                   shape.v_eps)], axis=2)
-    dtau = clean.tau_dec - rows @ model.theta
-    point = rows[:, :, :N_PARAMS] @ _point_columns(geom, tuple(model.load_point))
+                                                   shape.v_eps).transpose(1, 2, 0)], axis=1)
+    dtau = clean.tau_dec - (model.theta @ rows).T
+    point = _point_columns(geom, tuple(model.load_point)).T @ rows[:, :N_PARAMS]
     d, effects = model.noise.parts(clean.jac, clean.ldot)
     d = d + extrapolation_variance(model, clean.jac, clean.ldot)
-    flat = rows.reshape(-1, rows.shape[2])
-    pvar = np.sum((flat @ model.covariance) * flat, axis=1).reshape(-1, 3)
+    pvar = np.sum((model.covariance @ rows) * rows, axis=1).T
     c = np.ascontiguousarray
-    return {'dtau': dtau, 'y': c(point[:, :, 0]),
+    return {'dtau': dtau, 'y': c(point[:, 0].T),
             'var': d + np.sum(effects * effects, axis=2) + pvar,
             'weight_var': d[:, TAU23] + pvar[:, TAU23], 'noise': c(d[:, TAU23]),
             'effects': c(effects[:, TAU23, :]), 'resting': model.noise.resting(clean.ldot),
-            'g': c(rows[:, TAU23, :]), 'h': c(point[:, TAU23, 1:])}
+            'g': c(rows[TAU23].T), 'h': c(point[TAU23, 1:].T)}
 
 
 EXTRAPOLATION = 0.1
