@@ -22,8 +22,10 @@ BagError, never a silently shorter stream.
 from __future__ import annotations
 
 import contextlib
+import operator
 import struct
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from itertools import islice
 from pathlib import Path
 from typing import Any, Literal
 
@@ -54,7 +56,11 @@ Progress = Callable[[float], None]
 Engine = Literal['auto', 'rosbags']
 BATCH = 1 << 14
 """Messages of one connection decoded at a time: only decoded columns stay in memory."""
-_PROGRESS_EVERY = 8192
+BLOCK = 1 << 15
+"""Messages of all connections read from a storage's message iterator before they are decoded."""
+_TAKE = 256
+"""Messages taken from the iterator at a time: packed while their bytes are in cache."""
+_ID = operator.attrgetter('id')
 _LISTED = 6
 """Topics named in the 'no contract topics' error."""
 
@@ -79,13 +85,6 @@ class _Decoder:
         self.decode = codec.decode_imus if msgtype == IMU_TYPE else codec.decode_pressures
         self.gathered: _Gathered | None = None
         self.read = 0
-        self.log_ns: list[int] = []
-        self.raws: list[bytes] = []
-
-    def flush(self) -> None:
-        if self.raws:
-            self.add(Serialized.of(self.log_ns, self.raws))
-            self.log_ns, self.raws = [], []
 
     def add(self, batch: Serialized) -> None:
         """Decode messages already in one buffer."""
@@ -233,18 +232,48 @@ def _decoders(p: Path, connections: Sequence[Connection], topics: Topics, vector
 
 def _collect(messages: Iterable[RawMessage], decoders: dict[int, _Decoder],
              progress: Progress | None, total: int) -> None:
-    """Pass every raw message to its connection's decoder, batch by batch."""
+    """Pass the raw messages to their connections' decoders, BLOCK at a time.
+
+    The messages are taken from the iterator _TAKE at a time and packed at once by C loops (zip,
+    join, fromiter) while their bytes are still in cache: no Python step per message but
+    rosbags' own. A block's packed parts are laid end to end in one buffer and each connection's
+    messages in it handed on as offsets, at most BATCH at a time (as the MCAP scan does with its
+    chunks)."""
     scale = 0.9 / max(total, 1)
-    for k, (conn, log_ns, raw) in enumerate(messages):
-        d = decoders[conn.id]
-        d.log_ns.append(log_ns)
-        d.raws.append(raw)
-        if len(d.raws) >= BATCH:
-            d.flush()
-        if progress is not None and k % _PROGRESS_EVERY == 0:
-            progress(min(k * scale, 0.9))
-    for d in decoders.values():
-        d.flush()
+    it = iter(messages)
+    done = 0
+    parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], bytes]] = []
+    held = 0
+    while taken := list(islice(it, _TAKE)):
+        if progress is not None and not parts:
+            progress(min(done * scale, 0.9))
+        conns, log_ns, raws = zip(*taken, strict=True)
+        n = len(raws)
+        parts.append((np.fromiter(map(_ID, conns), dtype=np.int64, count=n),
+                      np.fromiter(log_ns, dtype=np.int64, count=n),
+                      np.fromiter(map(len, raws), dtype=np.int64, count=n), b''.join(raws)))
+        del taken, conns, log_ns, raws
+        held += n
+        if held >= BLOCK:
+            _dispatch(parts, decoders)
+            done += held
+            parts, held = [], 0
+    if parts:
+        _dispatch(parts, decoders)
+
+
+def _dispatch(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], bytes]],
+              decoders: dict[int, _Decoder]) -> None:
+    """The packed messages of a block to their decoders."""
+    ids, log_ns, lens = (np.concatenate([p[k] for p in parts]) for k in range(3))
+    buf = np.frombuffer(b''.join(p[3] for p in parts), dtype=np.uint8)
+    starts = np.zeros(lens.shape[0], dtype=np.int64)
+    np.cumsum(lens[:-1], out=starts[1:])
+    for cid, d in decoders.items():
+        sel = np.flatnonzero(ids == cid)
+        for k in range(0, sel.size, BATCH):
+            part = sel[k:k + BATCH]
+            d.add(Serialized(buf, starts[part], lens[part], log_ns[part]))
 
 
 def _mcap_read(reader: Reader, decoders: dict[int, _Decoder], progress: Progress | None,
