@@ -263,16 +263,47 @@ def gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: str,
     """Values of `dtype` at byte offsets pos (N,), or (N, len(items)) at pos + items * itemsize.
 
     The buffer is viewed as one value starting at every byte (a stride of one byte), so an
-    offset, aligned or not, is one index of one numpy gather. The caller guarantees every read
-    lies inside the buffer.
+    offset, aligned or not, is one index of one numpy gather. Items that follow each other are
+    gathered as one block of bytes (one copy per offset, not one per value). The caller
+    guarantees every read lies inside the buffer.
     """
     dt = np.dtype(dtype)
     data = np.ascontiguousarray(buf)
-    words = np.ndarray((max(data.shape[0] - dt.itemsize + 1, 0),), dtype=dt, buffer=data,
-                       strides=(1,))
-    at = pos if items is None else pos[:, None] + np.asarray(items, dtype=np.int64) * dt.itemsize
-    values: np.ndarray = words[at]
-    return values
+    if items is None:
+        return _strided(data, dt)[pos]
+    picks = [int(k) for k in np.asarray(items, dtype=np.int64).reshape(-1)]
+    out = np.empty((pos.shape[0], len(picks)), dtype=dt)
+    col = 0
+    for first, count in _runs(picks):
+        block = _strided(data, np.dtype(f'V{count * dt.itemsize}'))[pos + first * dt.itemsize]
+        out[:, col:col + count] = block.view(dt).reshape(-1, count)
+        col += count
+    return out
+
+
+def _strided(data: NDArray[np.uint8], dt: np.dtype) -> np.ndarray:
+    """The contiguous bytes `data` as one value of `dt` starting at every byte."""
+    return np.ndarray((max(data.shape[0] - dt.itemsize + 1, 0),), dtype=dt, buffer=data,
+                      strides=(1,))
+
+
+def _runs(picks: list[int]) -> list[tuple[int, int]]:
+    """(first, count) of the runs of consecutive items in `picks`, in order."""
+    runs: list[tuple[int, int]] = []
+    for k in picks:
+        if runs and runs[-1][0] + runs[-1][1] == k:
+            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
+        else:
+            runs.append((k, 1))
+    return runs
+
+
+def _narrowed(keep: NDArray[np.bool_], *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arrays' rows where `keep` holds: the arrays themselves when it holds for all (the
+    common case, no copies)."""
+    if bool(keep.all()):
+        return arrays
+    return tuple(a[keep] for a in arrays)
 
 
 def _ascii_frame_ids(buf: NDArray[np.uint8], s: NDArray[np.int64],
@@ -290,30 +321,51 @@ def _ascii_frame_ids(buf: NDArray[np.uint8], s: NDArray[np.int64],
     return ascii_only
 
 
+def _frame_ids_ok(buf: NDArray[np.uint8], s: NDArray[np.int64],
+                  slen: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """Whether each frame_id (slen bytes at s + 16, slen <= _FRAME_ID_MAX) is plain ASCII ending
+    in its NUL. A stream's messages mostly carry one frame_id: when they all hold the same bytes
+    as the first, and it is good, one comparison says so."""
+    n = s.shape[0]
+    if n and bool(np.all(slen == slen[0])):
+        size = int(slen[0])
+        ids = _strided(np.ascontiguousarray(buf), np.dtype(f'V{size}'))[s + 16]
+        first = ids[0].tobytes()
+        if first[-1] == 0 and first[:-1].isascii() and bool(np.all(ids == ids[0])):
+            return np.ones(n, dtype=bool)
+    ok: NDArray[np.bool_] = (buf[s + 15 + slen] == 0) & _ascii_frame_ids(buf, s, slen)
+    return ok
+
+
 def decode_imus(msgs: Serialized, deserialize: Deserialize, vectorised: bool = True) -> ImuColumns:
     """Decode Imu messages: numpy for the fast layout, `deserialize` for the rest
     (for all of them when not `vectorised`: a bag's own definition, or the tests' reference)."""
     n = len(msgs)
+    buf, starts, lens = msgs.buf, msgs.starts, msgs.lens
+    sel = np.arange(0)
+    if vectorised and n:
+        sel = np.arange(n)
+        sel, s = _narrowed(lens >= 16, sel, starts)
+        sel, s = _narrowed((buf[s] == 0) & (buf[s + 1] == 1), sel, s)
+        head = gather(buf, s + 4, '<u4', _HEAD3)  # sec, nanosec, frame_id length
+        slen = head[:, 2].astype(np.int64)
+        body = _imu_body(slen)
+        keep = (slen >= 1) & (slen <= _FRAME_ID_MAX) & _fits(lens[sel], body + _IMU_TAIL)
+        sel, s, body, head, slen = _narrowed(keep, sel, s, body, head, slen)
+        sel, s, body, head = _narrowed(_frame_ids_ok(buf, s, slen), sel, s, body, head)
+        fast_sec = head[:, 0].view(np.int32).astype(np.int64)
+        fast_nsec = head[:, 1].astype(np.int64)
+        fast_values = gather(buf, s + body, '<f8', _IMU_PICK)
+        if sel.shape[0] == n:  # every message in the layout (the common case): no copies
+            return ImuColumns(msgs.log_ns, fast_sec, fast_nsec, fast_values, 0, 0)
     sec = np.zeros(n, dtype=np.int64)
     nsec = np.zeros(n, dtype=np.int64)
     values = np.zeros((n, 10))
     done = np.zeros(n, dtype=bool)
-    buf, starts, lens = msgs.buf, msgs.starts, msgs.lens
-    if vectorised and n:
-        sel = np.nonzero(lens >= 16)[0]
-        s = starts[sel]
-        keep = (buf[s] == 0) & (buf[s + 1] == 1)
-        sel, s = sel[keep], s[keep]
-        head = gather(buf, s + 4, '<u4', _HEAD3).astype(np.int64)  # sec, nanosec, frame_id length
-        slen = head[:, 2]
-        body = _imu_body(slen)
-        keep = (slen >= 1) & (slen <= _FRAME_ID_MAX) & _fits(lens[sel], body + _IMU_TAIL)
-        sel, s, body, head = sel[keep], s[keep], body[keep], head[keep]
-        keep = (buf[s + 15 + head[:, 2]] == 0) & _ascii_frame_ids(buf, s, head[:, 2])
-        sel, s, body, head = sel[keep], s[keep], body[keep], head[keep]
-        sec[sel] = head[:, 0].astype(np.uint32).view(np.int32)
-        nsec[sel] = head[:, 1]
-        values[sel] = gather(buf, s + body, '<f8', _IMU_PICK)
+    if sel.shape[0]:
+        sec[sel] = fast_sec
+        nsec[sel] = fast_nsec
+        values[sel] = fast_values
         done[sel] = True
     bad = np.zeros(n, dtype=bool)
     for i in np.nonzero(~done)[0]:
@@ -331,29 +383,31 @@ def decode_pressures(msgs: Serialized, deserialize: Deserialize,
                      vectorised: bool = True) -> PressureColumns:
     """Decode Float64MultiArray messages: numpy for the fast layout, `deserialize` for the rest."""
     n = len(msgs)
-    count = np.zeros(n, dtype=np.int64)
-    values = np.full((n, PRESSURE_COUNT), np.nan)
-    done = np.zeros(n, dtype=bool)
     buf, starts, lens = msgs.buf, msgs.starts, msgs.lens
+    sel = np.arange(0)
     if vectorised and n:
-        sel = np.nonzero(lens >= 16)[0]
-        s = starts[sel]
-        keep = (buf[s] == 0) & (buf[s + 1] == 1)
-        sel, s = sel[keep], s[keep]
+        sel = np.arange(n)
+        sel, s = _narrowed(lens >= 16, sel, starts)
+        sel, s = _narrowed((buf[s] == 0) & (buf[s + 1] == 1), sel, s)
         ndim = gather(buf, s + 4, '<u4')
         dims_end = np.full(sel.shape[0], 4, dtype=np.int64)
         for k in np.nonzero(ndim != 0)[0]:  # a filled layout: its labels are walked (rare, cheap)
             dims_end[k] = _layout_end(buf[s[k]:s[k] + lens[sel[k]]])
-        keep = dims_end >= 0
-        sel, s, dims_end = sel[keep], s[keep], dims_end[keep]
+        sel, s, dims_end = _narrowed(dims_end >= 0, sel, s, dims_end)
         cpos, dpos = _data_position(dims_end)
-        keep = cpos + 4 <= lens[sel] - 4
-        sel, s, cpos, dpos = sel[keep], s[keep], cpos[keep], dpos[keep]
+        sel, s, cpos, dpos = _narrowed(cpos + 4 <= lens[sel] - 4, sel, s, cpos, dpos)
         cnt = gather(buf, s + 4 + cpos, '<u4').astype(np.int64)
         keep = _fits(lens[sel], _data_size(cpos, dpos, cnt))
-        sel, s, cnt, dpos = sel[keep], s[keep], cnt[keep], dpos[keep]
-        count[sel] = cnt
+        sel, s, cnt, dpos = _narrowed(keep, sel, s, cnt, dpos)
         six = cnt == PRESSURE_COUNT
+        if sel.shape[0] == n and bool(six.all()):  # the common case: no copies
+            return PressureColumns(msgs.log_ns, cnt, gather(buf, s + 4 + dpos, '<f8',
+                                                             _PRESSURE_ITEMS), 0, 0)
+    count = np.zeros(n, dtype=np.int64)
+    values = np.full((n, PRESSURE_COUNT), np.nan)
+    done = np.zeros(n, dtype=bool)
+    if sel.shape[0]:
+        count[sel] = cnt
         values[sel[six]] = gather(buf, s[six] + 4 + dpos[six], '<f8', _PRESSURE_ITEMS)
         done[sel] = True
     bad = np.zeros(n, dtype=bool)
