@@ -437,25 +437,48 @@ def _walk(chunk: bytes, pos: int, stop: int) -> tuple[list[int], int]:
 def _batches(records: Iterable[tuple[bytes, NDArray[np.int64]]],
              channels: set[int]) -> Iterator[tuple[int, Serialized]]:
     """The wanted channels' messages, at most BATCH of a channel at a time: the chunks' bytes
-    laid end to end until they hold BATCH messages, the messages' fields read with numpy."""
+    laid end to end until they hold BATCH messages, the messages' fields read with numpy. The
+    batches of a group of chunks share one buffer, reused by the next group: each batch must be
+    decoded before the next group is taken (as _mcap_read does)."""
     held: list[tuple[bytes, NDArray[np.int64]]] = []
+    scratch = _Scratch()
     count = 0
     for chunk, found in records:
         held.append((chunk, found))
         count += len(found)
         if count >= BATCH:
-            yield from _split(held, channels)
+            yield from _split(held, channels, scratch)
             held, count = [], 0
     if held:
-        yield from _split(held, channels)
+        yield from _split(held, channels, scratch)
 
 
-def _split(held: list[tuple[bytes, NDArray[np.int64]]],
-           channels: set[int]) -> Iterator[tuple[int, Serialized]]:
+class _Scratch:
+    """The buffer a group of chunks is laid end to end in, reused group after group: its memory
+    is paged in once per read, not once per group (as a join's bytes each are)."""
+
+    def __init__(self) -> None:
+        self.buf = np.empty(0, dtype=np.uint8)
+
+    def laid(self, chunks: Sequence[bytes]) -> NDArray[np.uint8]:
+        if len(chunks) == 1:
+            return np.frombuffer(chunks[0], dtype=np.uint8)
+        total = sum(map(len, chunks))
+        if self.buf.shape[0] < total:
+            self.buf = np.empty(total + total // 4, dtype=np.uint8)
+        at = 0
+        for chunk in chunks:
+            self.buf[at:at + len(chunk)] = np.frombuffer(chunk, dtype=np.uint8)
+            at += len(chunk)
+        return self.buf[:total]
+
+
+def _split(held: list[tuple[bytes, NDArray[np.int64]]], channels: set[int],
+           scratch: _Scratch) -> Iterator[tuple[int, Serialized]]:
     shift = np.cumsum([0] + [len(chunk) for chunk, _ in held[:-1]])
     at = np.concatenate([found + k
                          for (_, found), k in zip(held, shift, strict=True)])
-    buf = np.frombuffer(b''.join(chunk for chunk, _ in held), dtype=np.uint8)
+    buf = scratch.laid([chunk for chunk, _ in held])
     size = codec.gather(buf, at + 1, '<u8').astype(np.int64)
     channel = codec.gather(buf, at + 9, '<u2')
     log_ns = codec.gather(buf, at + 15, '<i8')
