@@ -244,6 +244,7 @@ def _collect(messages: Iterable[RawMessage], decoders: dict[int, _Decoder],
     done = 0
     parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], bytes]] = []
     held = 0
+    scratch = _Scratch()
     while taken := list(islice(it, _TAKE)):
         if progress is not None and not parts:
             progress(min(done * scale, 0.9))
@@ -255,18 +256,19 @@ def _collect(messages: Iterable[RawMessage], decoders: dict[int, _Decoder],
         del taken, conns, log_ns, raws
         held += n
         if held >= BLOCK:
-            _dispatch(parts, decoders)
+            _dispatch(parts, decoders, scratch)
             done += held
             parts, held = [], 0
     if parts:
-        _dispatch(parts, decoders)
+        _dispatch(parts, decoders, scratch)
 
 
 def _dispatch(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], bytes]],
-              decoders: dict[int, _Decoder]) -> None:
-    """The packed messages of a block to their decoders."""
+              decoders: dict[int, _Decoder], scratch: _Scratch) -> None:
+    """The packed messages of a block to their decoders (decoded before the next block reuses
+    the scratch buffer)."""
     ids, log_ns, lens = (np.concatenate([p[k] for p in parts]) for k in range(3))
-    buf = np.frombuffer(b''.join(p[3] for p in parts), dtype=np.uint8)
+    buf = scratch.laid([p[3] for p in parts])
     starts = np.zeros(lens.shape[0], dtype=np.int64)
     np.cumsum(lens[:-1], out=starts[1:])
     for cid, d in decoders.items():
