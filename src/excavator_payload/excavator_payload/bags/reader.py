@@ -310,6 +310,11 @@ _U64 = struct.Struct('<Q')
 _MESSAGE_HEAD = 31
 """Bytes of a message record before its data: opcode, record length, channel id, sequence, log
 time, publish time."""
+_MESSAGE_FIELDS = np.dtype({'names': ['size', 'channel', 'log_ns'],
+                            'formats': ['<u8', '<u2', '<i8'], 'offsets': [0, 8, 14],
+                            'itemsize': 22})
+"""A message record's length, channel id and log time, from the byte after its opcode: copied as
+one block of bytes per record."""
 
 
 def _mcap_records(s: McapReader) -> Iterator[tuple[bytes, NDArray[np.int64]]]:
@@ -481,9 +486,10 @@ def _split(held: list[tuple[bytes, NDArray[np.int64]]], channels: set[int],
     at = np.concatenate([found + k
                          for (_, found), k in zip(held, shift, strict=True)])
     buf = scratch.laid([chunk for chunk, _ in held])
-    size = codec.gather(buf, at + 1, '<u8').astype(np.int64)
-    channel = codec.gather(buf, at + 9, '<u2')
-    log_ns = codec.gather(buf, at + 15, '<i8')
+    head = codec.gather(buf, at + 1, f'V{_MESSAGE_FIELDS.itemsize}').view(_MESSAGE_FIELDS)
+    size = head['size'].astype(np.int64)
+    channel = head['channel']
+    log_ns = head['log_ns']
     for c in sorted(channels):
         sel = np.flatnonzero(channel == c)
         for k in range(0, sel.size, BATCH):
