@@ -263,39 +263,31 @@ def gather(buf: NDArray[np.uint8], pos: NDArray[np.int64], dtype: str,
     """Values of `dtype` at byte offsets pos (N,), or (N, len(items)) at pos + items * itemsize.
 
     The buffer is viewed as one value starting at every byte (a stride of one byte), so an
-    offset, aligned or not, is one index of one numpy gather. Items that follow each other are
-    gathered as one block of bytes (one copy per offset, not one per value). The caller
-    guarantees every read lies inside the buffer.
+    offset, aligned or not, is one index of one numpy gather. With items, the bytes from the
+    first item to the last are copied as one block per offset (the few items of a message's
+    layout lie close together) and the items taken from the blocks. The caller guarantees every
+    read lies inside the buffer.
     """
     dt = np.dtype(dtype)
     data = np.ascontiguousarray(buf)
     if items is None:
         return _strided(data, dt)[pos]
-    picks = [int(k) for k in np.asarray(items, dtype=np.int64).reshape(-1)]
-    out = np.empty((pos.shape[0], len(picks)), dtype=dt)
-    col = 0
-    for first, count in _runs(picks):
-        block = _strided(data, np.dtype(f'V{count * dt.itemsize}'))[pos + first * dt.itemsize]
-        out[:, col:col + count] = block.view(dt).reshape(-1, count)
-        col += count
-    return out
+    picks = np.asarray(items, dtype=np.int64).reshape(-1)
+    if picks.size == 0:
+        return np.empty((pos.shape[0], 0), dtype=dt)
+    first = int(picks.min())
+    count = int(picks.max()) - first + 1
+    block = _strided(data, np.dtype(f'V{count * dt.itemsize}'))[pos + first * dt.itemsize]
+    rows = block.view(dt).reshape(-1, count)
+    if count == picks.size and bool(np.all(picks == np.arange(first, first + count))):
+        return rows
+    return np.take(rows, picks - first, axis=1)
 
 
 def _strided(data: NDArray[np.uint8], dt: np.dtype) -> np.ndarray:
     """The contiguous bytes `data` as one value of `dt` starting at every byte."""
     return np.ndarray((max(data.shape[0] - dt.itemsize + 1, 0),), dtype=dt, buffer=data,
                       strides=(1,))
-
-
-def _runs(picks: list[int]) -> list[tuple[int, int]]:
-    """(first, count) of the runs of consecutive items in `picks`, in order."""
-    runs: list[tuple[int, int]] = []
-    for k in picks:
-        if runs and runs[-1][0] + runs[-1][1] == k:
-            runs[-1] = (runs[-1][0], runs[-1][1] + 1)
-        else:
-            runs.append((k, 1))
-    return runs
 
 
 def _narrowed(keep: NDArray[np.bool_], *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
