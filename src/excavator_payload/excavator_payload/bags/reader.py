@@ -17,7 +17,10 @@ their headers, and each connection's messages go to the codec as offsets into
 the chunk's bytes, never as one bytes object each (0.03 s for the 88 000
 messages of the shipped cycles bag, against 0.15 s for rosbags' scan). Every
 message a connection lists must be read: a storage that yields fewer is a
-BagError, never a silently shorter stream.
+BagError, never a silently shorter stream. Other storages (sqlite3, MCAP
+compressed by message) are read through rosbags' message iterator, the
+messages packed a few hundred at a time by C loops (no Python step per message
+of ours) and handed to the codec the same way.
 """
 from __future__ import annotations
 
