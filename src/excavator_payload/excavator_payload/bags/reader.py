@@ -17,13 +17,18 @@ their headers, and each connection's messages go to the codec as offsets into
 the chunk's bytes, never as one bytes object each (0.03 s for the 88 000
 messages of the shipped cycles bag, against 0.15 s for rosbags' scan). Every
 message a connection lists must be read: a storage that yields fewer is a
-BagError, never a silently shorter stream.
+BagError, never a silently shorter stream. Other storages (sqlite3, MCAP
+compressed by message) are read through rosbags' message iterator, the
+messages packed a few hundred at a time by C loops (no Python step per message
+of ours) and handed to the codec the same way.
 """
 from __future__ import annotations
 
 import contextlib
+import operator
 import struct
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from itertools import islice
 from pathlib import Path
 from typing import Any, Literal
 
@@ -54,7 +59,11 @@ Progress = Callable[[float], None]
 Engine = Literal['auto', 'rosbags']
 BATCH = 1 << 14
 """Messages of one connection decoded at a time: only decoded columns stay in memory."""
-_PROGRESS_EVERY = 8192
+BLOCK = 1 << 15
+"""Messages of all connections read from a storage's message iterator before they are decoded."""
+_TAKE = 256
+"""Messages taken from the iterator at a time: packed while their bytes are in cache."""
+_ID = operator.attrgetter('id')
 _LISTED = 6
 """Topics named in the 'no contract topics' error."""
 
@@ -79,13 +88,6 @@ class _Decoder:
         self.decode = codec.decode_imus if msgtype == IMU_TYPE else codec.decode_pressures
         self.gathered: _Gathered | None = None
         self.read = 0
-        self.log_ns: list[int] = []
-        self.raws: list[bytes] = []
-
-    def flush(self) -> None:
-        if self.raws:
-            self.add(Serialized.of(self.log_ns, self.raws))
-            self.log_ns, self.raws = [], []
 
     def add(self, batch: Serialized) -> None:
         """Decode messages already in one buffer."""
@@ -233,18 +235,50 @@ def _decoders(p: Path, connections: Sequence[Connection], topics: Topics, vector
 
 def _collect(messages: Iterable[RawMessage], decoders: dict[int, _Decoder],
              progress: Progress | None, total: int) -> None:
-    """Pass every raw message to its connection's decoder, batch by batch."""
+    """Pass the raw messages to their connections' decoders, BLOCK at a time.
+
+    The messages are taken from the iterator _TAKE at a time and packed at once by C loops (zip,
+    join, fromiter) while their bytes are still in cache: no Python step per message but
+    rosbags' own. A block's packed parts are laid end to end in one buffer and each connection's
+    messages in it handed on as offsets, at most BATCH at a time (as the MCAP scan does with its
+    chunks)."""
     scale = 0.9 / max(total, 1)
-    for k, (conn, log_ns, raw) in enumerate(messages):
-        d = decoders[conn.id]
-        d.log_ns.append(log_ns)
-        d.raws.append(raw)
-        if len(d.raws) >= BATCH:
-            d.flush()
-        if progress is not None and k % _PROGRESS_EVERY == 0:
-            progress(min(k * scale, 0.9))
-    for d in decoders.values():
-        d.flush()
+    it = iter(messages)
+    done = 0
+    parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], bytes]] = []
+    held = 0
+    scratch = _Scratch()
+    while taken := list(islice(it, _TAKE)):
+        if progress is not None and not parts:
+            progress(min(done * scale, 0.9))
+        conns, log_ns, raws = zip(*taken, strict=True)
+        n = len(raws)
+        parts.append((np.fromiter(map(_ID, conns), dtype=np.int64, count=n),
+                      np.fromiter(log_ns, dtype=np.int64, count=n),
+                      np.fromiter(map(len, raws), dtype=np.int64, count=n), b''.join(raws)))
+        del taken, conns, log_ns, raws
+        held += n
+        if held >= BLOCK:
+            _dispatch(parts, decoders, scratch)
+            done += held
+            parts, held = [], 0
+    if parts:
+        _dispatch(parts, decoders, scratch)
+
+
+def _dispatch(parts: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], bytes]],
+              decoders: dict[int, _Decoder], scratch: _Scratch) -> None:
+    """The packed messages of a block to their decoders (decoded before the next block reuses
+    the scratch buffer)."""
+    ids, log_ns, lens = (np.concatenate([p[k] for p in parts]) for k in range(3))
+    buf = scratch.laid([p[3] for p in parts])
+    starts = np.zeros(lens.shape[0], dtype=np.int64)
+    np.cumsum(lens[:-1], out=starts[1:])
+    for cid, d in decoders.items():
+        sel = np.flatnonzero(ids == cid)
+        for k in range(0, sel.size, BATCH):
+            part = sel[k:k + BATCH]
+            d.add(Serialized(buf, starts[part], lens[part], log_ns[part]))
 
 
 def _mcap_read(reader: Reader, decoders: dict[int, _Decoder], progress: Progress | None,
@@ -279,6 +313,11 @@ _U64 = struct.Struct('<Q')
 _MESSAGE_HEAD = 31
 """Bytes of a message record before its data: opcode, record length, channel id, sequence, log
 time, publish time."""
+_MESSAGE_FIELDS = np.dtype({'names': ['size', 'channel', 'log_ns'],
+                            'formats': ['<u8', '<u2', '<i8'], 'offsets': [0, 8, 14],
+                            'itemsize': 22})
+"""A message record's length, channel id and log time, from the byte after its opcode: copied as
+one block of bytes per record."""
 
 
 def _mcap_records(s: McapReader) -> Iterator[tuple[bytes, NDArray[np.int64]]]:
@@ -408,28 +447,52 @@ def _walk(chunk: bytes, pos: int, stop: int) -> tuple[list[int], int]:
 def _batches(records: Iterable[tuple[bytes, NDArray[np.int64]]],
              channels: set[int]) -> Iterator[tuple[int, Serialized]]:
     """The wanted channels' messages, at most BATCH of a channel at a time: the chunks' bytes
-    laid end to end until they hold BATCH messages, the messages' fields read with numpy."""
+    laid end to end until they hold BATCH messages, the messages' fields read with numpy. The
+    batches of a group of chunks share one buffer, reused by the next group: each batch must be
+    decoded before the next group is taken (as _mcap_read does)."""
     held: list[tuple[bytes, NDArray[np.int64]]] = []
+    scratch = _Scratch()
     count = 0
     for chunk, found in records:
         held.append((chunk, found))
         count += len(found)
         if count >= BATCH:
-            yield from _split(held, channels)
+            yield from _split(held, channels, scratch)
             held, count = [], 0
     if held:
-        yield from _split(held, channels)
+        yield from _split(held, channels, scratch)
 
 
-def _split(held: list[tuple[bytes, NDArray[np.int64]]],
-           channels: set[int]) -> Iterator[tuple[int, Serialized]]:
+class _Scratch:
+    """The buffer a group of chunks is laid end to end in, reused group after group: its memory
+    is paged in once per read, not once per group (as a join's bytes each are)."""
+
+    def __init__(self) -> None:
+        self.buf = np.empty(0, dtype=np.uint8)
+
+    def laid(self, chunks: Sequence[bytes]) -> NDArray[np.uint8]:
+        if len(chunks) == 1:
+            return np.frombuffer(chunks[0], dtype=np.uint8)
+        total = sum(map(len, chunks))
+        if self.buf.shape[0] < total:
+            self.buf = np.empty(total + total // 4, dtype=np.uint8)
+        at = 0
+        for chunk in chunks:
+            self.buf[at:at + len(chunk)] = np.frombuffer(chunk, dtype=np.uint8)
+            at += len(chunk)
+        return self.buf[:total]
+
+
+def _split(held: list[tuple[bytes, NDArray[np.int64]]], channels: set[int],
+           scratch: _Scratch) -> Iterator[tuple[int, Serialized]]:
     shift = np.cumsum([0] + [len(chunk) for chunk, _ in held[:-1]])
     at = np.concatenate([found + k
                          for (_, found), k in zip(held, shift, strict=True)])
-    buf = np.frombuffer(b''.join(chunk for chunk, _ in held), dtype=np.uint8)
-    size = codec.gather(buf, at + 1, '<u8').astype(np.int64)
-    channel = codec.gather(buf, at + 9, '<u2')
-    log_ns = codec.gather(buf, at + 15, '<i8')
+    buf = scratch.laid([chunk for chunk, _ in held])
+    head = codec.gather(buf, at + 1, f'V{_MESSAGE_FIELDS.itemsize}').view(_MESSAGE_FIELDS)
+    size = head['size'].astype(np.int64)
+    channel = head['channel']
+    log_ns = head['log_ns']
     for c in sorted(channels):
         sel = np.flatnonzero(channel == c)
         for k in range(0, sel.size, BATCH):
