@@ -21,10 +21,13 @@ MSGS_CMAKE := -DPython3_EXECUTABLE=$(abspath $(BIN))/python -DCMAKE_BUILD_TYPE=R
 
 all: test
 
+# The package is byte-compiled as an installed one is (pip, colcon build): an editable install is
+# not, and with PYTHONDONTWRITEBYTECODE set every command and node start would compile it again.
 $(STAMP): requirements.txt requirements-lock.txt $(PKG)/setup.py $(PKG)/setup.cfg $(PKG)/package.xml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check -r requirements.txt -c requirements-lock.txt 2>&1 | { grep -v 'is ignored: it is neither' || true; }
 	$(BIN)/pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation --use-pep517 -e $(PKG) 2>&1 | { grep -v 'is ignored: it is neither' || true; }
+	$(BIN)/python -m compileall -q $(PKG)/excavator_payload
 	touch $(STAMP)
 
 # Build the messages, then make them importable from the venv with nothing sourced: a .pth
