@@ -14,27 +14,37 @@ run the cache's load), whether the kernel equals dynamics.regressor to the
 bit, and both per call at N = 4, 40 and 60000 samples. The loop body is
 dynamics._terms written per sample, the same operations in the same order.
 """
-import time, sys, os
-T0 = time.perf_counter()
-import numba
-from numba import njit
-T_IMPORT = time.perf_counter() - T0
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import time
+import timeit
+
 import numpy as np
+
 from excavator_payload import dynamics as D
+from excavator_payload.estimation import geometry
 from excavator_payload.machine import load_machine
 from excavator_payload.model import load_model
 from excavator_payload.records import load_record
-from excavator_payload import estimation as E
 
-ROW = np.array(D._ROW); FM = np.array(D._FIRST_MOMENT); SM = np.array(D._SECOND_MOMENT); IN = np.array(D._INERTIA)
+ROW = np.array(D._ROW)
+FM = np.array(D._FIRST_MOMENT)
+SM = np.array(D._SECOND_MOMENT)
+IN = np.array(D._INERTIA)
 
-@njit(cache=True)
+
 def kernel(eps, deps, ddeps, phi, g, omega_s, a2, a3, slew_offset, ROW, FM, SM, IN, P):
+    """dynamics._terms per sample: Y (N, 3, P) of the (N, 3) eps, deps, ddeps and (N,) phi,
+    g, omega_s."""
     n = eps.shape[0]
     y = np.zeros((n, 3, P))
     pin = (a2, a3)
     for i in range(n):
-        ce = np.cos(eps[i]); se = np.sin(eps[i])
+        ce = np.cos(eps[i])
+        se = np.sin(eps[i])
         for link in range(3):
             y[i, ROW[link], IN[link]] += ddeps[i, link]
         for kk in range(3):
@@ -58,8 +68,8 @@ def kernel(eps, deps, ddeps, phi, g, omega_s, a2, a3, slew_offset, ROW, FM, SM, 
             cphi, sphi = np.cos(phi[i]), np.sin(phi[i])
             cq = ce * cphi + se * sphi
             sq_ = se * cphi - ce * sphi
-            x0 = slew_offset; x1 = x0 + a2 * cq[0]; x2 = x1 + a3 * cq[1]
-            xp = (x0, x1, x2)
+            x1 = slew_offset + a2 * cq[0]
+            xp = (slew_offset, x1, x1 + a3 * cq[1])
             for k in range(3):
                 row = ROW[k]
                 y[i, row, SM[k, 0]] += w2 * sq_[k] * cq[k]
@@ -72,22 +82,42 @@ def kernel(eps, deps, ddeps, phi, g, omega_s, a2, a3, slew_offset, ROW, FM, SM, 
                     y[i, row, FM[j, 1]] += -lever * sq_[j]
     return y
 
-ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..')
-M = load_machine(os.path.join(ROOT, 'src/excavator_payload/config/machine.yaml'))
-model = load_model(sys.argv[2])
-rec = load_record(M, sys.argv[1], model.filter)
-geom = E.geometry(M)
-mo = rec.signals.finite().motion
-def call(m):
-    return kernel(np.ascontiguousarray(m.eps), np.ascontiguousarray(m.deps), np.ascontiguousarray(m.ddeps), m.phi, m.g_plane, m.omega_s, geom.a2, geom.a3, float(geom.slew_offset), ROW, FM, SM, IN, D.N_PARAMS)
-t = time.perf_counter(); call(mo); T_FIRST = time.perf_counter() - t
-ref = D.regressor(mo, geom); got = call(mo)
-print(f'numba {numba.__version__}: import {T_IMPORT:.3f} s, first call (compile or cache load) {T_FIRST:.3f} s')
-print('max |diff| / max|ref|', float(np.max(np.abs(got - ref)) / np.max(np.abs(ref))), 'bitwise equal', bool(np.array_equal(got, ref)))
-import timeit
-for n in (4, 40, 60000):
-    sub = rec.signals.take(slice(1000, 1000 + n)).finite().motion
-    r = 200 if n < 1000 else 3
-    tn = min(timeit.repeat(lambda: D.regressor(sub, geom), number=r, repeat=5)) / r
-    tb = min(timeit.repeat(lambda: call(sub), number=r, repeat=5)) / r
-    print(f'N={n}: numpy {tn*1e6:.1f} µs, numba {tb*1e6:.1f} µs')
+
+def main() -> None:
+    t0 = time.perf_counter()
+    numba = importlib.import_module('numba')
+    import_s = time.perf_counter() - t0
+    compiled = numba.njit(cache=True)(kernel)
+    root = os.path.join(os.path.dirname(os.path.abspath(__file__)), '..', '..')
+    machine = load_machine(os.path.join(root, 'src/excavator_payload/config/machine.yaml'))
+    model = load_model(sys.argv[2])
+    signals = load_record(machine, sys.argv[1], model.filter).signals
+    geom = geometry(machine)
+
+    def call(m: D.Motion) -> np.ndarray:
+        c = np.ascontiguousarray
+        y: np.ndarray = compiled(c(m.eps), c(m.deps), c(m.ddeps), m.phi, m.g_plane, m.omega_s,
+                                 geom.a2, geom.a3, float(geom.slew_offset), ROW, FM, SM, IN,
+                                 D.N_PARAMS)
+        return y
+
+    motion = signals.finite().motion
+    t0 = time.perf_counter()
+    got = call(motion)
+    first_s = time.perf_counter() - t0
+    ref = D.regressor(motion, geom)
+    print(f'numba {numba.__version__}: import {import_s:.3f} s, first call (compile or cache '
+          f'load) {first_s:.3f} s')
+    print('bitwise equal', bool(np.array_equal(got, ref)),
+          'max |diff| / max |Y|', float(np.max(np.abs(got - ref)) / np.max(np.abs(ref))))
+    for n in (4, 40, 60000):
+        sub = signals.take(slice(1000, 1000 + n)).finite().motion
+        number = 200 if n < 1000 else 3
+        t_numpy = min(timeit.repeat(lambda s=sub: D.regressor(s, geom), number=number,
+                                    repeat=5)) / number
+        t_numba = min(timeit.repeat(lambda s=sub: call(s), number=number, repeat=5)) / number
+        print(f'N={n}: numpy {t_numpy * 1e6:.1f} µs, numba {t_numba * 1e6:.1f} µs')
+
+
+if __name__ == '__main__':
+    main()
